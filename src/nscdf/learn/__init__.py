@@ -1,0 +1,1 @@
+"""nscdf.learn"""
