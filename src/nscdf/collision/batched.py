@@ -21,6 +21,8 @@ Example:
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,7 +34,15 @@ from nscdf.world import World
 __all__ = ["BatchedChecker"]
 
 _ORDER = {"sphere": 0, "cylinder": 1, "box": 2}
-_CHUNK = 1 << 21  # (configuration x obstacle) pairs per chunk
+_CHUNK = 1 << 16  # (configuration x obstacle) pairs per chunk: small enough to stay in cache
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def _pool(n: int) -> ThreadPoolExecutor:
+    """A shared thread pool (numpy releases the GIL inside its kernels)."""
+    if n not in _POOLS:
+        _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="nscdf-check")
+    return _POOLS[n]
 
 
 def _size_param(kind: str, size) -> np.ndarray:
@@ -46,8 +56,11 @@ def _size_param(kind: str, size) -> np.ndarray:
 def pair_sep(ka: str, ca, Ra, sa, kb: str, cb, Rb, sb) -> np.ndarray:
     """Separation of two primitives of kinds ``ka``, ``kb`` (broadcast over batch axes).
 
-    ``s`` is the size parameter: sphere radius, cylinder (radius, half length) with a
-    trailing axis of 2, box half extents with a trailing axis of 3.
+    ``c`` are centres; ``R`` are zero-argument callables returning the rotations (only
+    boxes need them, so the gather is skipped otherwise); ``s`` is the size parameter:
+    sphere radius, cylinder (radius, half length) with a trailing axis of 2, box half
+    extents with a trailing axis of 3. Cylinders must be vertical (the caller checks it
+    once per batch with :func:`primitives.check_vertical`).
     """
     if _ORDER[ka] > _ORDER[kb]:
         ka, ca, Ra, sa, kb, cb, Rb, sb = kb, cb, Rb, sb, ka, ca, Ra, sa
@@ -55,16 +68,13 @@ def pair_sep(ka: str, ca, Ra, sa, kb: str, cb, Rb, sb) -> np.ndarray:
         if kb == "sphere":
             return P.sep_sphere_sphere(ca, sa, cb, sb)
         if kb == "cylinder":
-            P.check_vertical(Rb, "sphere-cylinder")
             return P.sep_sphere_vcyl(ca, sa, cb, sb[..., 0], sb[..., 1])
-        return P.sep_sphere_box(ca, sa, cb, Rb, sb)
+        return P.sep_sphere_box(ca, sa, cb, Rb(), sb)
     if ka == "cylinder":
-        P.check_vertical(Ra, f"cylinder-{kb}")
-        P.check_vertical(Rb, f"cylinder-{kb}")
         if kb == "cylinder":
             return P.sep_vcyl_vcyl(ca, sa[..., 0], sa[..., 1], cb, sb[..., 0], sb[..., 1])
-        return P.sep_vcyl_zbox(ca, sa[..., 0], sa[..., 1], cb, Rb, sb)
-    return P.sep_box_box(ca, Ra, sa, cb, Rb, sb)
+        return P.sep_vcyl_zbox(ca, sa[..., 0], sa[..., 1], cb, Rb(), sb)
+    return P.sep_box_box(ca, Ra(), sa, cb, Rb(), sb)
 
 
 @dataclass
@@ -75,20 +85,69 @@ class _Link:
     radius: float
 
 
+class _Poses:
+    """World poses of one batch, computed lazily per primitive (centres always, rotations
+    only for the primitives that need them)."""
+
+    def __init__(self, chk: "BatchedChecker", T: np.ndarray) -> None:
+        self.chk, self.T = chk, T
+        self._c: dict[int, np.ndarray] = {}
+        self._R: dict[int, np.ndarray] = {}
+
+    def link_point(self, L: _Link) -> np.ndarray:
+        T = self.T[:, L.index]
+        return T[:, :3, :3] @ L.centre + T[:, :3, 3]
+
+    def link_z_range(self, L: _Link) -> tuple[np.ndarray, np.ndarray]:
+        """(B,), (B,) lowest and highest world z of a link's primitives."""
+        lo, hi = None, None
+        for i in L.prims:
+            c = self.centre(i)[:, 2]
+            kind, size = self.chk.kinds[i], self.chk.sizes[i]
+            if kind == "sphere":
+                e = size
+            elif kind == "cylinder":
+                e = size[1]  # vertical cylinder: half length
+            else:
+                e = np.abs(self.rot(i)[:, 2, :]) @ size
+            lo = c - e if lo is None else np.minimum(lo, c - e)
+            hi = c + e if hi is None else np.maximum(hi, c + e)
+        return lo, hi
+
+    def centre(self, i: int) -> np.ndarray:
+        if i not in self._c:
+            o = self.chk.model.primitives[i].origin
+            T = self.T[:, self.chk.prim_link[i]]
+            self._c[i] = T[:, :3, :3] @ o[:3, 3] + T[:, :3, 3]
+            if self.chk.kinds[i] == "cylinder":
+                P.check_vertical(self.rot(i), f"cylinder {self.chk.model.primitives[i].name!r}")
+        return self._c[i]
+
+    def rot(self, i: int) -> np.ndarray:
+        if i not in self._R:
+            o = self.chk.model.primitives[i].origin
+            self._R[i] = self.T[:, self.chk.prim_link[i], :3, :3] @ o[:3, :3]
+        return self._R[i]
+
+
 class BatchedChecker:
     """Vectorised checker of one system (same geometry, same verdicts as the exact one).
 
     Methods take ``q`` of shape (B, D) in planned coordinates, validated like the exact
-    checker's. The ``*_separation`` methods return the signed separation in metres
+    checker's. Large batches are split into cache-sized chunks run on ``n_threads``
+    threads (default: all cores). The ``*_separation`` methods return the signed separation in metres
     (exact distance when apart, penetration measure <= 0 when touching).
     """
 
-    def __init__(self, system: System) -> None:
+    def __init__(self, system: System, n_threads: int | None = None) -> None:
         self.system = system
+        self.n_threads = n_threads or min(os.cpu_count() or 1, 8)
         m = system.model
         self.model = m
         self.kinds = [p.kind for p in m.primitives]
         self.sizes = [_size_param(p.kind, p.size) for p in m.primitives]
+        self.prim_link = [m.link_index[p.link] for p in m.primitives]
+        self.bound = np.array([p.bounding_radius for p in m.primitives])
         by_link: dict[str, list[int]] = {}
         for i, p in enumerate(m.primitives):
             by_link.setdefault(p.link, []).append(i)
@@ -120,18 +179,18 @@ class BatchedChecker:
         return fixed
 
     # ------------------------------------------------------------- geometry
-    def _poses(self, q: np.ndarray, offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    def _poses(self, q: np.ndarray, offset: float = 0.0) -> _Poses:
         T = self.model.link_transforms(self.system.to_urdf(q, offset))
-        return T, self.model.primitive_poses(T)
+        return _Poses(self, T)
 
-    def _obstacle_prims(self, G: np.ndarray) -> tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """kind, centres (N,3), rotations (N,3,3), size params, bounding radii (N,)."""
+    def _obstacle_prims(self, G: np.ndarray):
+        """kind, centres (N,3), rotation getter, size params, bounding radii (N,)."""
         N = len(G)
-        eye = np.broadcast_to(np.eye(3), (N, 3, 3))
         if self.system.family == "sphere":
-            return "sphere", G[:, :3], eye, G[:, 3], G[:, 3]
+            return "sphere", G[:, :3], None, G[:, 3], G[:, 3]
         if self.system.family == "box":
             h = G[:, 3:6] / 2
+            eye = np.broadcast_to(np.eye(3), (N, 3, 3))
             return "box", G[:, :3], eye, h, np.linalg.norm(h, axis=1)
         raise ValueError(f"family {self.system.family!r} has no obstacle primitives")
 
@@ -154,17 +213,22 @@ class BatchedChecker:
         G = self._check_G(G)
         if self.system.family == "offset":
             return np.zeros(len(G), dtype=bool)
+        return self._fixed_sep(G) <= 0
+
+    def _fixed_sep(self, G: np.ndarray) -> np.ndarray:
         kind, oc, oR, osz, _ = self._obstacle_prims(G)
         T0 = self.model.link_transforms(np.zeros((1, len(self.model.movable_joints))))[0]
-        hit = np.zeros(len(G), dtype=bool)
+        sep = np.full(len(G), np.inf)
         for name in self._robot:
             if name not in self._fixed:
                 continue
             for i in self._links[name].prims:
                 Pw = T0[self.model.link_index[name]] @ self.model.primitives[i].origin
-                s = pair_sep(self.kinds[i], Pw[:3, 3], Pw[:3, :3], self.sizes[i], kind, oc, oR, osz)
-                hit |= s <= 0
-        return hit
+                s = pair_sep(
+                    self.kinds[i], Pw[:3, 3], lambda: Pw[:3, :3], self.sizes[i], kind, oc, lambda: oR, osz
+                )
+                sep = np.minimum(sep, s)
+        return sep
 
     def obstacle_separation(self, q, G, cull: bool = True) -> np.ndarray:
         """(B, D) x (N, G) -> (B, N) separation (m) of the robot from each obstacle.
@@ -176,78 +240,114 @@ class BatchedChecker:
         G = self._check_G(G)
         B, N = len(q), len(G)
         out = np.empty((B, N))
+        fixed = None if self.system.family == "offset" else self._fixed_sep(G)
         step = max(1, _CHUNK // max(N, 1))
-        for s in range(0, B, step):
-            out[s : s + step] = self._obstacle_chunk(q[s : s + step], G, cull)
+        starts = range(0, B, step)
+
+        def run(s: int) -> None:
+            out[s : s + step] = self._obstacle_chunk(q[s : s + step], G, cull, fixed)
+
+        if len(starts) > 1 and self.n_threads > 1:
+            list(_pool(self.n_threads).map(run, starts))
+        else:
+            for s in starts:
+                run(s)
         return out
 
-    def _obstacle_chunk(self, q: np.ndarray, G: np.ndarray, cull: bool) -> np.ndarray:
+    def _pairs(self, d2: np.ndarray | None, bound, B: int, N: int):
+        if d2 is None:
+            return (a.ravel() for a in np.meshgrid(np.arange(B), np.arange(N), indexing="ij"))
+        return np.nonzero(d2 <= bound)
+
+    def _obstacle_chunk(self, q, G, cull: bool, fixed_sep) -> np.ndarray:
         B, N = len(q), len(G)
         sep = np.full((B, N), np.inf)
         if self.system.family == "offset":
             return self._robot_pair_chunk(q, G[:, 0], sep, cull)
         kind, oc, oR, osz, orad = self._obstacle_prims(G)
-        T, Pw = self._poses(q)
-        fixed_sep = None
+        ps = self._poses(q)
+        oc2 = (oc * oc).sum(1)
         for name in self._robot:
-            L = self._links[name]
             if name in self._fixed:
-                if fixed_sep is None:
-                    fixed_sep = np.full(N, np.inf)
-                for i in L.prims:
-                    Pf = Pw[0, i]
-                    fixed_sep = np.minimum(
-                        fixed_sep, pair_sep(self.kinds[i], Pf[:3, 3], Pf[:3, :3], self.sizes[i], kind, oc, oR, osz)
-                    )
                 continue
-            cw = T[:, L.index, :3, :3] @ L.centre + T[:, L.index, :3, 3]  # (B, 3)
+            L = self._links[name]
+            cw = ps.link_point(L)
             if cull:
-                d2 = (cw * cw).sum(1)[:, None] + (oc * oc).sum(1)[None] - 2.0 * cw @ oc.T
-                bi, ni = np.nonzero(d2 <= (L.radius + orad[None]) ** 2 + 1e-9)
+                # |c - p|^2 <= (rho + r)^2  <=>  c.p + ((rho + r)^2 - |p|^2) / 2 >= |c|^2 / 2
+                k = 0.5 * ((L.radius + orad) ** 2 + 1e-9 - oc2)
+                M = np.concatenate([cw, np.ones((B, 1))], axis=1) @ np.concatenate([oc, k[:, None]], axis=1).T
+                bi, ni = np.nonzero(M >= 0.5 * (cw * cw).sum(1)[:, None])
             else:
-                bi, ni = (a.ravel() for a in np.meshgrid(np.arange(B), np.arange(N), indexing="ij"))
+                bi, ni = self._pairs(None, None, B, N)
             if len(bi) == 0:
                 continue
             cur = sep[bi, ni]
+            oci, oszi, oradi = oc[ni], osz[ni], orad[ni]
             for i in L.prims:
-                s = pair_sep(
-                    self.kinds[i], Pw[bi, i, :3, 3], Pw[bi, i, :3, :3], self.sizes[i],
-                    kind, oc[ni], oR[ni], osz[ni],
-                )
-                cur = np.minimum(cur, s)
+                ci = ps.centre(i)[bi]
+                if kind == "box" or self.kinds[i] == "box":
+                    # box tests cost ~15x a bound test: cull per primitive first
+                    d = ci - oci
+                    k = np.nonzero((d * d).sum(1) <= (self.bound[i] + oradi) ** 2 + 1e-9)[0]
+                    if len(k) == 0:
+                        continue
+                    bk, nk = bi[k], ni[k]
+                    s = pair_sep(
+                        self.kinds[i], ci[k], lambda i=i, bk=bk: ps.rot(i)[bk], self.sizes[i],
+                        kind, oci[k], lambda nk=nk: oR[nk], oszi[k],
+                    )
+                    cur[k] = np.minimum(cur[k], s)
+                else:
+                    s = pair_sep(
+                        self.kinds[i], ci, lambda i=i: ps.rot(i)[bi], self.sizes[i],
+                        kind, oci, lambda: oR[ni], oszi,
+                    )
+                    np.minimum(cur, s, out=cur)
             sep[bi, ni] = cur
-        if fixed_sep is not None:
-            sep = np.minimum(sep, fixed_sep[None])
-        return sep
+        return np.minimum(sep, fixed_sep[None])
 
     def _robot_pair_chunk(self, q: np.ndarray, p: np.ndarray, sep: np.ndarray, cull: bool) -> np.ndarray:
         """System mr: robot a against robot b shifted by each offset p (N,)."""
         B, N = sep.shape
-        T, Pw = self._poses(q, 0.0)
+        ps = self._poses(q, 0.0)
         shift = np.zeros((N, 3))
         shift[:, 0] = p
+        zr = {n: ps.link_z_range(self._links[n]) for n in self._robot + self._other}
         for na in self._robot:
             La = self._links[na]
-            ca = T[:, La.index, :3, :3] @ La.centre + T[:, La.index, :3, 3]
+            ca = ps.link_point(La)
             for nb in self._other:
                 Lb = self._links[nb]
-                cb = T[:, Lb.index, :3, :3] @ Lb.centre + T[:, Lb.index, :3, 3]
-                d = ca - cb
                 if cull:
+                    # the offset only shifts x: links whose height ranges are apart never meet
+                    rows = np.nonzero((zr[na][0] <= zr[nb][1] + 1e-9) & (zr[nb][0] <= zr[na][1] + 1e-9))[0]
+                    if len(rows) == 0:
+                        continue
+                    d = ca[rows] - ps.link_point(Lb)[rows]
                     d2 = (d[:, :1] - p[None]) ** 2 + (d[:, 1:] ** 2).sum(1)[:, None]
                     bi, ni = np.nonzero(d2 <= (La.radius + Lb.radius) ** 2 + 1e-9)
+                    bi = rows[bi]
                 else:
-                    bi, ni = (a.ravel() for a in np.meshgrid(np.arange(B), np.arange(N), indexing="ij"))
+                    bi, ni = self._pairs(None, None, B, N)
                 if len(bi) == 0:
                     continue
                 cur = sep[bi, ni]
+                sh = shift[ni]
                 for i in La.prims:
+                    ci = ps.centre(i)[bi]
                     for j in Lb.prims:
+                        cj = ps.centre(j)[bi] + sh
+                        # primitive-level cull inside the surviving link pairs
+                        d = ci - cj
+                        k = np.nonzero((d * d).sum(1) <= (self.bound[i] + self.bound[j]) ** 2 + 1e-9)[0]
+                        if len(k) == 0:
+                            continue
+                        bk = bi[k]
                         s = pair_sep(
-                            self.kinds[i], Pw[bi, i, :3, 3], Pw[bi, i, :3, :3], self.sizes[i],
-                            self.kinds[j], Pw[bi, j, :3, 3] + shift[ni], Pw[bi, j, :3, :3], self.sizes[j],
+                            self.kinds[i], ci[k], lambda i=i, bk=bk: ps.rot(i)[bk], self.sizes[i],
+                            self.kinds[j], cj[k], lambda j=j, bk=bk: ps.rot(j)[bk], self.sizes[j],
                         )
-                        cur = np.minimum(cur, s)
+                        cur[k] = np.minimum(cur[k], s)
                 sep[bi, ni] = cur
         return sep
 
@@ -255,14 +355,14 @@ class BatchedChecker:
         """(B, D) -> (B,) smallest separation (m) over the SRDF self-collision pairs;
         ``-inf`` where the configuration is kinematically infeasible."""
         q = self.system.check_q(q)
-        _, Pw = self._poses(q, 0.0)
+        ps = self._poses(q, 0.0)
         sep = np.full(len(q), np.inf)
         for a, b in self._self_pairs:
             for i in self._links[a].prims:
                 for j in self._links[b].prims:
                     s = pair_sep(
-                        self.kinds[i], Pw[:, i, :3, 3], Pw[:, i, :3, :3], self.sizes[i],
-                        self.kinds[j], Pw[:, j, :3, 3], Pw[:, j, :3, :3], self.sizes[j],
+                        self.kinds[i], ps.centre(i), lambda i=i: ps.rot(i), self.sizes[i],
+                        self.kinds[j], ps.centre(j), lambda j=j: ps.rot(j), self.sizes[j],
                     )
                     sep = np.minimum(sep, s)
         return np.where(self.system.feasible(q), sep, -np.inf)

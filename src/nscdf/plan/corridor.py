@@ -1,0 +1,368 @@
+"""Shortest path inside a ball corridor (paper Appendix E, eq. ``eq:cvx``).
+
+Given overlapping balls ``B_1, ..., B_n`` with the start in ``B_1`` and the goal in ``B_n``,
+solve
+
+    min_{x_1..x_{n+1}}  sum_i |x_{i+1} - x_i|
+    s.t.  x_1 = start,  x_{n+1} = goal,
+          x_i in B_{i-1} ∩ B_i  (i = 2..n),  lower <= x_i <= upper.
+
+Every segment ``x_i -> x_{i+1}`` then lies in the convex ball ``B_i``, so the path is free.
+Two backends solve the same second-order cone program:
+
+* ``"clarabel"`` (default, faster): the conic form ``min c^T z  s.t.  b - A z in K`` is
+  built directly; ``A`` and the cones depend only on the corridor length and dimension, so
+  one solver per ``(n, D)`` is kept and per query only ``b`` is updated.
+* ``"cvxpy"``: a vectorised DPP problem with Parameters for centres, radii, start, goal
+  and limits, cached per ``(n, D)`` so that a query only re-solves.
+
+The solution is post-checked: intermediate points outside a ball are projected back into
+the lens ``B_{i-1} ∩ B_i``; if that fails, ``ok`` is False and callers must fall back.
+
+Example:
+    >>> import numpy as np
+    >>> cs = CorridorSolver()
+    >>> sol = cs.solve(np.array([0.0, 0.0]), np.array([2.0, 0.0]),
+    ...                np.array([[0.0, 0.0], [1.0, 0.5], [2.0, 0.0]]), np.array([0.8, 0.8, 0.8]))
+    >>> bool(sol.ok), round(sol.length, 6)
+    (True, 2.0)
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import sparse
+
+__all__ = ["CorridorSolution", "CorridorSolver", "project_into_lens"]
+
+logger = logging.getLogger(__name__)
+
+BACKENDS = ("clarabel", "cvxpy")
+
+
+@dataclass
+class CorridorSolution:
+    """Result of one corridor program.
+
+    Attributes:
+        points: (n + 1, D) waypoints, start first, goal last (verified when ``ok``).
+        length: path length of ``points``.
+        ok: whether the solver succeeded and every post-check passed.
+        status: solver status or the reason for ``ok == False``.
+        backend: ``"clarabel"`` or ``"cvxpy"``.
+        solve_ms: wall-clock time of build/update plus solve, in milliseconds.
+        n_projected: intermediate points that had to be projected back into their lens.
+    """
+
+    points: np.ndarray
+    length: float
+    ok: bool
+    status: str
+    backend: str
+    solve_ms: float
+    n_projected: int = 0
+
+
+def _lens_point(ca: np.ndarray, ra: np.ndarray, cb: np.ndarray, rb: np.ndarray) -> np.ndarray:
+    """(K, D) midpoint of the chord of ``B(ca, ra) ∩ B(cb, rb)`` along the centre line."""
+    delta = cb - ca
+    d = np.linalg.norm(delta, axis=1)
+    u = delta / np.where(d > 0, d, 1.0)[:, None]
+    s_lo = np.maximum(d - rb, -ra)
+    s_hi = np.minimum(ra, d + rb)
+    return ca + 0.5 * (s_lo + s_hi)[:, None] * u
+
+
+def _max_step_in_ball(w: np.ndarray, v: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Largest ``lam >= 0`` with ``|w + lam v| <= r`` for ``|w| < r`` (rowwise, (K,))."""
+    vv = np.einsum("kd,kd->k", v, v)
+    wv = np.einsum("kd,kd->k", w, v)
+    ww = np.einsum("kd,kd->k", w, w)
+    disc = np.sqrt(np.maximum(wv * wv - vv * (ww - r * r), 0.0))
+    return np.where(vv > 0, (-wv + disc) / np.where(vv > 0, vv, 1.0), np.inf)
+
+
+def project_into_lens(
+    x: np.ndarray, ca: np.ndarray, ra: np.ndarray, cb: np.ndarray, rb: np.ndarray, shrink: float
+) -> np.ndarray:
+    """Move points into ``B(ca, ra - shrink) ∩ B(cb, rb - shrink)`` along a chord.
+
+    Each point is pulled towards the lens midpoint on the centre line until it lies in both
+    (shrunken) balls; points already inside are unchanged.
+
+    Args:
+        x: (K, D) points; ca, cb: (K, D) centres; ra, rb: (K,) radii.
+        shrink: radius reduction kept as a safety slack.
+
+    Returns:
+        (K, D) projected points (only meaningful where the lens is non-empty).
+    """
+    ra_s, rb_s = ra - shrink, rb - shrink
+    p = _lens_point(ca, ra_s, cb, rb_s)
+    v = x - p
+    lam = np.minimum(_max_step_in_ball(p - ca, v, ra_s), _max_step_in_ball(p - cb, v, rb_s))
+    lam = np.clip(lam, 0.0, 1.0)
+    return p + lam[:, None] * v
+
+
+class _ClarabelCorridor:
+    """Conic corridor program for a fixed ``(n, D)``: ``A``, cones and solver built once."""
+
+    def __init__(self, n: int, dim: int) -> None:
+        import clarabel
+
+        self.n, self.dim = n, dim
+        nx = (n - 1) * dim
+        nz = nx + n
+        self.nx = nx
+        rows, cols, vals = [], [], []
+        # box: s = x - lo >= 0 (A = -I) and s = hi - x >= 0 (A = +I)
+        idx = np.arange(nx)
+        rows += [idx, nx + idx]
+        cols += [idx, idx]
+        vals += [-np.ones(nx), np.ones(nx)]
+        # segment cones (t_j, x_{j+1} - x_j), j = 0..n-1; point k in 1..n-1 is variable k-1
+        self.off_seg = 2 * nx
+        d_idx = np.arange(dim)
+        for j in range(n):
+            r0 = self.off_seg + j * (dim + 1)
+            rows.append(np.array([r0]))
+            cols.append(np.array([nx + j]))
+            vals.append(np.array([-1.0]))
+            if j + 1 <= n - 1:  # x_{j+1} variable: s = +x_{j+1} -> A = -1
+                rows.append(r0 + 1 + d_idx)
+                cols.append(j * dim + d_idx)
+                vals.append(-np.ones(dim))
+            if j >= 1:  # x_j variable: s = -x_j -> A = +1
+                rows.append(r0 + 1 + d_idx)
+                cols.append((j - 1) * dim + d_idx)
+                vals.append(np.ones(dim))
+        # ball cones (r, x_i - c) for intermediate i in both B_{i-1} and B_i
+        self.off_ball = self.off_seg + n * (dim + 1)
+        self.ball_index = np.repeat(np.arange(n - 1), 2) + np.tile([0, 1], n - 1)
+        for k, i in enumerate(np.repeat(np.arange(n - 1), 2)):
+            r0 = self.off_ball + k * (dim + 1)
+            rows.append(r0 + 1 + d_idx)
+            cols.append(i * dim + d_idx)
+            vals.append(-np.ones(dim))
+        n_rows = self.off_ball + 2 * (n - 1) * (dim + 1)
+        self.n_rows = n_rows
+        self.A = sparse.csc_matrix(
+            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+            shape=(n_rows, nz),
+        )
+        self.P = sparse.csc_matrix((nz, nz))
+        self.q = np.concatenate([np.zeros(nx), np.ones(n)])
+        self.cones = [clarabel.NonnegativeConeT(2 * nx)] + [
+            clarabel.SecondOrderConeT(dim + 1) for _ in range(n + 2 * (n - 1))
+        ]
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        settings.presolve_enable = False  # required for data updates
+        self.settings = settings
+        self.solver = None
+        self._clarabel = clarabel
+
+    def rhs(self, start, goal, centres, radii, lower, upper) -> np.ndarray:
+        """Assemble ``b`` (vectorised) for one query."""
+        n, dim, nx = self.n, self.dim, self.nx
+        b = np.zeros(self.n_rows)
+        b[:nx] = -np.tile(lower, n - 1)
+        b[nx : 2 * nx] = np.tile(upper, n - 1)
+        b[self.off_seg + 1 : self.off_seg + 1 + dim] = -start
+        last = self.off_seg + (n - 1) * (dim + 1)
+        b[last + 1 : last + 1 + dim] += goal
+        bi = self.ball_index
+        b[self.off_ball :] = np.hstack([radii[bi, None], -centres[bi]]).reshape(-1)
+        return b
+
+    def solve(self, b: np.ndarray) -> tuple[np.ndarray | None, str]:
+        if self.solver is None:
+            self.solver = self._clarabel.DefaultSolver(
+                self.P, self.q, self.A, b, self.cones, self.settings
+            )
+        else:
+            self.solver.update(b=b)
+        sol = self.solver.solve()
+        status = str(sol.status)
+        if not status.endswith("Solved"):  # Solved / AlmostSolved
+            return None, status
+        return np.asarray(sol.x)[: self.nx].reshape(self.n - 1, self.dim), status
+
+
+class _CvxpyCorridor:
+    """Vectorised DPP corridor program for a fixed ``(n, D)``."""
+
+    def __init__(self, n: int, dim: int) -> None:
+        import cvxpy as cp
+
+        self.cp = cp
+        self.X = cp.Variable((n - 1, dim))
+        self.C = cp.Parameter((n, dim))
+        self.R = cp.Parameter(n)
+        self.s = cp.Parameter(dim)
+        self.g = cp.Parameter(dim)
+        self.lo = cp.Parameter(dim)
+        self.hi = cp.Parameter(dim)
+        pts = cp.vstack(
+            [
+                cp.reshape(self.s, (1, dim), order="C"),
+                self.X,
+                cp.reshape(self.g, (1, dim), order="C"),
+            ]
+        )
+        objective = cp.Minimize(cp.sum(cp.norm(pts[1:] - pts[:-1], axis=1)))
+        constraints = [
+            cp.norm(self.X - self.C[:-1], axis=1) <= self.R[:-1],
+            cp.norm(self.X - self.C[1:], axis=1) <= self.R[1:],
+            self.X >= self.lo,
+            self.X <= self.hi,
+        ]
+        self.problem = cp.Problem(objective, constraints)
+        if not self.problem.is_dpp():  # guards the cached re-solve path
+            raise RuntimeError("corridor program is not DPP")
+
+    def solve(self, start, goal, centres, radii, lower, upper) -> tuple[np.ndarray | None, str]:
+        cp = self.cp
+        self.C.value, self.R.value = centres, radii
+        self.s.value, self.g.value = start, goal
+        self.lo.value, self.hi.value = lower, upper
+        try:
+            self.problem.solve(solver=cp.CLARABEL, canon_backend=cp.SCIPY_CANON_BACKEND)
+        except cp.error.SolverError as exc:  # numerical failure: report, never raise
+            return None, f"solver error: {exc}"
+        status = str(self.problem.status)
+        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.X.value is None:
+            return None, status
+        return np.asarray(self.X.value, dtype=float), status
+
+
+class CorridorSolver:
+    """Solve the Appendix E corridor program, caching one problem per corridor length.
+
+    Args:
+        backend: ``"clarabel"`` (direct conic form, default) or ``"cvxpy"`` (DPP).
+        shrink: radii are reduced by this amount inside the program, so that solver
+            tolerance cannot push points outside the true balls.
+        tol: slack allowed in the final containment check (floating point only).
+    """
+
+    def __init__(self, backend: str = "clarabel", shrink: float = 1e-7, tol: float = 1e-12) -> None:
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown corridor backend {backend!r}; choose one of {BACKENDS}")
+        self.backend = backend
+        self.shrink = float(shrink)
+        self.tol = float(tol)
+        self._cache: dict[tuple[int, int], object] = {}
+
+    def _program(self, n: int, dim: int):
+        key = (n, dim)
+        prog = self._cache.get(key)
+        if prog is None:
+            prog = (
+                _ClarabelCorridor(n, dim) if self.backend == "clarabel" else _CvxpyCorridor(n, dim)
+            )
+            self._cache[key] = prog
+        return prog
+
+    def solve(
+        self,
+        start: np.ndarray,
+        goal: np.ndarray,
+        centres: np.ndarray,
+        radii: np.ndarray,
+        lower: np.ndarray | None = None,
+        upper: np.ndarray | None = None,
+    ) -> CorridorSolution:
+        """Shortest path through the corridor (paper eq. ``eq:cvx``).
+
+        Args:
+            start: (D,) start, inside ``B_1``.
+            goal: (D,) goal, inside ``B_n``.
+            centres: (n, D) ball centres, consecutive balls overlapping.
+            radii: (n,) ball radii.
+            lower: (D,) joint lower limits (default: a box around all balls).
+            upper: (D,) joint upper limits.
+
+        Returns:
+            The verified solution, or ``ok == False`` with the reason in ``status``.
+        """
+        t0 = time.perf_counter()
+        start = np.asarray(start, dtype=float)
+        goal = np.asarray(goal, dtype=float)
+        centres = np.atleast_2d(np.asarray(centres, dtype=float))
+        radii = np.asarray(radii, dtype=float).reshape(-1)
+        n, dim = centres.shape
+        if lower is None:
+            lower = (centres - radii[:, None]).min(axis=0) - 1.0
+        if upper is None:
+            upper = (centres + radii[:, None]).max(axis=0) + 1.0
+        lower = np.asarray(lower, dtype=float)
+        upper = np.asarray(upper, dtype=float)
+        if n == 1:
+            pts = np.stack([start, goal])
+            return CorridorSolution(
+                pts,
+                float(np.linalg.norm(goal - start)),
+                True,
+                "trivial",
+                self.backend,
+                (time.perf_counter() - t0) * 1e3,
+            )
+        r_prog = radii - self.shrink
+        prog = self._program(n, dim)
+        if self.backend == "clarabel":
+            X, status = prog.solve(prog.rhs(start, goal, centres, r_prog, lower, upper))
+        else:
+            X, status = prog.solve(start, goal, centres, r_prog, lower, upper)
+        if X is None:
+            return self._fail(start, goal, dim, status, t0)
+        X, n_proj, ok = self._verify(X, centres, radii, lower, upper)
+        if not ok:
+            return self._fail(start, goal, dim, "post-check failed: point outside its lens", t0)
+        pts = np.vstack([start, X, goal])
+        length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+        return CorridorSolution(
+            pts, length, True, status, self.backend, (time.perf_counter() - t0) * 1e3, n_proj
+        )
+
+    def _fail(self, start, goal, dim, status, t0) -> CorridorSolution:
+        logger.debug("corridor program failed: %s", status)
+        return CorridorSolution(
+            np.zeros((0, dim)),
+            float("inf"),
+            False,
+            status,
+            self.backend,
+            (time.perf_counter() - t0) * 1e3,
+        )
+
+    def _verify(self, X, centres, radii, lower, upper) -> tuple[np.ndarray, int, bool]:
+        """Containment post-check; project violators into their lens, then re-check."""
+        ca, cb, ra, rb = centres[:-1], centres[1:], radii[:-1], radii[1:]
+
+        def inside(P):
+            return (
+                (np.linalg.norm(P - ca, axis=1) <= ra + self.tol)
+                & (np.linalg.norm(P - cb, axis=1) <= rb + self.tol)
+                & np.all(P >= lower, axis=1)
+                & np.all(P <= upper, axis=1)
+            )
+
+        good = inside(X)
+        n_proj = int((~good).sum())
+        if n_proj:
+            bad = ~good
+            X = X.copy()
+            X[bad] = np.clip(
+                project_into_lens(X[bad], ca[bad], ra[bad], cb[bad], rb[bad], self.shrink),
+                lower,
+                upper,
+            )
+            good = inside(X)
+            logger.debug("corridor post-check projected %d points", n_proj)
+        return X, n_proj, bool(np.all(good))

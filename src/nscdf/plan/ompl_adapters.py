@@ -1,0 +1,659 @@
+"""OMPL PRM and PRM* baselines behind the project's planner interface.
+
+Both adapters are generic over the robot. They take the joint limits ``lower, upper`` (D,)
+in planned coordinates (whose Euclidean norm is the C-space metric, docs/design.md), a
+batched validity function ``is_valid(q: (B, D)) -> bool (B,)`` (True = collision-free) and
+a motion-validation ``resolution``, and return :class:`~nscdf.plan.result.PlanResult`.
+
+Motion validation. A segment ``a -> b`` is checked at the states
+``a + t (b - a)`` with ``t = i / m, i = 1..m``, ``m = ceil(|b - a| / resolution)``: consecutive
+checked states are at most ``resolution`` apart in planned coordinates (Euclidean), the
+end state ``b`` is checked and ``a`` is assumed valid (OMPL's convention: it is always a
+state that was checked before). All states of one segment go to ``is_valid`` in one
+vectorised call, through a Python subclass of ``ompl.base.MotionValidator``. The same
+resolution is also handed to OMPL (``setStateValidityCheckingResolution``) and is exposed
+as ``adapter.resolution`` and :meth:`densify` / :func:`densify` so that paths can be
+re-checked (e.g. by the exact checker) at exactly the resolution the planner used.
+
+Default resolution: 0.02 planned units (about 1.1 deg for a revolute joint). With the
+systems' link lengths (<= 0.6 m reach) that bounds the tool's travel between checked states
+to roughly a centimetre, well below the obstacle sizes in the benchmark, and it is finer
+than OMPL's own default (1 % of the C-space diagonal: 0.07 for the SCARA, 0.15 for the
+6-axis arm).
+
+Counting. ``n_collision_checks`` of a result is the number of configurations passed to
+``is_valid`` during that query (states, not calls).
+
+Console output. OMPL prints to stderr itself; the adapters set OMPL's log level from the
+effective level of the ``nscdf.plan.ompl`` logger (WARNING by default, so OMPL's
+"Info: Starting planning ..." lines are silenced). Use :func:`set_ompl_log_level` to
+change it. OMPL's messages are not routed through Python ``logging`` handlers: the planners
+log from their own threads and a Python output handler would need the GIL there.
+
+Seeding. ``ompl.util.RNG.setSeed`` sets OMPL's *global*, process-wide seed generator: every
+RNG that OMPL creates afterwards (samplers, planners) derives from it, so a seed makes a run
+reproducible only if the same sequence of planners is created in the same process. The
+adapters re-seed when a ``seed`` is given (silencing OMPL's "random number generation
+already started" error, which only warns that earlier-created RNGs are unaffected).
+
+Termination conditions. PRM* is always solved with ``solve(seconds)`` (OMPL builds the
+timed condition in C++); a Python callable as termination condition of ``solve`` deadlocks
+(STACK-NOTES). The Python condition used to grow the PRM roadmap to an exact vertex count
+is passed to ``growRoadmapPtc``, which is single-threaded and safe.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import math
+import time
+import weakref
+from collections.abc import Callable
+
+import numpy as np
+from ompl import base as ob
+from ompl import geometric as og
+from ompl import util as ou
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
+
+from nscdf.plan.result import PlanResult, failure, path_length
+
+__all__ = [
+    "DEFAULT_RESOLUTION",
+    "PRMBaseline",
+    "PRMStarBaseline",
+    "densify",
+    "set_ompl_log_level",
+]
+
+logger = logging.getLogger("nscdf.plan.ompl")
+
+DEFAULT_RESOLUTION = 0.02
+"""Default max Euclidean step (planned coordinates) between checked states on a segment."""
+
+ValidityFn = Callable[[np.ndarray], np.ndarray]
+
+
+# --------------------------------------------------------------------------------------
+# helpers
+# --------------------------------------------------------------------------------------
+
+
+def set_ompl_log_level(level: int | str | None = None) -> None:
+    """Set OMPL's console log level from a Python logging level.
+
+    ``None`` uses the effective level of the ``nscdf.plan.ompl`` logger. DEBUG -> LOG_DEBUG,
+    INFO -> LOG_INFO, WARNING -> LOG_WARN, ERROR -> LOG_ERROR, above ERROR -> LOG_NONE.
+    """
+    if level is None:
+        level = logger.getEffectiveLevel()
+    if isinstance(level, str):
+        level = logging.getLevelName(level.upper())
+        if not isinstance(level, int):
+            raise ValueError(f"unknown logging level {level!r}")
+    if level <= logging.DEBUG:
+        ompl_level = ou.LOG_DEBUG
+    elif level <= logging.INFO:
+        ompl_level = ou.LOG_INFO
+    elif level <= logging.WARNING:
+        ompl_level = ou.LOG_WARN
+    elif level <= logging.ERROR:
+        ompl_level = ou.LOG_ERROR
+    else:
+        ompl_level = ou.LOG_NONE
+    ou.setLogLevel(ompl_level)
+
+
+def _seed_ompl(seed: int) -> None:
+    """Seed OMPL's global seed generator (0 is not allowed by OMPL: mapped to 1)."""
+    previous = ou.getLogLevel()
+    ou.setLogLevel(ou.LOG_NONE)  # hides "Random number generation already started"
+    try:
+        ou.RNG.setSeed(int(seed) if int(seed) > 0 else 1)
+    finally:
+        ou.setLogLevel(previous)
+
+
+def densify(path: np.ndarray, resolution: float) -> np.ndarray:
+    """States along a (K, D) polyline at most ``resolution`` apart, waypoints included.
+
+    Every segment ``a -> b`` contributes ``a + t (b - a)`` for ``t = i / m``, ``i = 0..m-1``,
+    ``m = max(1, ceil(|b - a| / resolution))``; the last waypoint closes the list. These are
+    exactly the states the adapters' motion validator checks (plus the waypoints).
+    """
+    path = np.asarray(path, dtype=float)
+    if path.ndim != 2:
+        raise ValueError(f"path must have shape (K, D), got {path.shape}")
+    if resolution <= 0 or not math.isfinite(resolution):
+        raise ValueError("resolution must be a positive finite number")
+    if len(path) < 2:
+        return path.copy()
+    pieces = []
+    for a, b in itertools.pairwise(path):
+        m = max(1, math.ceil(float(np.linalg.norm(b - a)) / resolution))
+        t = np.arange(m, dtype=float)[:, None] / m
+        pieces.append(a + t * (b - a))
+    pieces.append(path[-1:])
+    return np.vstack(pieces)
+
+
+def _segment_states(a: np.ndarray, b: np.ndarray, resolution: float) -> np.ndarray:
+    """States checked for the motion a -> b: t = i/m, i = 1..m (a excluded, b included)."""
+    m = max(1, math.ceil(float(np.linalg.norm(b - a)) / resolution))
+    t = np.arange(1, m + 1, dtype=float)[:, None] / m
+    return a + t * (b - a)
+
+
+class _SegmentMotionValidator(ob.MotionValidator):
+    """Checks a whole segment with one vectorised ``is_valid`` call.
+
+    Holds its ``_Space`` through a weak reference: the SpaceInformation (C++) owns this
+    validator, and a strong reference back would form a cycle that Python's garbage
+    collector cannot see through C++, leaking every adapter.
+    """
+
+    def __init__(self, si: ob.SpaceInformation, space: _Space):
+        super().__init__(si)
+        self._space_ref = weakref.ref(space)
+
+    def checkMotion(self, s1, s2) -> bool:  # OMPL's method name
+        sp = self._space_ref()
+        if sp is None:
+            return False
+        a, b = sp.from_state(s1), sp.from_state(s2)
+        return bool(sp.valid(_segment_states(a, b, sp.resolution)).all())
+
+
+def _weak_state_checker(space: _Space) -> Callable[[object], bool]:
+    ref = weakref.ref(space)
+
+    def check(s) -> bool:
+        sp = ref()
+        return False if sp is None else sp.check_state(s)
+
+    return check
+
+
+class _Space:
+    """RealVectorStateSpace + SpaceInformation with counted, batched validity checking."""
+
+    def __init__(
+        self,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        is_valid: ValidityFn,
+        resolution: float,
+    ):
+        lower = np.asarray(lower, dtype=float)
+        upper = np.asarray(upper, dtype=float)
+        if lower.ndim != 1 or lower.shape != upper.shape or lower.size == 0:
+            raise ValueError(
+                f"lower and upper must be (D,) arrays of one shape, got {lower.shape}, "
+                f"{upper.shape}"
+            )
+        if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
+            raise ValueError("joint limits must be finite")
+        if np.any(upper <= lower):
+            bad = np.flatnonzero(upper <= lower).tolist()
+            raise ValueError(f"upper must exceed lower for every joint; violated at {bad}")
+        if not callable(is_valid):
+            raise ValueError("is_valid must be callable: (B, D) -> bool (B,)")
+        resolution = float(resolution)
+        if not (resolution > 0 and math.isfinite(resolution)):
+            raise ValueError("resolution must be a positive finite number")
+        self.lower, self.upper = lower, upper
+        self.dim = int(lower.size)
+        self.resolution = resolution
+        self._is_valid = is_valid
+        self.n_checks = 0
+
+        self.space = ob.RealVectorStateSpace(self.dim)
+        bounds = ob.RealVectorBounds(self.dim)
+        for i in range(self.dim):
+            bounds.setLow(i, float(lower[i]))
+            bounds.setHigh(i, float(upper[i]))
+        self.space.setBounds(bounds)
+        self.si = ob.SpaceInformation(self.space)
+        # The checker must be installed before setup(), or OMPL silently uses all-valid.
+        # (weakly bound, for the same reason as _SegmentMotionValidator)
+        self.si.setStateValidityChecker(_weak_state_checker(self))
+        self._motion_validator = _SegmentMotionValidator(self.si, self)  # keep alive
+        self.si.setMotionValidator(self._motion_validator)
+        extent = float(np.linalg.norm(upper - lower))
+        self.si.setStateValidityCheckingResolution(min(1.0, resolution / extent))
+        self.si.setup()
+
+    # -- conversions -------------------------------------------------------------------
+    def from_state(self, s) -> np.ndarray:
+        return np.fromiter((s[i] for i in range(self.dim)), dtype=float, count=self.dim)
+
+    def to_state(self, q: np.ndarray):
+        s = self.si.allocState()  # uninitialised memory: every coordinate is set below
+        for i in range(self.dim):
+            s[i] = float(q[i])
+        return s
+
+    # -- validity ----------------------------------------------------------------------
+    def valid(self, q: np.ndarray) -> np.ndarray:
+        q = np.asarray(q, dtype=float).reshape(-1, self.dim)
+        self.n_checks += len(q)
+        out = np.asarray(self._is_valid(q), dtype=bool).reshape(-1)
+        if out.shape != (len(q),):
+            raise ValueError(f"is_valid returned shape {out.shape} for {len(q)} states")
+        return out
+
+    def check_state(self, s) -> bool:
+        return bool(self.valid(self.from_state(s)[None])[0])
+
+    def check_query_state(self, name: str, q) -> np.ndarray:
+        """Validate a start/goal: shape (D,), finite, inside limits, collision-free."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.dim,):
+            raise ValueError(f"{name} must have shape ({self.dim},), got {q.shape}")
+        if not np.all(np.isfinite(q)):
+            raise ValueError(f"{name} must be finite, got {q.tolist()}")
+        outside = np.flatnonzero((q < self.lower) | (q > self.upper))
+        if outside.size:
+            raise ValueError(f"{name} is outside the joint limits at joints {outside.tolist()}")
+        if not self.valid(q[None])[0]:
+            raise ValueError(f"{name} in collision: {q.tolist()}")
+        return q
+
+
+def _ms(t0: float) -> float:
+    return (time.perf_counter() - t0) * 1e3
+
+
+def _path_from_ompl(space: _Space, pdef: ob.ProblemDefinition) -> np.ndarray:
+    path = pdef.getSolutionPath()
+    return np.array([space.from_state(s) for s in path.getStates()], dtype=float).reshape(
+        -1, space.dim
+    )
+
+
+class _Baseline:
+    """Shared constructor and helpers."""
+
+    planner_name = ""
+
+    def __init__(
+        self,
+        lower,
+        upper,
+        is_valid: ValidityFn,
+        resolution: float = DEFAULT_RESOLUTION,
+    ):
+        set_ompl_log_level()
+        self._space = _Space(lower, upper, is_valid, resolution)
+
+    @property
+    def dim(self) -> int:
+        return self._space.dim
+
+    @property
+    def lower(self) -> np.ndarray:
+        return self._space.lower.copy()
+
+    @property
+    def upper(self) -> np.ndarray:
+        return self._space.upper.copy()
+
+    @property
+    def resolution(self) -> float:
+        """Max Euclidean step (planned coordinates) between checked states of a segment."""
+        return self._space.resolution
+
+    @property
+    def n_collision_checks(self) -> int:
+        """Configurations checked since construction (offline and online)."""
+        return self._space.n_checks
+
+    def densify(self, path: np.ndarray) -> np.ndarray:
+        """``densify(path, self.resolution)``: the states this planner's checks cover."""
+        return densify(path, self.resolution)
+
+
+# --------------------------------------------------------------------------------------
+# PRM over a fixed roadmap
+# --------------------------------------------------------------------------------------
+
+
+class PRMBaseline(_Baseline):
+    """OMPL PRM as a multi-query baseline over a FIXED roadmap (planner ``"prm"``).
+
+    Offline, :meth:`build` grows an OMPL ``PRM`` roadmap (``growRoadmapPtc`` until the
+    planner holds ``n_vertices`` milestones; OMPL connects each new milestone to its 10
+    nearest neighbours with motion checks), exports it through ``PlannerData`` and keeps
+    the vertices (N, D) and undirected edges (E, 2).
+
+    Online, :meth:`plan` never changes that roadmap (the paper's "500 vertices offline,
+    10 nearest neighbours online", Appendix D): start and goal are each connected to at
+    most ``k_neighbors`` nearest roadmap vertices by motion checks (the goal may also
+    connect to the start, as when OMPL adds both as milestones), then the shortest path
+    over the roadmap plus those edges is found with Dijkstra (edge weight = Euclidean
+    length). The returned path is the roadmap polyline, not simplified.
+
+    :meth:`plan_ompl_solve` is the comparison variant that calls OMPL's own ``PRM.solve``
+    on the OMPL planner: it GROWS the planner's internal roadmap until start and goal
+    connect, so its numbers are not those of the fixed-roadmap baseline (the exported
+    roadmap used by :meth:`plan` is unaffected).
+    """
+
+    planner_name = "prm"
+
+    def __init__(
+        self,
+        lower,
+        upper,
+        is_valid: ValidityFn,
+        resolution: float = DEFAULT_RESOLUTION,
+        k_neighbors: int = 10,
+    ):
+        super().__init__(lower, upper, is_valid, resolution)
+        if int(k_neighbors) < 1:
+            raise ValueError("k_neighbors must be >= 1")
+        self.k_neighbors = int(k_neighbors)
+        self._planner: og.PRM | None = None
+        self._pdef: ob.ProblemDefinition | None = None
+        self.vertices = np.zeros((0, self.dim))
+        self.edges = np.zeros((0, 2), dtype=np.int64)
+        self.build_info: dict[str, float] = {}
+
+    @property
+    def is_built(self) -> bool:
+        return len(self.vertices) > 0
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.vertices)
+
+    def build(
+        self, n_vertices: int = 500, seed: int | None = None, max_seconds: float = 60.0
+    ) -> None:
+        """Grow the offline roadmap to exactly ``n_vertices`` milestones.
+
+        Args:
+            n_vertices: roadmap size (each growth step adds one valid sampled milestone).
+            seed: if given, re-seeds OMPL's global RNG first (see module docs).
+            max_seconds: safety limit; ``RuntimeError`` if the roadmap is not complete by
+                then (e.g. almost no free space).
+        """
+        n_vertices = int(n_vertices)
+        if n_vertices < 1:
+            raise ValueError("n_vertices must be >= 1")
+        if seed is not None:
+            _seed_ompl(seed)
+        t0 = time.perf_counter()
+        checks0 = self._space.n_checks
+        planner = og.PRM(self._space.si)
+        pdef = ob.ProblemDefinition(self._space.si)
+        planner.setProblemDefinition(pdef)
+        planner.setup()
+        # growRoadmapPtc is single-threaded, so a Python condition is safe here.
+        enough = ob.PlannerTerminationCondition(lambda: planner.milestoneCount() >= n_vertices)
+        ptc = ob.plannerOrTerminationCondition(
+            enough, ob.timedPlannerTerminationCondition(float(max_seconds))
+        )
+        planner.growRoadmapPtc(ptc)
+        if planner.milestoneCount() < n_vertices:
+            raise RuntimeError(
+                f"PRM roadmap reached only {planner.milestoneCount()} of {n_vertices} "
+                f"vertices in {max_seconds} s"
+            )
+        self._planner, self._pdef = planner, pdef
+        self._load_planner_data()
+        self.build_info = {
+            "build_ms": _ms(t0),
+            "n_vertices": float(len(self.vertices)),
+            "n_edges": float(len(self.edges)),
+            "n_collision_checks": float(self._space.n_checks - checks0),
+        }
+        logger.info(
+            "PRM roadmap: %d vertices, %d edges in %.0f ms",
+            len(self.vertices),
+            len(self.edges),
+            self.build_info["build_ms"],
+        )
+
+    def _load_planner_data(self) -> None:
+        pd_ = ob.PlannerData(self._space.si)
+        self._planner.getPlannerData(pd_)
+        n = pd_.numVertices()
+        self.vertices = np.array(
+            [self._space.from_state(pd_.getVertex(i).getState()) for i in range(n)], dtype=float
+        ).reshape(n, self.dim)
+        pairs = {(min(i, j), max(i, j)) for i in range(n) for j in pd_.getEdges(i) if i != j}
+        self.edges = np.array(sorted(pairs), dtype=np.int64).reshape(-1, 2)
+        w = np.linalg.norm(
+            self.vertices[self.edges[:, 0]] - self.vertices[self.edges[:, 1]], axis=1
+        )
+        # Undirected graph stored both ways; the two query nodes are N (start) and N+1 (goal).
+        self._rows = np.concatenate([self.edges[:, 0], self.edges[:, 1]])
+        self._cols = np.concatenate([self.edges[:, 1], self.edges[:, 0]])
+        self._weights = np.concatenate([w, w])
+        self._tree = cKDTree(self.vertices)
+
+    def _connect(self, q: np.ndarray, extra: np.ndarray | None = None) -> tuple[list, list]:
+        """Motion-check q against its k nearest roadmap vertices (and ``extra``, if nearer).
+
+        Returns (targets, lengths) of the valid connections; a target ``-1`` is ``extra``.
+        All candidate segments are checked in one vectorised call.
+        """
+        k = min(self.k_neighbors, len(self.vertices))
+        dist, idx = self._tree.query(q, k=k)
+        dist, idx = np.atleast_1d(dist).astype(float), np.atleast_1d(idx).astype(np.int64)
+        cand = list(zip(dist.tolist(), idx.tolist()))
+        if extra is not None:
+            cand.append((float(np.linalg.norm(extra - q)), -1))
+            cand = sorted(cand)[:k]
+        targets = [self.vertices[i] if i >= 0 else extra for _, i in cand]
+        segs = [_segment_states(q, t, self.resolution) for t in targets]
+        ok = self._space.valid(np.vstack(segs))
+        bounds = np.cumsum([0] + [len(s) for s in segs])
+        good = [j for j in range(len(segs)) if ok[bounds[j] : bounds[j + 1]].all()]
+        return [cand[j][1] for j in good], [cand[j][0] for j in good]
+
+    def plan(self, start, goal) -> PlanResult:
+        """Answer a query over the fixed roadmap (see class docs); never raises on failure.
+
+        Raises:
+            RuntimeError: if :meth:`build` has not been called.
+            ValueError: bad start/goal (shape, non-finite, outside limits, in collision).
+        """
+        if not self.is_built:
+            raise RuntimeError("call build() before plan()")
+        t0 = time.perf_counter()
+        checks0 = self._space.n_checks
+        start = self._space.check_query_state("start", start)
+        goal = self._space.check_query_state("goal", goal)
+        phases = {"validate": _ms(t0)}
+
+        def fail(msg: str) -> PlanResult:
+            return failure(
+                self.planner_name,
+                self.dim,
+                _ms(t0),
+                msg,
+                phases_ms=phases,
+                n_collision_checks=self._space.n_checks - checks0,
+            )
+
+        t1 = time.perf_counter()
+        s_to, s_len = self._connect(start)
+        g_to, g_len = self._connect(goal, extra=start)
+        phases["connect"] = _ms(t1)
+        if not s_to:
+            return fail(
+                f"start could not be connected to any of its {self.k_neighbors} "
+                "nearest roadmap vertices"
+            )
+        if not g_to:
+            return fail(
+                f"goal could not be connected to any of its {self.k_neighbors} "
+                "nearest roadmap vertices"
+            )
+
+        t2 = time.perf_counter()
+        n = len(self.vertices)
+        s_node, g_node = n, n + 1
+        g_targets = [s_node if j < 0 else j for j in g_to]
+        rows = np.concatenate(
+            [self._rows, [s_node] * len(s_to), s_to, [g_node] * len(g_to), g_targets]
+        ).astype(np.int64)
+        cols = np.concatenate(
+            [self._cols, s_to, [s_node] * len(s_to), g_targets, [g_node] * len(g_to)]
+        ).astype(np.int64)
+        # zero-length edges would vanish from a sparse matrix: keep them tiny but positive
+        new_w = np.maximum(np.array(s_len + s_len + g_len + g_len, dtype=float), 1e-12)
+        w = np.concatenate([self._weights, new_w])
+        graph = csr_matrix((w, (rows, cols)), shape=(n + 2, n + 2))
+        dist, pred = dijkstra(graph, directed=True, indices=s_node, return_predecessors=True)
+        phases["search"] = _ms(t2)
+        if not np.isfinite(dist[g_node]):
+            return fail("start and goal connect to different components of the roadmap")
+
+        nodes = [g_node]
+        while nodes[-1] != s_node:
+            nodes.append(int(pred[nodes[-1]]))
+        nodes.reverse()
+        path = np.array(
+            [start if v == s_node else goal if v == g_node else self.vertices[v] for v in nodes]
+        )
+        return PlanResult(
+            success=True,
+            path=path,
+            length=path_length(path),
+            time_ms=_ms(t0),
+            phases_ms=phases,
+            planner=self.planner_name,
+            n_collision_checks=self._space.n_checks - checks0,
+        )
+
+    def plan_ompl_solve(self, start, goal, seconds: float = 1.0) -> PlanResult:
+        """OMPL's own ``PRM.solve(seconds)`` on the offline planner (planner ``prm_ompl``).
+
+        For comparison only: OMPL adds start and goal as milestones and keeps growing the
+        planner's internal roadmap until they connect, so the roadmap grows across queries.
+        The fixed roadmap used by :meth:`plan` (``self.vertices``, ``self.edges``) is not
+        affected; :attr:`ompl_milestone_count` shows the internal roadmap's size.
+        """
+        if self._planner is None:
+            raise RuntimeError("call build() before plan_ompl_solve()")
+        t0 = time.perf_counter()
+        checks0 = self._space.n_checks
+        start = self._space.check_query_state("start", start)
+        goal = self._space.check_query_state("goal", goal)
+        phases = {"validate": _ms(t0)}
+        t1 = time.perf_counter()
+        self._planner.clearQuery()
+        pdef = ob.ProblemDefinition(self._space.si)
+        pdef.setStartAndGoalStates(self._space.to_state(start), self._space.to_state(goal))
+        self._planner.setProblemDefinition(pdef)
+        self._pdef = pdef
+        status = self._planner.solve(float(seconds))
+        phases["solve"] = _ms(t1)
+        name = "prm_ompl"
+        if not pdef.hasExactSolution():
+            return failure(
+                name,
+                self.dim,
+                _ms(t0),
+                f"OMPL PRM: {status.asString()}",
+                phases_ms=phases,
+                n_collision_checks=self._space.n_checks - checks0,
+            )
+        path = _path_from_ompl(self._space, pdef)
+        return PlanResult(
+            success=True,
+            path=path,
+            length=path_length(path),
+            time_ms=_ms(t0),
+            phases_ms=phases,
+            planner=name,
+            n_collision_checks=self._space.n_checks - checks0,
+        )
+
+    @property
+    def ompl_milestone_count(self) -> int:
+        """Milestones in the OMPL planner (grows only through :meth:`plan_ompl_solve`)."""
+        return 0 if self._planner is None else int(self._planner.milestoneCount())
+
+
+# --------------------------------------------------------------------------------------
+# PRM*
+# --------------------------------------------------------------------------------------
+
+
+class PRMStarBaseline(_Baseline):
+    """OMPL PRM* (planner ``"prm_star"``), solved with ``solve(time_limit)``.
+
+    Each :meth:`plan` builds a fresh ``og.PRMstar`` on the shared SpaceInformation, so
+    queries are independent: the roadmap is grown from scratch within the time budget
+    (PRM* always spends its whole budget, refining the path). The solution path is
+    returned as OMPL produced it (no simplification, no interpolation); ``length`` is
+    :func:`~nscdf.plan.result.path_length` in planned coordinates.
+
+    Args:
+        seed: if given, re-seeds OMPL's global RNG once here (OMPL's seed is process-wide;
+            every planner created afterwards derives its RNG from it).
+    """
+
+    planner_name = "prm_star"
+
+    def __init__(
+        self,
+        lower,
+        upper,
+        is_valid: ValidityFn,
+        resolution: float = DEFAULT_RESOLUTION,
+        seed: int | None = None,
+    ):
+        super().__init__(lower, upper, is_valid, resolution)
+        if seed is not None:
+            _seed_ompl(seed)
+        self.last_milestone_count = 0
+
+    def plan(self, start, goal, time_limit: float = 1.0) -> PlanResult:
+        """Solve one query with a ``time_limit``-second budget; failure is a PlanResult."""
+        time_limit = float(time_limit)
+        if not (time_limit > 0 and math.isfinite(time_limit)):
+            raise ValueError("time_limit must be a positive number of seconds")
+        t0 = time.perf_counter()
+        checks0 = self._space.n_checks
+        start = self._space.check_query_state("start", start)
+        goal = self._space.check_query_state("goal", goal)
+        phases = {"validate": _ms(t0)}
+
+        t1 = time.perf_counter()
+        planner = og.PRMstar(self._space.si)
+        pdef = ob.ProblemDefinition(self._space.si)
+        pdef.setStartAndGoalStates(self._space.to_state(start), self._space.to_state(goal))
+        planner.setProblemDefinition(pdef)
+        planner.setup()
+        phases["setup"] = _ms(t1)
+        t2 = time.perf_counter()
+        status = planner.solve(time_limit)  # C++ timed condition; never a Python callable
+        phases["solve"] = _ms(t2)
+        self.last_milestone_count = int(planner.milestoneCount())
+        if not pdef.hasExactSolution():
+            return failure(
+                self.planner_name,
+                self.dim,
+                _ms(t0),
+                f"OMPL PRM* found no exact solution in {time_limit} s ({status.asString()})",
+                phases_ms=phases,
+                n_collision_checks=self._space.n_checks - checks0,
+            )
+        path = _path_from_ompl(self._space, pdef)
+        return PlanResult(
+            success=True,
+            path=path,
+            length=path_length(path),
+            time_ms=_ms(t0),
+            phases_ms=phases,
+            planner=self.planner_name,
+            n_collision_checks=self._space.n_checks - checks0,
+        )

@@ -1,0 +1,380 @@
+"""The PBRM and PBRM* planners: online query over a ball roadmap (paper Sec. 4.2 and
+Appendix E).
+
+A query (paper "Query phase"):
+
+1. *connect*: compute the start and goal balls (one batched field call); link each to every
+   roadmap ball it intersects; if there is none, link it to those of its ``k_neighbors``
+   nearest centres whose straight segment is proven free by sphere tracing (one batched
+   trace for start and goal together); link start and goal directly if their balls
+   intersect;
+2. *search*: shortest path over ball centres (all-pairs table or A*, see
+   :mod:`nscdf.plan.query`), giving the corridor ``[B(start), B_1..B_k, B(goal)]``;
+3. PBRM returns the centre path ``start -> c_1 .. c_k -> goal``; PBRM* additionally solves
+   the corridor program (Appendix E) and returns the shorter, verified path (the centre
+   path is kept if the program fails or is not shorter).
+
+Every consecutive pair of corridor balls is joined either by intersection (the centre
+segment is covered by the two balls) or by a traced straight segment between their centres
+(polytope edges and traced query links). For PBRM* the corridor is split at traced
+segments: each run of intersecting balls is optimised between fixed end points (start,
+goal, or the centre where a traced segment attaches).
+
+Example:
+    >>> import numpy as np
+    >>> from nscdf.plan.analytic import SphereWorldField
+    >>> from nscdf.plan.roadmap import build_roadmap
+    >>> f = SphereWorldField(np.array([[0.0, 0.0]]), np.array([0.4]))
+    >>> lo, hi = -np.ones(2), np.ones(2)
+    >>> planner = PBRMPlanner(f, lo, hi, build_roadmap(f, lo, hi, n_balls=60, rng=0), star=True)
+    >>> res = planner.plan(np.array([-0.8, 0.0]), np.array([0.8, 0.0]))
+    >>> res.success, res.planner
+    (True, 'pbrm_star')
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import time
+
+import numpy as np
+
+from nscdf.plan.corridor import CorridorSolver
+from nscdf.plan.field import DistanceField
+from nscdf.plan.query import RoadmapGraph
+from nscdf.plan.result import PlanResult, failure, path_length
+from nscdf.plan.roadmap import OVERLAP_TOL, Roadmap
+from nscdf.plan.tracing import effective_radius, segments_free
+
+__all__ = ["PBRMPlanner"]
+
+logger = logging.getLogger(__name__)
+
+_BALL, _SEGMENT = 0, 1  # how consecutive corridor balls are joined
+
+
+class PBRMPlanner:
+    """Multi-query planner over a PBRM roadmap.
+
+    Args:
+        field: signed distance field (``DistanceField`` protocol).
+        lower: (D,) joint lower limits.
+        upper: (D,) joint upper limits.
+        roadmap: a roadmap built for this field and these limits.
+        k_neighbors: nearest centres tried by straight segments when a query ball
+            intersects no roadmap ball (paper: m = 10).
+        star: False for PBRM (centre path), True for PBRM* (corridor program).
+        search: ``"apsp"`` (precomputed all-pairs table, default) or ``"astar"``.
+        corridor_backend: ``"clarabel"`` (default) or ``"cvxpy"`` for PBRM*.
+        trace_eps: sphere-tracing failure radius.
+        trace_max_steps: sphere-tracing step limit.
+    """
+
+    def __init__(
+        self,
+        field: DistanceField,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        roadmap: Roadmap,
+        k_neighbors: int = 10,
+        star: bool = False,
+        search: str = "apsp",
+        corridor_backend: str = "clarabel",
+        trace_eps: float = 1e-4,
+        trace_max_steps: int = 2000,
+    ) -> None:
+        self.field = field
+        self.dim = int(field.dim)
+        self.lower = np.asarray(lower, dtype=float).reshape(-1)
+        self.upper = np.asarray(upper, dtype=float).reshape(-1)
+        if self.lower.shape != (self.dim,) or self.upper.shape != (self.dim,):
+            raise ValueError(f"lower/upper must have shape ({self.dim},)")
+        if not (np.all(np.isfinite(self.lower)) and np.all(np.isfinite(self.upper))):
+            raise ValueError("joint limits must be finite")
+        if roadmap.dim != self.dim:
+            raise ValueError(f"roadmap dimension {roadmap.dim} != field dimension {self.dim}")
+        if search not in ("apsp", "astar"):
+            raise ValueError(f"unknown search {search!r}; choose 'apsp' or 'astar'")
+        self.roadmap = roadmap
+        self.k_neighbors = int(k_neighbors)
+        self.star = bool(star)
+        self.trace_eps = float(trace_eps)
+        self.trace_max_steps = int(trace_max_steps)
+        self.graph = RoadmapGraph(roadmap)
+        self.search = search if (search == "astar" or self.graph.has_apsp) else "astar"
+        self.corridor = CorridorSolver(corridor_backend)
+        self._centres = roadmap.centres
+        self._radii = roadmap.radii
+
+    @property
+    def name(self) -> str:
+        """``"pbrm_star"`` or ``"pbrm"``."""
+        return "pbrm_star" if self.star else "pbrm"
+
+    def plan_star(self, start: np.ndarray, goal: np.ndarray) -> PlanResult:
+        """PBRM* query regardless of ``star``; see :meth:`plan`."""
+        return self._plan(start, goal, star=True)
+
+    def plan(self, start: np.ndarray, goal: np.ndarray) -> PlanResult:
+        """Answer one query (PBRM, or PBRM* if ``star``).
+
+        Args:
+            start: (D,) start configuration inside the limits.
+            goal: (D,) goal configuration inside the limits.
+
+        Returns:
+            A :class:`PlanResult`; ``success=False`` with a message when no path exists.
+
+        Raises:
+            ValueError: malformed, non-finite or out-of-limits input, or start/goal in
+                collision (non-positive effective radius).
+        """
+        return self._plan(start, goal, star=self.star)
+
+    # ------------------------------------------------------------------ internals
+    def _validate(self, q: np.ndarray, what: str) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.dim,):
+            raise ValueError(f"{what} must have shape ({self.dim},), got {q.shape}")
+        if not np.all(np.isfinite(q)):
+            raise ValueError(f"{what} is not finite: {q}")
+        if np.any(q < self.lower) or np.any(q > self.upper):
+            raise ValueError(f"{what} is outside the joint limits: {q}")
+        return q
+
+    def _links(self, q: np.ndarray, r: float, dist: np.ndarray) -> np.ndarray:
+        """Roadmap vertices whose ball intersects ``B(q, r)``."""
+        return np.flatnonzero(dist < r + self._radii - OVERLAP_TOL)
+
+    def _plan(self, start: np.ndarray, goal: np.ndarray, star: bool) -> PlanResult:
+        name = "pbrm_star" if star else "pbrm"
+        t0 = time.perf_counter()
+        start = self._validate(start, "start")
+        goal = self._validate(goal, "goal")
+        ends = np.stack([start, goal])
+        r_ends = effective_radius(self.field, ends, self.lower, self.upper)
+        n_checks = 2
+        if r_ends[0] <= 0:
+            raise ValueError(f"start in collision (effective radius {r_ends[0]:.3g} <= 0)")
+        if r_ends[1] <= 0:
+            raise ValueError(f"goal in collision (effective radius {r_ends[1]:.3g} <= 0)")
+        r_s, r_g = float(r_ends[0]), float(r_ends[1])
+
+        # ---- connect
+        m = self._centres.shape[0]
+        if m:
+            dist = np.linalg.norm(self._centres[None, :, :] - ends[:, None, :], axis=2)  # (2, m)
+            s_nodes, g_nodes = self._links(start, r_s, dist[0]), self._links(goal, r_g, dist[1])
+        else:
+            dist = np.zeros((2, 0))
+            s_nodes = g_nodes = np.zeros(0, dtype=np.int64)
+        s_kind, g_kind = _BALL, _BALL
+        need = [i for i, nodes in enumerate((s_nodes, g_nodes)) if nodes.size == 0]
+        if need and m:
+            k = min(self.k_neighbors, m)
+            tried = []
+            for i in need:
+                near = np.argpartition(dist[i], k - 1)[:k] if k < m else np.arange(m)
+                tried.append(near[np.argsort(dist[i][near])])
+            a = np.concatenate(
+                [np.repeat(ends[i : i + 1], len(t), axis=0) for i, t in zip(need, tried)]
+            )
+            b = self._centres[np.concatenate(tried)]
+            free, n = segments_free(
+                self.field,
+                a,
+                b,
+                self.lower,
+                self.upper,
+                eps=self.trace_eps,
+                max_steps=self.trace_max_steps,
+            )
+            n_checks += n
+            off = 0
+            for i, t in zip(need, tried):
+                nodes = t[free[off : off + len(t)]]
+                off += len(t)
+                if i == 0:
+                    s_nodes, s_kind = nodes, _SEGMENT
+                else:
+                    g_nodes, g_kind = nodes, _SEGMENT
+        d_sg = float(np.linalg.norm(goal - start))
+        direct = d_sg if d_sg < r_s + r_g - OVERLAP_TOL else None
+        t1 = time.perf_counter()
+        phases = {"connect": (t1 - t0) * 1e3}
+
+        def fail(msg: str) -> PlanResult:
+            phases["search"] = (time.perf_counter() - t1) * 1e3
+            return failure(
+                name,
+                self.dim,
+                (time.perf_counter() - t0) * 1e3,
+                msg,
+                phases_ms=phases,
+                n_collision_checks=n_checks,
+            )
+
+        if direct is None and s_nodes.size == 0:
+            return fail("start could not be connected to the roadmap")
+        if direct is None and g_nodes.size == 0:
+            return fail("goal could not be connected to the roadmap")
+
+        # ---- search
+        s_w, g_w = dist[0][s_nodes], dist[1][g_nodes]
+        if self.search == "apsp":
+            found = self.graph.apsp_search(s_nodes, s_w, g_nodes, g_w, direct)
+        else:
+            found = self.graph.astar(start, goal, s_nodes, s_w, g_nodes, g_w, direct)
+        t2 = time.perf_counter()
+        phases["search"] = (t2 - t1) * 1e3
+        if found is None:
+            return fail("no path between start and goal in the roadmap")
+        nodes, _ = found
+        nodes = np.asarray(nodes, dtype=np.int64)
+        centres = np.vstack([start, self._centres[nodes], goal])
+        radii = np.concatenate([[r_s], self._radii[nodes], [r_g]])
+        # how consecutive corridor balls are joined
+        joins = np.empty(len(radii) - 1, dtype=np.int8)
+        if nodes.size == 0:
+            joins[0] = _BALL
+        else:
+            joins[0], joins[-1] = s_kind, g_kind
+            inner = np.linalg.norm(np.diff(centres[1:-1], axis=0), axis=1)
+            joins[1:-1] = np.where(inner < radii[1:-2] + radii[2:-1] - OVERLAP_TOL, _BALL, _SEGMENT)
+        path = centres
+        length = path_length(path)
+
+        # ---- optimize (PBRM*)
+        if star:
+            opt = self._optimise(centres, radii, joins, length)
+            if opt is not None:
+                path, length = opt
+        t3 = time.perf_counter()
+        phases["optimize"] = (t3 - t2) * 1e3 if star else 0.0  # same keys for both planners
+        return PlanResult(
+            success=True,
+            path=path,
+            length=length,
+            time_ms=(t3 - t0) * 1e3,
+            phases_ms=phases,
+            planner=name,
+            corridor_centres=centres,
+            corridor_radii=radii,
+            n_collision_checks=n_checks,
+        )
+
+    def _optimise(
+        self, centres: np.ndarray, radii: np.ndarray, joins: np.ndarray, ref_length: float
+    ) -> tuple[np.ndarray, float] | None:
+        """Corridor program (Appendix E) on each run of intersecting balls.
+
+        Returns:
+            ``(path, length)`` if every run solved and verified and the result is not longer
+            than ``ref_length``; otherwise None (caller keeps the centre path).
+        """
+        n = len(radii)
+        cuts = np.flatnonzero(joins == _SEGMENT)  # segment between ball i and i+1
+        bounds = np.concatenate([[0], cuts + 1, [n]])
+        pieces = []
+        for a, b in itertools.pairwise(bounds):
+            p0 = centres[a]  # start for the first run, else where the traced segment lands
+            p1 = centres[b - 1]  # goal for the last run, else where the next segment leaves
+            sol = self.corridor.solve(p0, p1, centres[a:b], radii[a:b], self.lower, self.upper)
+            if not sol.ok:
+                logger.info(
+                    "PBRM*: corridor program failed (%s); keeping the centre path", sol.status
+                )
+                return None
+            pieces.append(sol.points)
+        path = np.vstack(pieces)
+        # drop repeated consecutive points (e.g. a one-ball run ending where it starts)
+        keep = np.concatenate([[True], np.any(np.diff(path, axis=0) != 0.0, axis=1)])
+        keep[-1] = True
+        path = path[keep]
+        length = path_length(path)
+        if not length <= ref_length + 1e-9:
+            logger.info(
+                "PBRM*: optimised length %.6g > centre path %.6g; keeping the centre path",
+                length,
+                ref_length,
+            )
+            return None
+        return path, length
+
+
+class _CostlyField:
+    """Wraps a field and busy-waits ``cost_us`` per call, emulating a learned field."""
+
+    def __init__(self, field: DistanceField, cost_us: float) -> None:
+        self._f, self._cost = field, cost_us * 1e-6
+        self.dim, self.margin = field.dim, field.margin
+
+    def _wait(self) -> None:
+        end = time.perf_counter() + self._cost
+        while time.perf_counter() < end:
+            pass
+
+    def __call__(self, q):
+        self._wait()
+        return self._f(q)
+
+    def value_and_grad(self, q):
+        self._wait()
+        return self._f.value_and_grad(q)
+
+    def components(self, q):
+        self._wait()
+        return self._f.components(q)
+
+
+def measure_query_times(
+    dim: int = 3,
+    n_obstacles: int = 5,
+    n_balls: int = 250,
+    n_queries: int = 200,
+    field_cost_us: float = 0.0,
+    seed: int = 0,
+) -> dict[str, dict[str, float]]:
+    """Time PBRM and PBRM* queries on a random :class:`SphereWorldField` (a measurement
+    helper, not a test; run ``python -c "from nscdf.plan.pbrm import measure_query_times as m;
+    print(m(field_cost_us=20))"``). Queries are free pairs whose straight segment is *not* free, as in
+    the paper's benchmark (Appendix D).
+
+    Returns:
+        ``{planner: {"median_ms", "p95_ms", "mean_ms", "success_rate", "mean_length"}}``.
+    """
+    from nscdf.plan.analytic import SphereWorldField
+    from nscdf.plan.roadmap import build_roadmap
+    from nscdf.plan.tracing import segment_free
+
+    rng = np.random.default_rng(seed)
+    exact = SphereWorldField(
+        rng.uniform(-0.6, 0.6, (n_obstacles, dim)), rng.uniform(0.2, 0.35, n_obstacles)
+    )
+    field = _CostlyField(exact, field_cost_us) if field_cost_us > 0 else exact
+    lower, upper = -np.ones(dim), np.ones(dim)
+    roadmap = build_roadmap(field, lower, upper, n_balls=n_balls, rng=rng)
+    queries = []
+    while len(queries) < n_queries:
+        q = rng.uniform(lower, upper, (2, dim))
+        if (
+            np.all(effective_radius(exact, q, lower, upper) > 0)
+            and not segment_free(exact, q[0], q[1], lower, upper)[0]
+        ):
+            queries.append(q)
+    out = {}
+    for star in (False, True):
+        planner = PBRMPlanner(field, lower, upper, roadmap, star=star)
+        planner.plan(*queries[0])  # warm-up (corridor program caches)
+        res = [planner.plan(s, g) for s, g in queries]
+        t = np.array([r.time_ms for r in res])
+        ok = np.array([r.success for r in res])
+        out[planner.name] = {
+            "median_ms": float(np.median(t)),
+            "p95_ms": float(np.percentile(t, 95)),
+            "mean_ms": float(t.mean()),
+            "success_rate": float(ok.mean()),
+            "mean_length": float(np.mean([r.length for r in res if r.success])),
+        }
+    return out

@@ -1,0 +1,399 @@
+"""Offline stage of the Probabilistic Bubble RoadMap (PBRM, paper Sec. 4.2).
+
+Vertices are collision-free balls (paper eq. ``eq:ball``) whose radius is the effective
+radius of :func:`nscdf.plan.tracing.effective_radius` (field minus margin, limited by the
+joint-limit box). Construction follows "Vertices distribution" and "Edge creation":
+
+1. sample configurations uniformly in the limits, keep those with positive radius that are
+   not covered by an existing ball, until ``n_balls`` balls exist;
+2. grow each ball by stepping its centre along the gradient while the radius grows;
+3. ball edges between every pair of intersecting balls;
+4. polytope edges: around each centre, one approximate separating half-space per field
+   component; every not-yet-connected centre inside that polytope whose straight segment
+   is proven free by sphere tracing gets an edge.
+
+Example:
+    >>> import numpy as np
+    >>> from nscdf.plan.analytic import SphereWorldField
+    >>> f = SphereWorldField(np.array([[0.0, 0.0]]), np.array([0.3]))
+    >>> rm = build_roadmap(f, -np.ones(2), np.ones(2), n_balls=30, rng=0)
+    >>> rm.centres.shape
+    (30, 2)
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from nscdf.plan.field import DistanceField
+from nscdf.plan.tracing import effective_radius, effective_radius_and_grad, segments_free
+
+__all__ = ["EDGE_BALL", "EDGE_POLYTOPE", "Roadmap", "balls_overlap", "build_roadmap"]
+
+logger = logging.getLogger(__name__)
+
+EDGE_BALL = 0
+"""Edge kind: the two balls intersect (the centre segment is covered by their union)."""
+EDGE_POLYTOPE = 1
+"""Edge kind: found through the approximate free polytope, segment proven by tracing."""
+
+OVERLAP_TOL = 1e-6
+"""Balls count as intersecting only if ``|c_i - c_j| < r_i + r_j - OVERLAP_TOL``."""
+
+
+def balls_overlap(
+    ca: np.ndarray, ra: np.ndarray, cb: np.ndarray, rb: np.ndarray, tol: float = OVERLAP_TOL
+) -> np.ndarray:
+    """Elementwise ball intersection test ``|ca - cb| < ra + rb - tol``.
+
+    Args:
+        ca: (..., D) centres; cb: (..., D) centres (broadcastable).
+        ra: (...,) radii; rb: (...,) radii.
+        tol: required overlap depth.
+
+    Returns:
+        (...,) bool.
+    """
+    return np.linalg.norm(ca - cb, axis=-1) < ra + rb - tol
+
+
+@dataclass
+class Roadmap:
+    """A PBRM roadmap: balls, undirected edges and how they were built.
+
+    Attributes:
+        centres: (m, D) ball centres in planned coordinates.
+        radii: (m,) effective ball radii.
+        edges: (E, 2) int vertex index pairs, ``i < j``.
+        edge_kinds: (E,) int8, :data:`EDGE_BALL` or :data:`EDGE_POLYTOPE`.
+        lower: (D,) joint lower limits the roadmap was built for.
+        upper: (D,) joint upper limits.
+        margin: field margin used for the radii.
+        stats: build statistics and timings (seconds), JSON-serialisable.
+    """
+
+    centres: np.ndarray
+    radii: np.ndarray
+    edges: np.ndarray
+    edge_kinds: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    margin: float = 0.0
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def n_balls(self) -> int:
+        """Number of vertices m."""
+        return int(self.centres.shape[0])
+
+    @property
+    def dim(self) -> int:
+        """Configuration dimension D."""
+        return int(self.centres.shape[1])
+
+    def save(self, path: str | Path) -> None:
+        """Write the roadmap as an ``.npz`` archive without pickled objects."""
+        np.savez(
+            path,
+            centres=self.centres,
+            radii=self.radii,
+            edges=self.edges.astype(np.int64),
+            edge_kinds=self.edge_kinds.astype(np.int8),
+            lower=self.lower,
+            upper=self.upper,
+            margin=np.array(self.margin, dtype=float),
+            stats=np.array(json.dumps(self.stats)),
+        )
+
+    @classmethod
+    def load(cls, path: str | Path) -> Roadmap:
+        """Read a roadmap written by :meth:`save` (``allow_pickle=False``)."""
+        with np.load(path, allow_pickle=False) as data:
+            return cls(
+                centres=data["centres"].astype(float),
+                radii=data["radii"].astype(float),
+                edges=data["edges"].astype(np.int64).reshape(-1, 2),
+                edge_kinds=data["edge_kinds"].astype(np.int8),
+                lower=data["lower"].astype(float),
+                upper=data["upper"].astype(float),
+                margin=float(data["margin"]),
+                stats=json.loads(str(data["stats"])),
+            )
+
+
+def _sample_balls(
+    field: DistanceField,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    n_balls: int,
+    rng: np.random.Generator,
+    max_attempts: int,
+    batch: int,
+    min_radius: float,
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Sequential uniform sampling with coverage rejection (paper "Vertices distribution").
+
+    Candidates are drawn and evaluated in batches (one field call per batch); acceptance
+    stays sequential: a candidate is rejected if any ball accepted before it covers it.
+    """
+    dim = lower.shape[0]
+    centres = np.empty((n_balls, dim))
+    radii = np.empty(n_balls)
+    count = attempts = n_collision = n_covered = 0
+    while count < n_balls and attempts < max_attempts:
+        size = min(batch, max_attempts - attempts)
+        cand = rng.uniform(lower, upper, size=(size, dim))
+        r = effective_radius(field, cand, lower, upper)
+        # first free candidate index beyond which we stop counting attempts
+        ok = r > min_radius
+        if count:
+            d2 = ((cand[:, None, :] - centres[None, :count, :]) ** 2).sum(axis=2)
+            covered_old = (d2 <= radii[None, :count] ** 2).any(axis=1)
+        else:
+            covered_old = np.zeros(size, dtype=bool)
+        start_count = count
+        for i in range(size):
+            attempts += 1
+            if not ok[i]:
+                n_collision += 1
+                continue
+            if covered_old[i]:
+                n_covered += 1
+                continue
+            if count > start_count:  # balls accepted earlier in this batch
+                new = centres[start_count:count]
+                if np.any(((new - cand[i]) ** 2).sum(axis=1) <= radii[start_count:count] ** 2):
+                    n_covered += 1
+                    continue
+            centres[count], radii[count] = cand[i], r[i]
+            count += 1
+            if count == n_balls:
+                break
+    info = {
+        "n_attempts": attempts,
+        "n_rejected_collision": n_collision,
+        "n_rejected_covered": n_covered,
+        "saturated": count < n_balls,
+    }
+    if count < n_balls:
+        logger.warning(
+            "PBRM sampling saturated: %d of %d balls after %d attempts "
+            "(%d in collision, %d already covered)",
+            count,
+            n_balls,
+            attempts,
+            n_collision,
+            n_covered,
+        )
+    return centres[:count], radii[:count], info
+
+
+def _grow_balls(
+    field: DistanceField,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    grow_steps: int,
+    step_fraction: float,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Grow balls by gradient ascent on the effective radius, keeping the best centre.
+
+    Each ball starts with step ``step_fraction * r``; an improving step is accepted, a
+    non-improving one halves that ball's step. One batched field call per iteration.
+    """
+    c = centres.copy()
+    if grow_steps <= 0 or len(c) == 0:
+        return c, radii.copy(), 0
+    r, g = effective_radius_and_grad(field, c, lower, upper)
+    n_evals = len(c)
+    step = step_fraction * r
+    min_step = 1e-6
+    for _ in range(grow_steps):
+        act = np.flatnonzero(step > min_step)
+        if act.size == 0:
+            break
+        gn = np.linalg.norm(g[act], axis=1)
+        flat = gn <= 1e-12
+        step[act[flat]] = 0.0
+        act, gn = act[~flat], gn[~flat]
+        if act.size == 0:
+            break
+        prop = c[act] + step[act, None] * g[act] / gn[:, None]
+        rp, gp = effective_radius_and_grad(field, prop, lower, upper)
+        n_evals += act.size
+        better = rp > r[act]
+        idx = act[better]
+        c[idx], r[idx], g[idx] = prop[better], rp[better], gp[better]
+        step[act[~better]] *= 0.5
+    return c, r, n_evals
+
+
+def _polytope_candidates(
+    field: DistanceField, centres: np.ndarray, margin: float, chunk: int = 64
+) -> np.ndarray:
+    """Pairs (i, j), i < j, with one centre inside the other's approximate free polytope.
+
+    Around ``c_i``, component k with value ``d_k`` and normalised gradient ``n_k`` (pointing
+    away from obstacle k) gives the separating half-space ``-n_k . (q - c_i) <= d_k - margin``
+    (paper "Edge creation"); the polytope is their intersection.
+
+    Returns:
+        (P, 2) int64 unique undirected pairs.
+    """
+    m = centres.shape[0]
+    vals, grads = field.components(centres)
+    vals = np.asarray(vals, dtype=float)
+    grads = np.asarray(grads, dtype=float)
+    norms = np.linalg.norm(grads, axis=2, keepdims=True)
+    normals = grads / np.where(norms > 1e-12, norms, 1.0)
+    offsets = vals - margin  # (m, M)
+    base = np.einsum("ikd,id->ik", normals, centres)  # n_k . c_i
+    pairs = []
+    for s in range(0, m, chunk):
+        e = min(s + chunk, m)
+        proj = np.einsum("ikd,jd->ijk", normals[s:e], centres) - base[s:e, None, :]
+        inside = np.all(-proj <= offsets[s:e, None, :], axis=2)  # (chunk, m)
+        inside[np.arange(e - s), np.arange(s, e)] = False
+        ii, jj = np.nonzero(inside)
+        ii = ii + s
+        pairs.append(np.stack([np.minimum(ii, jj), np.maximum(ii, jj)], axis=1))
+    if not pairs:
+        return np.zeros((0, 2), dtype=np.int64)
+    return np.unique(np.concatenate(pairs).astype(np.int64), axis=0)
+
+
+def build_roadmap(
+    field: DistanceField,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    n_balls: int = 250,
+    rng: np.random.Generator | int | None = None,
+    grow_steps: int = 20,
+    grow_step_fraction: float = 0.5,
+    max_attempts: int | None = None,
+    sample_batch: int = 256,
+    min_radius: float = 1e-4,
+    polytope_edges: bool = True,
+    trace_eps: float = 1e-4,
+    trace_max_steps: int = 2000,
+    trace_batch: int = 4096,
+) -> Roadmap:
+    """Build a PBRM roadmap (paper Sec. 4.2, "Vertices distribution" and "Edge creation").
+
+    Args:
+        field: signed distance field (``DistanceField`` protocol).
+        lower: (D,) joint lower limits.
+        upper: (D,) joint upper limits.
+        n_balls: number of balls m to distribute.
+        rng: numpy Generator or seed.
+        grow_steps: gradient growth iterations per ball (0 disables growth).
+        grow_step_fraction: initial growth step as a fraction of the ball radius.
+        max_attempts: sampling guard; default ``200 * n_balls``. If reached, fewer balls are
+            returned and a warning is logged (``stats["saturated"]``).
+        sample_batch: candidates evaluated per field call while sampling.
+        min_radius: smallest accepted effective radius.
+        polytope_edges: also create polytope edges.
+        trace_eps: sphere-tracing failure radius for polytope edges.
+        trace_max_steps: sphere-tracing step limit.
+        trace_batch: segments traced per batched tracing call.
+
+    Returns:
+        The roadmap, with timings (seconds) and counts in ``stats``.
+    """
+    lower = np.asarray(lower, dtype=float).reshape(-1)
+    upper = np.asarray(upper, dtype=float).reshape(-1)
+    if lower.shape != (field.dim,) or upper.shape != (field.dim,) or np.any(lower >= upper):
+        raise ValueError("lower/upper must be (D,) with lower < upper")
+    rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    max_attempts = 200 * n_balls if max_attempts is None else int(max_attempts)
+    margin = float(field.margin)
+    t0 = time.perf_counter()
+
+    centres, radii, info = _sample_balls(
+        field, lower, upper, n_balls, rng, max_attempts, sample_batch, min_radius
+    )
+    t1 = time.perf_counter()
+    centres, radii, grow_evals = _grow_balls(
+        field, lower, upper, centres, radii, grow_steps, grow_step_fraction
+    )
+    t2 = time.perf_counter()
+
+    m = len(centres)
+    if m >= 2:
+        tree = cKDTree(centres)
+        pairs = tree.query_pairs(r=2.0 * float(radii.max()), output_type="ndarray").astype(np.int64)
+        pairs = np.sort(pairs, axis=1)
+        keep = balls_overlap(
+            centres[pairs[:, 0]], radii[pairs[:, 0]], centres[pairs[:, 1]], radii[pairs[:, 1]]
+        )
+        ball_edges = pairs[keep]
+    else:
+        ball_edges = np.zeros((0, 2), dtype=np.int64)
+    t3 = time.perf_counter()
+
+    poly_edges = np.zeros((0, 2), dtype=np.int64)
+    n_candidates = trace_evals = 0
+    if polytope_edges and m >= 2:
+        cand = _polytope_candidates(field, centres, margin)
+        if len(ball_edges):
+            connected = np.isin(
+                cand[:, 0] * m + cand[:, 1], ball_edges[:, 0] * m + ball_edges[:, 1]
+            )
+            cand = cand[~connected]
+        n_candidates = len(cand)
+        free = np.zeros(n_candidates, dtype=bool)
+        for s in range(0, n_candidates, trace_batch):
+            e = min(s + trace_batch, n_candidates)
+            free[s:e], n = segments_free(
+                field,
+                centres[cand[s:e, 0]],
+                centres[cand[s:e, 1]],
+                lower,
+                upper,
+                margin,
+                trace_eps,
+                trace_max_steps,
+            )
+            trace_evals += n
+        poly_edges = cand[free]
+    t4 = time.perf_counter()
+
+    edges = np.concatenate([ball_edges, poly_edges]).astype(np.int64).reshape(-1, 2)
+    kinds = np.concatenate(
+        [
+            np.full(len(ball_edges), EDGE_BALL, np.int8),
+            np.full(len(poly_edges), EDGE_POLYTOPE, np.int8),
+        ]
+    )
+    stats = {
+        **info,
+        "n_balls": m,
+        "n_balls_requested": int(n_balls),
+        "n_ball_edges": len(ball_edges),
+        "n_polytope_candidates": int(n_candidates),
+        "n_polytope_edges": len(poly_edges),
+        "n_grow_evals": int(grow_evals),
+        "n_trace_evals": int(trace_evals),
+        "time_sample_s": t1 - t0,
+        "time_grow_s": t2 - t1,
+        "time_ball_edges_s": t3 - t2,
+        "time_polytope_edges_s": t4 - t3,
+        "time_total_s": t4 - t0,
+    }
+    logger.info(
+        "PBRM roadmap: %d balls, %d ball edges, %d polytope edges (%d candidates) in %.3f s",
+        m,
+        len(ball_edges),
+        len(poly_edges),
+        n_candidates,
+        t4 - t0,
+    )
+    return Roadmap(centres, radii, edges, kinds, lower.copy(), upper.copy(), margin, stats)

@@ -1,0 +1,214 @@
+"""Effective free-ball radii and segment verification by sphere tracing.
+
+The collision-free ball around a configuration ``c`` (paper eq. ``eq:ball``) has radius
+``field(c) - margin``. Planners must also stay inside the joint-limit box, so the box
+faces are treated as extra obstacles and the *effective* radius is
+
+    r(c) = min(field(c) - margin, min_j(c_j - lower_j, upper_j - c_j)).
+
+A straight segment ``a -> b`` is proven free by sphere tracing: from the current point,
+step along the segment by the local radius ``r = field - margin`` (the ball of radius ``r``
+is free, so the stepped-over piece is free), succeed once ``b`` lies inside the current
+ball, and fail as soon as ``r < eps``. No fixed resolution is involved: the proof is as
+strong as the field. The joint-limit box is convex, so a segment whose end points lie in
+the box lies in it entirely: the box is checked exactly at the end points and does not
+shrink the tracing steps (tracing parallel to a nearby face would otherwise crawl).
+
+Example:
+    >>> import numpy as np
+    >>> from nscdf.plan.analytic import SphereWorldField
+    >>> f = SphereWorldField(np.array([[0.0, 0.0]]), np.array([0.3]))
+    >>> lo, hi = -np.ones(2), np.ones(2)
+    >>> segment_free(f, np.array([-0.8, 0.5]), np.array([0.8, 0.5]), lo, hi)[0]
+    True
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from nscdf.plan.field import DistanceField
+
+__all__ = [
+    "effective_radius",
+    "effective_radius_and_grad",
+    "segment_free",
+    "segments_free",
+]
+
+logger = logging.getLogger(__name__)
+
+
+def _margin(field: DistanceField, margin: float | None) -> float:
+    return float(field.margin if margin is None else margin)
+
+
+def effective_radius(
+    field: DistanceField,
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    margin: float | None = None,
+) -> np.ndarray:
+    """Radius of the free ball inside the joint-limit box (paper eq. ``eq:ball``).
+
+    Args:
+        field: the signed distance field.
+        q: (B, D) configurations.
+        lower: (D,) lower joint limits.
+        upper: (D,) upper joint limits.
+        margin: safety margin; ``field.margin`` if None.
+
+    Returns:
+        (B,) ``min(field(q) - margin, min_j(q_j - lower_j, upper_j - q_j))``; non-positive
+        means in collision or outside the limits.
+    """
+    q = np.asarray(q, dtype=float)
+    box = np.minimum(q - lower, upper - q).min(axis=1)
+    return np.minimum(np.asarray(field(q), dtype=float) - _margin(field, margin), box)
+
+
+def effective_radius_and_grad(
+    field: DistanceField,
+    q: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    margin: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Effective radius and its (sub)gradient, used to grow balls (paper Sec. 4.2).
+
+    Args:
+        field: the signed distance field.
+        q: (B, D) configurations.
+        lower: (D,) lower joint limits.
+        upper: (D,) upper joint limits.
+        margin: safety margin; ``field.margin`` if None.
+
+    Returns:
+        ((B,), (B, D)): the radius and the gradient of the active term (the field gradient,
+        or ``+e_j`` / ``-e_j`` when a lower / upper box face is closest).
+    """
+    q = np.asarray(q, dtype=float)
+    value, grad = field.value_and_grad(q)
+    value = np.asarray(value, dtype=float) - _margin(field, margin)
+    grad = np.array(grad, dtype=float, copy=True)
+    to_lower, to_upper = q - lower, upper - q
+    face = np.minimum(to_lower, to_upper)  # (B, D)
+    j = np.argmin(face, axis=1)
+    rows = np.arange(q.shape[0])
+    box = face[rows, j]
+    use_box = box < value
+    if np.any(use_box):
+        sign = np.where(to_lower[rows, j] <= to_upper[rows, j], 1.0, -1.0)
+        g_box = np.zeros_like(q)
+        g_box[rows, j] = sign
+        grad[use_box] = g_box[use_box]
+    return np.minimum(value, box), grad
+
+
+def segments_free(
+    field: DistanceField,
+    a: np.ndarray,
+    b: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    margin: float | None = None,
+    eps: float = 1e-4,
+    max_steps: int = 2000,
+) -> tuple[np.ndarray, int]:
+    """Prove many straight segments free at once by sphere tracing (batched).
+
+    Vectorised over segments, looping over tracing steps: each step is one field call on
+    the still-active segments. Segments with an end point outside ``[lower, upper]`` fail
+    without any field call; inside, the box needs no tracing (convexity).
+
+    Args:
+        field: the signed distance field.
+        a: (S, D) segment starts.
+        b: (S, D) segment ends.
+        lower: (D,) lower joint limits.
+        upper: (D,) upper joint limits.
+        margin: safety margin; ``field.margin`` if None.
+        eps: a segment fails once ``field - margin`` at the traced point is below ``eps``.
+        max_steps: segments not finished after this many steps fail (conservative).
+
+    Returns:
+        ``(free, n_evals)``: (S,) bool, True where the segment is proven free, and the
+        number of configurations evaluated by the field.
+    """
+    a = np.atleast_2d(np.asarray(a, dtype=float))
+    b = np.atleast_2d(np.asarray(b, dtype=float))
+    if a.shape != b.shape:
+        raise ValueError(f"a and b must have the same (S, D) shape, got {a.shape} and {b.shape}")
+    n = a.shape[0]
+    free = np.zeros(n, dtype=bool)
+    if n == 0:
+        return free, 0
+    delta = b - a
+    length = np.linalg.norm(delta, axis=1)
+    direction = delta / np.where(length > 0, length, 1.0)[:, None]
+    t = np.zeros(n)
+    in_box = (
+        np.all(a >= lower, axis=1)
+        & np.all(a <= upper, axis=1)
+        & np.all(b >= lower, axis=1)
+        & np.all(b <= upper, axis=1)
+    )
+    active = np.flatnonzero(in_box)  # convex box: end points inside => segment inside
+    m = _margin(field, margin)
+    n_evals = 0
+    for _ in range(max_steps):
+        if active.size == 0:
+            break
+        p = a[active] + t[active, None] * direction[active]
+        r = np.asarray(field(p), dtype=float) - m
+        n_evals += len(active)
+        blocked = r < eps
+        reached = ~blocked & (length[active] - t[active] <= r)
+        free[active[reached]] = True
+        keep = ~(blocked | reached)
+        active = active[keep]
+        t[active] += r[keep]
+    if active.size:
+        logger.debug("sphere tracing: %d segments hit max_steps=%d", active.size, max_steps)
+    return free, n_evals
+
+
+def segment_free(
+    field: DistanceField,
+    a: np.ndarray,
+    b: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    margin: float | None = None,
+    eps: float = 1e-4,
+    max_steps: int = 2000,
+) -> tuple[bool, int]:
+    """Prove the straight segment ``a -> b`` free by sphere tracing.
+
+    Args:
+        field: the signed distance field.
+        a: (D,) segment start.
+        b: (D,) segment end.
+        lower: (D,) lower joint limits.
+        upper: (D,) upper joint limits.
+        margin: safety margin; ``field.margin`` if None.
+        eps: fail once ``field - margin`` drops below ``eps``.
+        max_steps: fail after this many steps.
+
+    Returns:
+        ``(free, n_evals)``: whether the segment is proven free, and field evaluations used.
+    """
+    free, n_evals = segments_free(
+        field,
+        np.asarray(a, dtype=float).reshape(1, -1),
+        np.asarray(b, dtype=float).reshape(1, -1),
+        lower,
+        upper,
+        margin,
+        eps,
+        max_steps,
+    )
+    return bool(free[0]), n_evals

@@ -1,0 +1,287 @@
+"""Core planner tests: analytic fields, sphere tracing, PBRM roadmap, PBRM/PBRM* queries and
+the Appendix E corridor program. Everything is seeded and runs on exact analytic fields."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from nscdf.plan.analytic import BoxWorldField, SphereWorldField
+from nscdf.plan.corridor import CorridorSolver, project_into_lens
+from nscdf.plan.field import DistanceField
+from nscdf.plan.pbrm import PBRMPlanner
+from nscdf.plan.roadmap import EDGE_BALL, EDGE_POLYTOPE, Roadmap, build_roadmap
+from nscdf.plan.tracing import effective_radius, segment_free, segments_free
+
+
+# ----------------------------------------------------------------------------- helpers
+def sphere_world(dim: int, n_obs: int, seed: int) -> SphereWorldField:
+    rng = np.random.default_rng(seed)
+    return SphereWorldField(rng.uniform(-0.6, 0.6, (n_obs, dim)), rng.uniform(0.15, 0.3, n_obs))
+
+
+def densify(path: np.ndarray, step: float = 1e-3) -> np.ndarray:
+    """(K, D) polyline -> dense samples with spacing <= step (end points included)."""
+    out = [path[:1]]
+    for a, b in itertools.pairwise(path):
+        n = max(int(np.ceil(np.linalg.norm(b - a) / step)), 1)
+        t = np.linspace(0.0, 1.0, n + 1)[1:, None]
+        out.append(a + t * (b - a))
+    return np.vstack(out)
+
+
+def free_queries(field, lower, upper, n, rng, min_clear=0.02):
+    qs = []
+    while len(qs) < n:
+        q = rng.uniform(lower, upper, (2, len(lower)))
+        if np.all(effective_radius(field, q, lower, upper) > min_clear):
+            qs.append(q)
+    return qs
+
+
+BOX = (-np.ones(2), np.ones(2))
+BOX3 = (-np.ones(3), np.ones(3))
+
+
+@pytest.fixture(scope="module")
+def world3():
+    field = sphere_world(3, 5, seed=3)
+    lower, upper = BOX3
+    rm = build_roadmap(field, lower, upper, n_balls=250, rng=0)
+    return field, lower, upper, rm
+
+
+# ----------------------------------------------------------------------------- fields
+@pytest.mark.parametrize(
+    "field",
+    [
+        SphereWorldField(np.array([[0.2, -0.1, 0.3], [-0.4, 0.5, 0.0]]), np.array([0.3, 0.2])),
+        BoxWorldField(
+            np.array([[0.2, -0.1, 0.3], [-0.4, 0.5, 0.0]]),
+            np.array([[0.3, 0.1, 0.2], [0.2, 0.2, 0.4]]),
+        ),
+    ],
+)
+def test_analytic_fields_protocol_and_gradients(field):
+    assert isinstance(field, DistanceField)
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-1, 1, (200, 3))
+    v, g = field.value_and_grad(q)
+    comp_v, comp_g = field.components(q)
+    assert v.shape == (200,) and g.shape == (200, 3) and comp_v.shape == (200, 2)
+    assert comp_g.shape == (200, 2, 3)
+    np.testing.assert_allclose(v, field(q))
+    np.testing.assert_allclose(v, comp_v.min(axis=1))
+    h = 1e-6
+    fd = np.stack([(field(q + h * e) - field(q - h * e)) / (2 * h) for e in np.eye(3)], axis=1)
+    # away from kinks (ties between components / box faces) the gradient is exact
+    ok = np.abs(fd - g).max(axis=1) < 1e-4
+    assert ok.mean() > 0.95
+    np.testing.assert_allclose(np.linalg.norm(g, axis=1), 1.0, atol=1e-9)
+
+
+def test_box_field_exact_values():
+    f = BoxWorldField(np.zeros((1, 2)), np.array([[1.0, 0.5]]))
+    q = np.array([[2.0, 0.0], [2.0, 1.5], [0.0, 0.0], [0.9, 0.0]])
+    np.testing.assert_allclose(f(q), [1.0, np.sqrt(2.0), -0.5, -0.1])
+
+
+# ----------------------------------------------------------------------------- tracing
+@pytest.mark.parametrize("dim", [2, 3])
+def test_sphere_tracing_never_crosses_obstacle(dim):
+    field = sphere_world(dim, 6, seed=dim)
+    lower, upper = -np.ones(dim), np.ones(dim)
+    rng = np.random.default_rng(10 + dim)
+    a = rng.uniform(lower, upper, (400, dim))
+    b = rng.uniform(lower, upper, (400, dim))
+    free, n_evals = segments_free(field, a, b, lower, upper)
+    assert n_evals > 0 and 20 < free.sum() < 400
+    for ai, bi in zip(a[free], b[free]):
+        pts = densify(np.stack([ai, bi]), 2e-3)
+        assert field(pts).min() > 0.0
+        assert np.all(pts >= lower) and np.all(pts <= upper)
+    # segments through an obstacle centre are always rejected
+    c = field.centres
+    u = rng.normal(size=c.shape)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    through_a, through_b = c - 0.35 * u, c + 0.35 * u
+    bad, _ = segments_free(field, through_a, through_b, lower, upper)
+    assert not bad.any()
+    # single-segment API agrees with the batch
+    for i in range(20):
+        assert segment_free(field, a[i], b[i], lower, upper)[0] == free[i]
+
+
+def test_tracing_respects_joint_limits():
+    field = SphereWorldField(np.array([[5.0, 5.0]]), np.array([0.1]))  # far away
+    lower, upper = BOX
+    ok, _ = segment_free(field, np.array([-0.5, 0.0]), np.array([0.5, 0.0]), lower, upper)
+    assert ok
+    # a segment leaving the joint-limit box is rejected although the field is positive
+    ok, _ = segment_free(field, np.array([-0.5, 0.0]), np.array([1.2, 0.0]), lower, upper)
+    assert not ok
+    ok, _ = segment_free(field, np.array([0.0, 0.9]), np.array([0.5, 0.99]), lower, upper)
+    assert ok
+
+
+# ----------------------------------------------------------------------------- roadmap
+def test_roadmap_balls_and_edges_are_free(world3, tmp_path):
+    field, lower, upper, rm = world3
+    assert rm.n_balls == 250 and not rm.stats["saturated"]
+    np.testing.assert_array_less(0.0, rm.radii)
+    assert np.all(rm.radii <= effective_radius(field, rm.centres, lower, upper) + 1e-12)
+    # samples inside every ball are free and in the limits
+    rng = np.random.default_rng(1)
+    u = rng.normal(size=(250, 20, 3))
+    u *= (rng.uniform(size=(250, 20, 1)) ** (1 / 3)) / np.linalg.norm(u, axis=2, keepdims=True)
+    pts = (rm.centres[:, None] + rm.radii[:, None, None] * u).reshape(-1, 3)
+    assert field(pts).min() >= -1e-12 and np.all(pts >= lower) and np.all(pts <= upper)
+    e, k = rm.edges, rm.edge_kinds
+    assert np.all(e[:, 0] < e[:, 1]) and len(np.unique(e, axis=0)) == len(e)
+    d = np.linalg.norm(rm.centres[e[:, 0]] - rm.centres[e[:, 1]], axis=1)
+    rsum = rm.radii[e[:, 0]] + rm.radii[e[:, 1]]
+    assert np.all(d[k == EDGE_BALL] < rsum[k == EDGE_BALL])
+    assert np.all(d[k == EDGE_POLYTOPE] >= rsum[k == EDGE_POLYTOPE] - 1e-6)
+    assert (k == EDGE_BALL).sum() > 0 and (k == EDGE_POLYTOPE).sum() > 0
+    for i, j in e[k == EDGE_POLYTOPE][:200]:
+        assert field(densify(rm.centres[[i, j]], 5e-3)).min() > 0.0
+    # save / load round trip answers identically
+    path = tmp_path / "roadmap.npz"
+    rm.save(path)
+    rm2 = Roadmap.load(path)
+    np.testing.assert_array_equal(rm2.edges, rm.edges)
+    assert rm2.stats == rm.stats
+    p1 = PBRMPlanner(field, lower, upper, rm, star=True)
+    p2 = PBRMPlanner(field, lower, upper, rm2, star=True)
+    for s, g in free_queries(field, lower, upper, 10, np.random.default_rng(5)):
+        r1, r2 = p1.plan(s, g), p2.plan(s, g)
+        assert r1.success == r2.success
+        np.testing.assert_array_equal(r1.path, r2.path)
+
+
+def test_roadmap_saturation_is_reported(caplog):
+    field = SphereWorldField(np.array([[0.0, 0.0]]), np.array([0.2]))
+    rm = build_roadmap(field, *BOX, n_balls=500, rng=0, max_attempts=300, grow_steps=0)
+    assert rm.stats["saturated"] and rm.n_balls < 500 and rm.stats["n_attempts"] == 300
+    assert "saturated" in caplog.text
+
+
+# ----------------------------------------------------------------------------- queries
+def test_invalid_queries_raise_clear_errors(world3):
+    field, lower, upper, rm = world3
+    planner = PBRMPlanner(field, lower, upper, rm)
+    ok = free_queries(field, lower, upper, 1, np.random.default_rng(0))[0][0]
+    inside_obstacle = field.centres[0]
+    with pytest.raises(ValueError, match="start in collision"):
+        planner.plan(inside_obstacle, ok)
+    with pytest.raises(ValueError, match="goal in collision"):
+        planner.plan(ok, inside_obstacle)
+    with pytest.raises(ValueError, match="outside the joint limits"):
+        planner.plan(np.array([1.5, 0.0, 0.0]), ok)
+    with pytest.raises(ValueError, match="shape"):
+        planner.plan(ok[:2], ok)
+    with pytest.raises(ValueError, match="not finite"):
+        planner.plan(ok, np.array([np.nan, 0.0, 0.0]))
+
+
+def test_no_path_across_a_wall_returns_failure():
+    ys = np.linspace(-1.0, 1.0, 21)
+    field = SphereWorldField(np.stack([np.zeros_like(ys), ys], axis=1), np.full(21, 0.15))
+    lower, upper = BOX
+    rm = build_roadmap(field, lower, upper, n_balls=120, rng=0)
+    for star in (False, True):
+        res = PBRMPlanner(field, lower, upper, rm, star=star).plan(
+            np.array([-0.6, 0.3]), np.array([0.6, -0.2])
+        )
+        assert not res.success and res.message and res.path.shape == (0, 2)
+        assert res.length == float("inf")
+    # same side works
+    res = PBRMPlanner(field, lower, upper, rm).plan(np.array([-0.6, 0.3]), np.array([-0.5, -0.7]))
+    assert res.success
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_pbrm_star_paths_are_free_and_not_longer(dim):
+    field = sphere_world(dim, 5, seed=20 + dim)
+    lower, upper = -np.ones(dim), np.ones(dim)
+    rm = build_roadmap(field, lower, upper, n_balls=200, rng=dim)
+    pbrm = PBRMPlanner(field, lower, upper, rm)
+    star = PBRMPlanner(field, lower, upper, rm, star=True)
+    astar = PBRMPlanner(field, lower, upper, rm, search="astar")
+    n_success = 0
+    for s, g in free_queries(field, lower, upper, 25, np.random.default_rng(dim)):
+        r, rs, ra = pbrm.plan(s, g), star.plan(s, g), astar.plan(s, g)
+        assert r.success == rs.success == ra.success
+        if not r.success:
+            continue
+        n_success += 1
+        assert r.planner == "pbrm" and rs.planner == "pbrm_star"
+        assert abs(r.length - ra.length) < 1e-9  # A* and the all-pairs table agree
+        assert rs.length <= r.length + 1e-9
+        assert set(rs.phases_ms) == set(r.phases_ms) == {"connect", "search", "optimize"}
+        assert r.n_collision_checks >= 2 and r.fcl_collision_free is None
+        for res in (r, rs):
+            np.testing.assert_array_equal(res.path[0], s)
+            np.testing.assert_array_equal(res.path[-1], g)
+            pts = densify(res.path, 1e-3)
+            assert field(pts).min() >= -1e-9, res.planner
+            assert np.all(pts >= lower) and np.all(pts <= upper)
+            assert len(res.corridor_centres) == len(res.corridor_radii) >= 2
+    assert n_success >= 20
+
+
+# ----------------------------------------------------------------------------- corridor
+def random_corridor(rng, n, dim):
+    """Chain of overlapping balls with start/goal inside the first/last ball."""
+    c = np.cumsum(rng.normal(size=(n, dim)) * 0.4, axis=0)
+    d = np.linalg.norm(np.diff(c, axis=0), axis=1)
+    r = np.full(n, 0.05)
+    r[:-1] = np.maximum(r[:-1], rng.uniform(0.5, 0.9, n - 1) * d)
+    r[1:] = np.maximum(r[1:], rng.uniform(0.5, 0.9, n - 1) * d)
+    u = rng.normal(size=(2, dim))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    start = c[0] + 0.5 * r[0] * u[0]
+    goal = c[-1] + 0.5 * r[-1] * u[1]
+    return start, goal, c, r
+
+
+def test_corridor_constraints_length_and_backends_agree():
+    rng = np.random.default_rng(7)
+    clar, cvx = CorridorSolver("clarabel"), CorridorSolver("cvxpy")
+    for trial in range(12):
+        dim = 2 + trial % 3
+        n = int(rng.integers(2, 10))
+        start, goal, c, r = random_corridor(rng, n, dim)
+        lower, upper = c.min(0) - 2, c.max(0) + 2
+        a = clar.solve(start, goal, c, r, lower, upper)
+        b = cvx.solve(start, goal, c, r, lower, upper)
+        assert a.ok and b.ok, (a.status, b.status)
+        for sol in (a, b):
+            x = sol.points[1:-1]
+            np.testing.assert_array_equal(sol.points[0], start)
+            np.testing.assert_array_equal(sol.points[-1], goal)
+            assert np.all(np.linalg.norm(x - c[:-1], axis=1) <= r[:-1])
+            assert np.all(np.linalg.norm(x - c[1:], axis=1) <= r[1:])
+        # never longer than the path through the ball centres
+        centre_path = np.vstack([start, c, goal])
+        ref = np.linalg.norm(np.diff(centre_path, axis=0), axis=1).sum()
+        assert a.length <= ref + 1e-9
+        assert abs(a.length - b.length) < 1e-6
+
+
+def test_corridor_reports_infeasible_and_projection_works():
+    # disjoint balls: no feasible intermediate point, must not return a path
+    sol = CorridorSolver().solve(
+        np.zeros(2), np.array([3.0, 0.0]), np.array([[0.0, 0.0], [3.0, 0.0]]), np.array([1.0, 1.0])
+    )
+    assert not sol.ok and sol.points.shape == (0, 2)
+    rng = np.random.default_rng(0)
+    ca, cb = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    d = np.linalg.norm(ca - cb, axis=1)
+    ra, rb = 0.7 * d + 0.01, 0.7 * d + 0.01
+    x = rng.normal(size=(50, 3)) * 3
+    p = project_into_lens(x, ca, ra, cb, rb, 1e-9)
+    assert np.all(np.linalg.norm(p - ca, axis=1) <= ra)
+    assert np.all(np.linalg.norm(p - cb, axis=1) <= rb)
