@@ -233,8 +233,11 @@ class BatchedChecker:
     def obstacle_separation(self, q, G, cull: bool = True) -> np.ndarray:
         """(B, D) x (N, G) -> (B, N) separation (m) of the robot from each obstacle.
 
-        With ``cull`` (default), pairs whose bounding spheres are apart get ``+inf``
-        (they are certainly separated); the verdict ``sep <= 0`` is unaffected.
+        With ``cull`` (default), links whose bounding sphere misses the obstacle are not
+        evaluated: the verdict ``sep <= 0`` and every non-positive value are exact, while a
+        positive value is only an upper bound of the separation (``+inf`` if no link was
+        near). ``cull=False`` evaluates every primitive pair (exact distance for sphere and
+        vertical-cylinder pairs, SAT lower bound for box-box pairs).
         """
         q = self.system.check_q(q)
         G = self._check_G(G)
@@ -285,7 +288,7 @@ class BatchedChecker:
             oci, oszi, oradi = oc[ni], osz[ni], orad[ni]
             for i in L.prims:
                 ci = ps.centre(i)[bi]
-                if kind == "box" or self.kinds[i] == "box":
+                if cull and (kind == "box" or self.kinds[i] == "box"):
                     # box tests cost ~15x a bound test: cull per primitive first
                     d = ci - oci
                     k = np.nonzero((d * d).sum(1) <= (self.bound[i] + oradi) ** 2 + 1e-9)[0]
@@ -339,7 +342,8 @@ class BatchedChecker:
                         cj = ps.centre(j)[bi] + sh
                         # primitive-level cull inside the surviving link pairs
                         d = ci - cj
-                        k = np.nonzero((d * d).sum(1) <= (self.bound[i] + self.bound[j]) ** 2 + 1e-9)[0]
+                        near = (d * d).sum(1) <= (self.bound[i] + self.bound[j]) ** 2 + 1e-9
+                        k = np.nonzero(near)[0] if cull else np.arange(len(ci))
                         if len(k) == 0:
                             continue
                         bk = bi[k]

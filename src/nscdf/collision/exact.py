@@ -25,7 +25,13 @@ import numpy as np
 from nscdf.systems.registry import System
 from nscdf.world import World
 
-__all__ = ["ExactChecker"]
+__all__ = ["ExactChecker", "CONTACT_TOLERANCE"]
+
+#: FCL's GJK solver for pairs without a closed-form test (cylinder-box, cylinder-cylinder)
+GJK_SOLVER = fcl.GJKSolverType.GST_LIBCCD
+#: FCL's GJK-based pairs may call a penetration shallower than this (m) "free"; closer to
+#: contact than this the two checkers may disagree (measured: at most 6.5e-6 m, see tests)
+CONTACT_TOLERANCE = 1e-5
 
 
 def _geometry(kind: str, size) -> fcl.CollisionGeometry:
@@ -66,7 +72,7 @@ class ExactChecker:
         else:
             self._robot = list(range(len(m.primitives)))
             self._other = []
-        self._req = fcl.CollisionRequest()
+        self._req = fcl.CollisionRequest(gjk_solver_type=GJK_SOLVER)
         self._dreq = fcl.DistanceRequest()
         self.n_checks = 0  # configurations checked so far (for benchmarks)
 
@@ -143,6 +149,20 @@ class ExactChecker:
         if len(G):
             hit |= self.collide_obstacles(q, G).any(axis=1)
         return hit
+
+    def obstacle_distance(self, q, G) -> np.ndarray:
+        """(B, D) x (N, G) -> (B, N) FCL distance (m) from the robot to each obstacle
+        (-1 where they penetrate, FCL's convention). Spheres and boxes only."""
+        q = self.system.check_q(q)
+        G = np.asarray(G, dtype=float).reshape(-1, self.system.geom_dim)
+        obs = [self._obstacle_objects(self.system.family, g) for g in G]
+        poses = self._pose_all(q, 0.0)
+        out = np.empty((len(q), len(G)))
+        for b in range(len(q)):
+            self._set(poses[b], self._robot)
+            for n, objs in enumerate(obs):
+                out[b, n] = min(self._distance(self._objs[i], o) for i in self._robot for o in objs)
+        return out
 
     def clearance(self, q, world: World) -> np.ndarray:
         """(B, D) -> (B,) workspace distance (m) from the robot to the nearest obstacle of

@@ -58,11 +58,15 @@ def sep_sphere_sphere(c1, r1, c2, r2) -> np.ndarray:
 def sep_sphere_box(c, r, bc, bR, bh) -> np.ndarray:
     """Sphere (c, r) against an oriented box (bc, bR, half extents bh)."""
     d = c - bc
-    local = np.einsum("...ji,...j->...i", bR, d)
-    q = np.abs(local) - bh
-    outside = np.sqrt(np.einsum("...i,...i->...", np.maximum(q, 0), np.maximum(q, 0)))
-    inside = np.minimum(q.max(axis=-1), 0)
-    return outside + inside - r
+    d0, d1, d2 = d[..., 0], d[..., 1], d[..., 2]
+    bh = np.broadcast_to(bh, d.shape)
+    out2 = 0.0
+    qmax = None
+    for i in range(3):  # coordinate along box axis i, minus the half extent
+        qi = np.abs(d0 * bR[..., 0, i] + d1 * bR[..., 1, i] + d2 * bR[..., 2, i]) - bh[..., i]
+        out2 = out2 + np.maximum(qi, 0) ** 2
+        qmax = qi if qmax is None else np.maximum(qmax, qi)
+    return np.sqrt(out2) + np.minimum(qmax, 0) - r
 
 
 def sep_sphere_vcyl(c, r, cc, cr, chh) -> np.ndarray:
@@ -92,9 +96,9 @@ def sep_vcyl_zbox(cc, cr, chh, bc, bR, bh) -> np.ndarray:
 
 def sep_box_box(c1, R1, h1, c2, R2, h2) -> np.ndarray:
     """Oriented boxes by the separating axis theorem (Gottschalk's 15 axes)."""
-    C = np.einsum("...ki,...kj->...ij", R1, R2)  # C_ij = A_i . B_j
+    C = np.swapaxes(R1, -1, -2) @ R2  # C_ij = A_i . B_j
     A = np.abs(C)
-    t = np.einsum("...ki,...k->...i", R1, c2 - c1)  # centre offset in box-1 frame
+    t = (np.swapaxes(R1, -1, -2) @ (c2 - c1)[..., None])[..., 0]  # centre offset in box-1 frame
     h1 = np.broadcast_to(h1, t.shape)
     h2 = np.broadcast_to(h2, t.shape)
     seps = []

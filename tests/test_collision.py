@@ -1,0 +1,136 @@
+"""The batched checker agrees with the exact python-fcl checker, also at contact."""
+
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+import pytest
+
+from nscdf import Obstacle, World, systems
+from nscdf.collision import BatchedChecker, ExactChecker
+from nscdf.collision.exact import CONTACT_TOLERANCE
+
+ALL = systems.names()
+N_RANDOM = 20_000
+
+
+def _world(s, rng, n=3):
+    k = 1 if s.family == "offset" else n
+    return World(s.id, [Obstacle(s.family, g) for g in s.sample_obstacles(k, rng)])
+
+
+def _bisect_to_contact(s, fast, world, rng, n_pairs=1000, tol=1e-10):
+    """Free/colliding configuration pairs closer than ``tol`` (planned units) to a contact,
+    found by bisection along random segments between a free and a colliding configuration."""
+    q = s.sample_uniform(20 * n_pairs, rng)
+    hit = fast.in_collision(q, world)
+    free, coll = q[~hit], q[hit]
+    m = min(n_pairs, len(free), len(coll))
+    a, b = free[:m].copy(), coll[:m].copy()
+    while np.max(np.linalg.norm(a - b, axis=1)) > tol:
+        mid = 0.5 * (a + b)
+        h = fast.in_collision(mid, world)
+        b[h], a[~h] = mid[h], mid[~h]
+    return np.concatenate([a, b])
+
+
+@pytest.mark.parametrize("sid", ALL)
+def test_batched_equals_exact_on_random_and_near_contact_configurations(sid):
+    rng = np.random.default_rng(zlib.crc32(sid.encode()))
+    s = systems.get(sid)
+    exact, fast = ExactChecker(s), BatchedChecker(s)
+    world = _world(s, rng)
+    q = s.sample_uniform(N_RANDOM, rng)
+    ve, vb = exact.in_collision(q, world), fast.in_collision(q, world)
+    assert 0.02 < ve.mean() < 0.98, "the world must produce both verdicts"
+    np.testing.assert_array_equal(vb, ve)
+    # per obstacle and self-collision separately, too
+    G = world.geometry(s.family)
+    np.testing.assert_array_equal(fast.collide_obstacles(q[:5000], G), exact.collide_obstacles(q[:5000], G))
+    np.testing.assert_array_equal(fast.collide_self(q), exact.collide_self(q))
+    # near contact: both sides of 1000 contacts found by bisection to 1e-10
+    # near contact: both sides of 1000 contacts found by bisection to 1e-10. FCL decides
+    # cylinder-box and cylinder-cylinder pairs by GJK, which may call a penetration shallower
+    # than CONTACT_TOLERANCE free; every disagreement must lie within that band of contact,
+    # and pairs FCL decides in closed form (boxes and spheres: wd, arm6) must agree exactly.
+    qc = _bisect_to_contact(s, fast, world, rng)
+    assert len(qc) >= 400
+    vb, ve = fast.in_collision(qc, world), exact.in_collision(qc, world)
+    sep = np.minimum(fast.self_separation(qc), fast.obstacle_separation(qc, G, cull=False).min(axis=1))
+    half = len(qc) // 2
+    kinematic = s.feasible(qc[:half]) != s.feasible(qc[half:])  # wd: the A5-limit boundary
+    assert np.abs(sep[np.r_[~kinematic, ~kinematic]]).max() < 1e-8, "bisection must end at contact"
+    mismatch = vb != ve
+    assert np.all(np.abs(sep[mismatch]) <= CONTACT_TOLERANCE)
+    assert np.all(vb[mismatch]), "only FCL's GJK may miss a shallow penetration"
+    if not any(p.kind == "cylinder" for p in s.model.primitives):
+        assert not mismatch.any()
+    # a little deeper than the tolerance, the verdicts agree again
+    a, b = qc[: len(qc) // 2], qc[len(qc) // 2 :]
+    step = (b - a) / np.linalg.norm(b - a, axis=1, keepdims=True)
+    deeper = np.clip(b + 1e-3 * step, s.lower, s.upper)
+    np.testing.assert_array_equal(fast.in_collision(deeper, world), exact.in_collision(deeper, world))
+
+
+@pytest.mark.parametrize("sid", ["sc3", "wd", "mr"])
+def test_culling_does_not_change_verdicts_or_contacts(sid, rng):
+    s = systems.get(sid)
+    fast = BatchedChecker(s)
+    G = s.sample_obstacles(8, rng)
+    q = s.sample_uniform(3000, rng)
+    full = fast.obstacle_separation(q, G, cull=False)
+    culled = fast.obstacle_separation(q, G, cull=True)
+    np.testing.assert_array_equal(culled <= 0, full <= 0)
+    hit = culled <= 0
+    assert hit.any() and (~hit).any()
+    np.testing.assert_allclose(culled[hit], full[hit], atol=1e-12)
+    assert np.all(culled >= full - 1e-12)
+
+
+@pytest.mark.parametrize("sid", ["sc3", "sc4", "wd"])
+def test_separation_against_fcl_distance(sid, rng):
+    """Sphere obstacles: the batched separation is FCL's distance. Box obstacles (SAT): a
+    lower bound of it, positive exactly when FCL's is."""
+    s = systems.get(sid)
+    exact, fast = ExactChecker(s), BatchedChecker(s)
+    G = s.sample_obstacles(4, rng)
+    q = s.sample_uniform(300, rng)
+    dist = exact.obstacle_distance(q, G)
+    sep = fast.obstacle_separation(q, G, cull=False)
+    apart = dist > 0
+    assert apart.any() and (~apart).any()
+    np.testing.assert_array_equal(sep > 0, apart)
+    if s.family == "sphere":
+        np.testing.assert_allclose(sep[apart], dist[apart], atol=2e-6)
+    else:
+        assert np.all(sep[apart] <= dist[apart] + 1e-9)
+
+
+def test_collision_against_hand_computed_cases():
+    s = systems.get("sc3")
+    exact, fast = ExactChecker(s), BatchedChecker(s)
+    # q = 0: arm along +x; link2 plate spans z 0.395..0.465 and x 0.155..0.495 (end radius 0.045)
+    touching = World("sc3", [Obstacle("sphere", [0.35, 0.0, 0.5, 0.04])])  # 0.5-0.04 = 0.46 < 0.465
+    apart = World("sc3", [Obstacle("sphere", [0.35, 0.0, 0.52, 0.05])])  # 0.47 > 0.465, quill x 0.45
+    q0 = np.zeros((1, 3))
+    for chk in (exact, fast):
+        assert chk.in_collision(q0, touching)[0]
+        assert not chk.in_collision(q0, apart)[0]
+    # wd: A5 out of its limits counts as self-collision
+    wd = systems.get("wd")
+    q_bad = np.array([[0.0, np.radians(-30), np.radians(-90)]])  # A5 = 90 + 120 = 210 deg
+    assert ExactChecker(wd).collide_self(q_bad)[0] and BatchedChecker(wd).collide_self(q_bad)[0]
+
+
+def test_checkers_reject_bad_input():
+    s = systems.get("sc3")
+    fast, exact = BatchedChecker(s), ExactChecker(s)
+    w = World("sc3", [])
+    for chk in (fast, exact):
+        with pytest.raises(ValueError, match="outside its limits"):
+            chk.in_collision([[0.0, 0.0, 5.0]], w)
+        with pytest.raises(ValueError, match="non-finite"):
+            chk.in_collision([[0.0, np.nan, 0.0]], w)
+    with pytest.raises(ValueError, match=r"shape \(N, 4\)"):
+        fast.collide_obstacles(np.zeros((2, 3)), np.zeros((3, 3)))
