@@ -86,17 +86,18 @@ class _Link:
 
 
 class _Poses:
-    """World poses of one batch, computed lazily per primitive (centres always, rotations
-    only for the primitives that need them)."""
+    """World poses of one batch: link frames from forward kinematics, primitive centres
+    and rotations computed lazily (rotations only for the primitives that need them)."""
 
-    def __init__(self, chk: "BatchedChecker", T: np.ndarray) -> None:
-        self.chk, self.T = chk, T
+    def __init__(self, chk: "BatchedChecker", q: np.ndarray, offset: float) -> None:
+        self.chk = chk
+        self.R, self.t = chk.model.link_frames(chk.system.to_urdf(q, offset))
         self._c: dict[int, np.ndarray] = {}
-        self._R: dict[int, np.ndarray] = {}
+        self._Rp: dict[int, np.ndarray] = {}
+        self._col: dict[tuple, np.ndarray] = {}
 
     def link_point(self, L: _Link) -> np.ndarray:
-        T = self.T[:, L.index]
-        return T[:, :3, :3] @ L.centre + T[:, :3, 3]
+        return self.R[L.index] @ L.centre + self.t[L.index]
 
     def link_z_range(self, L: _Link) -> tuple[np.ndarray, np.ndarray]:
         """(B,), (B,) lowest and highest world z of a link's primitives."""
@@ -117,17 +118,39 @@ class _Poses:
     def centre(self, i: int) -> np.ndarray:
         if i not in self._c:
             o = self.chk.model.primitives[i].origin
-            T = self.T[:, self.chk.prim_link[i]]
-            self._c[i] = T[:, :3, :3] @ o[:3, 3] + T[:, :3, 3]
+            k = self.chk.prim_link[i]
+            self._c[i] = self.R[k] @ o[:3, 3] + self.t[k] if np.any(o[:3, 3]) else self.t[k]
             if self.chk.kinds[i] == "cylinder":
                 P.check_vertical(self.rot(i), f"cylinder {self.chk.model.primitives[i].name!r}")
         return self._c[i]
 
     def rot(self, i: int) -> np.ndarray:
-        if i not in self._R:
-            o = self.chk.model.primitives[i].origin
-            self._R[i] = self.T[:, self.chk.prim_link[i], :3, :3] @ o[:3, :3]
-        return self._R[i]
+        if i not in self._Rp:
+            o = self.chk.model.primitives[i].origin[:3, :3]
+            Rk = self.R[self.chk.prim_link[i]]
+            self._Rp[i] = Rk if np.array_equal(o, np.eye(3)) else Rk @ o
+        return self._Rp[i]
+
+    def centre_col(self, i: int, a: int) -> np.ndarray:
+        """Contiguous (B,) column a of primitive i's centre."""
+        key = ("c", i, a)
+        if key not in self._col:
+            self._col[key] = np.ascontiguousarray(self.centre(i)[:, a])
+        return self._col[key]
+
+    def rot_col(self, i: int, a: int, b: int) -> np.ndarray:
+        """Contiguous (B,) entry (a, b) of primitive i's rotation."""
+        key = ("R", i, a, b)
+        if key not in self._col:
+            self._col[key] = np.ascontiguousarray(self.rot(i)[:, a, b])
+        return self._col[key]
+
+    def link_col(self, k: int, what: str, a: int, b: int = 0) -> np.ndarray:
+        key = ("L", k, what, a, b)
+        if key not in self._col:
+            src = self.t[k][:, a] if what == "t" else self.R[k][:, a, b]
+            self._col[key] = np.ascontiguousarray(src)
+        return self._col[key]
 
 
 class BatchedChecker:
@@ -180,8 +203,7 @@ class BatchedChecker:
 
     # ------------------------------------------------------------- geometry
     def _poses(self, q: np.ndarray, offset: float = 0.0) -> _Poses:
-        T = self.model.link_transforms(self.system.to_urdf(q, offset))
-        return _Poses(self, T)
+        return _Poses(self, q, offset)
 
     def _obstacle_prims(self, G: np.ndarray):
         """kind, centres (N,3), rotation getter, size params, bounding radii (N,)."""
@@ -262,7 +284,126 @@ class BatchedChecker:
             return (a.ravel() for a in np.meshgrid(np.arange(B), np.arange(N), indexing="ij"))
         return np.nonzero(d2 <= bound)
 
+    def _sphere_chunk(self, q, G, cull: bool, fixed_sep) -> np.ndarray:
+        """Sphere obstacles: each surviving sphere centre is moved into the link frame once,
+        where the link's primitives are constant, so a primitive test needs no gather."""
+        B, N = len(q), len(G)
+        sep = np.full((B, N), np.inf)
+        ps = self._poses(q)
+        oc, orad = G[:, :3], G[:, 3]
+        ox, oy, oz = (np.ascontiguousarray(oc[:, j]) for j in range(3))
+        oc2 = (oc * oc).sum(1)
+        for name in self._robot:
+            if name in self._fixed:
+                continue
+            L = self._links[name]
+            if cull:
+                cw = ps.link_point(L)
+                k = 0.5 * ((L.radius + orad) ** 2 + 1e-9 - oc2)
+                M = np.concatenate([cw, np.ones((B, 1))], axis=1) @ np.concatenate([oc, k[:, None]], axis=1).T
+                flat = np.flatnonzero(M >= 0.5 * (cw * cw).sum(1)[:, None])
+            else:
+                flat = np.arange(B * N)
+            if len(flat) == 0:
+                continue
+            bi = flat // N
+            ni = flat - bi * N
+            # sphere centres in the link frame, l = R^T (p - t), on contiguous 1-D columns
+            dx = np.take(ox, ni) - np.take(ps.link_col(L.index, "t", 0), bi)
+            dy = np.take(oy, ni) - np.take(ps.link_col(L.index, "t", 1), bi)
+            dz = np.take(oz, ni) - np.take(ps.link_col(L.index, "t", 2), bi)
+            Rc = [[np.take(ps.link_col(L.index, "R", a, b), bi) for b in range(3)] for a in range(3)]
+            lx = Rc[0][0] * dx + Rc[1][0] * dy + Rc[2][0] * dz
+            ly = Rc[0][1] * dx + Rc[1][1] * dy + Rc[2][1] * dz
+            lz = Rc[0][2] * dx + Rc[1][2] * dy + Rc[2][2] * dz
+            r = np.take(orad, ni)
+            cur = np.full(len(flat), np.inf)
+            for i in L.prims:
+                pr = self.model.primitives[i]
+                c, A = pr.origin[:3, 3], pr.origin[:3, :3]
+                vx, vy, vz = lx - c[0], ly - c[1], lz - c[2]
+                if pr.kind == "sphere":
+                    si = np.sqrt(vx * vx + vy * vy + vz * vz) - pr.size[0]
+                elif pr.kind == "cylinder":
+                    along = vx * A[0, 2] + vy * A[1, 2] + vz * A[2, 2]
+                    radial = np.sqrt(np.maximum(vx * vx + vy * vy + vz * vz - along * along, 0.0))
+                    si = P.combine(radial - pr.size[0], np.abs(along) - pr.size[1] / 2)
+                else:
+                    out2, umax = 0.0, None
+                    for j in range(3):
+                        u = np.abs(vx * A[0, j] + vy * A[1, j] + vz * A[2, j]) - pr.size[j] / 2
+                        out2 = out2 + np.maximum(u, 0.0) ** 2
+                        umax = u if umax is None else np.maximum(umax, u)
+                    si = np.sqrt(out2) + np.minimum(umax, 0.0)
+                np.minimum(cur, si - r, out=cur)
+            sflat = sep.reshape(-1)
+            sflat[flat] = np.minimum(sflat[flat], cur)
+        return np.minimum(sep, fixed_sep[None])
+
+    def _box_chunk(self, q, G, cull: bool, fixed_sep) -> np.ndarray:
+        """Axis-aligned box obstacles against sphere and box primitives, on 1-D columns."""
+        B, N = len(q), len(G)
+        if any(self.kinds[i] == "cylinder" for n in self._robot if n not in self._fixed for i in self._links[n].prims):
+            return self._generic_chunk(q, G, cull, fixed_sep)
+        sep = np.full((B, N), np.inf)
+        ps = self._poses(q)
+        oc, h = G[:, :3], G[:, 3:6] / 2
+        orad = np.linalg.norm(h, axis=1)
+        ocol = [np.ascontiguousarray(oc[:, j]) for j in range(3)]
+        hcol = [np.ascontiguousarray(h[:, j]) for j in range(3)]
+        oc2 = (oc * oc).sum(1)
+        for name in self._robot:
+            if name in self._fixed:
+                continue
+            L = self._links[name]
+            if cull:
+                cw = ps.link_point(L)
+                k = 0.5 * ((L.radius + orad) ** 2 + 1e-9 - oc2)
+                M = np.concatenate([cw, np.ones((B, 1))], axis=1) @ np.concatenate([oc, k[:, None]], axis=1).T
+                flat = np.flatnonzero(M >= 0.5 * (cw * cw).sum(1)[:, None])
+            else:
+                flat = np.arange(B * N)
+            if len(flat) == 0:
+                continue
+            bi = flat // N
+            ni = flat - bi * N
+            b = [np.take(col, ni) for col in ocol]
+            hb = [np.take(col, ni) for col in hcol]
+            cur = np.full(len(flat), np.inf)
+            for i in L.prims:
+                c = [np.take(ps.centre_col(i, a), bi) for a in range(3)]
+                if self.kinds[i] == "sphere":
+                    out2, umax = 0.0, None
+                    for a in range(3):
+                        u = np.abs(c[a] - b[a]) - hb[a]
+                        out2 = out2 + np.maximum(u, 0.0) ** 2
+                        umax = u if umax is None else np.maximum(umax, u)
+                    si = np.sqrt(out2) + np.minimum(umax, 0.0) - self.sizes[i]
+                    np.minimum(cur, si, out=cur)
+                    continue
+                # box primitive: bounding-sphere cull first, SAT on the near pairs only
+                near = (c[0] - b[0]) ** 2 + (c[1] - b[1]) ** 2 + (c[2] - b[2]) ** 2 <= (
+                    self.bound[i] + np.take(orad, ni)
+                ) ** 2 + 1e-9
+                k = np.flatnonzero(near) if cull else np.arange(len(flat))
+                if len(k) == 0:
+                    continue
+                bk = bi[k]
+                R = [[np.take(ps.rot_col(i, a, j), bk) for j in range(3)] for a in range(3)]
+                si = P.sep_obb_aabb([x[k] for x in c], R, self.sizes[i], [x[k] for x in b], [x[k] for x in hb])
+                cur[k] = np.minimum(cur[k], si)
+            sflat = sep.reshape(-1)
+            sflat[flat] = np.minimum(sflat[flat], cur)
+        return np.minimum(sep, fixed_sep[None])
+
     def _obstacle_chunk(self, q, G, cull: bool, fixed_sep) -> np.ndarray:
+        if self.system.family == "sphere":
+            return self._sphere_chunk(q, G, cull, fixed_sep)
+        if self.system.family == "box":
+            return self._box_chunk(q, G, cull, fixed_sep)
+        return self._generic_chunk(q, G, cull, fixed_sep)
+
+    def _generic_chunk(self, q, G, cull: bool, fixed_sep) -> np.ndarray:
         B, N = len(q), len(G)
         sep = np.full((B, N), np.inf)
         if self.system.family == "offset":
@@ -355,21 +496,49 @@ class BatchedChecker:
                 sep[bi, ni] = cur
         return sep
 
-    def self_separation(self, q) -> np.ndarray:
+    def self_separation(self, q, cull: bool = True) -> np.ndarray:
         """(B, D) -> (B,) smallest separation (m) over the SRDF self-collision pairs;
-        ``-inf`` where the configuration is kinematically infeasible."""
+        ``-inf`` where the configuration is kinematically infeasible. With ``cull``, link
+        pairs whose bounding spheres are apart are skipped (same semantics as
+        :meth:`obstacle_separation`: verdicts and non-positive values exact)."""
         q = self.system.check_q(q)
+        B = len(q)
         ps = self._poses(q, 0.0)
-        sep = np.full(len(q), np.inf)
+        sep = np.full(B, np.inf)
         for a, b in self._self_pairs:
-            for i in self._links[a].prims:
-                for j in self._links[b].prims:
-                    s = pair_sep(
-                        self.kinds[i], ps.centre(i), lambda i=i: ps.rot(i), self.sizes[i],
-                        self.kinds[j], ps.centre(j), lambda j=j: ps.rot(j), self.sizes[j],
-                    )
-                    sep = np.minimum(sep, s)
+            La, Lb = self._links[a], self._links[b]
+            if cull:
+                d = ps.link_point(La) - ps.link_point(Lb)
+                rows = np.flatnonzero((d * d).sum(1) <= (La.radius + Lb.radius) ** 2 + 1e-9)
+                if len(rows) == 0:
+                    continue
+            else:
+                rows = np.arange(B)
+            cur = sep[rows]
+            for i in La.prims:
+                for j in Lb.prims:
+                    if self.kinds[i] == "box" and self.kinds[j] == "box":
+                        s = self._box_box_rows(ps, i, j, rows)
+                    else:
+                        s = pair_sep(
+                            self.kinds[i], np.take(ps.centre(i), rows, axis=0), lambda i=i: np.take(ps.rot(i), rows, axis=0), self.sizes[i],
+                            self.kinds[j], np.take(ps.centre(j), rows, axis=0), lambda j=j: np.take(ps.rot(j), rows, axis=0), self.sizes[j],
+                        )
+                    np.minimum(cur, s, out=cur)
+            sep[rows] = cur
         return np.where(self.system.feasible(q), sep, -np.inf)
+
+    def _box_box_rows(self, ps: _Poses, i: int, j: int, rows: np.ndarray) -> np.ndarray:
+        """OBB-OBB SAT on 1-D columns: box j expressed in box i's frame, then the
+        axis-aligned-vs-oriented test of :func:`primitives.sep_obb_aabb`."""
+        r1 = [[np.take(ps.rot_col(i, a, b), rows) for b in range(3)] for a in range(3)]
+        r2 = [[np.take(ps.rot_col(j, a, b), rows) for b in range(3)] for a in range(3)]
+        dc = [np.take(ps.centre_col(j, a), rows) - np.take(ps.centre_col(i, a), rows) for a in range(3)]
+        t = [r1[0][k] * dc[0] + r1[1][k] * dc[1] + r1[2][k] * dc[2] for k in range(3)]  # R1^T d
+        C = [[r1[0][k] * r2[0][m] + r1[1][k] * r2[1][m] + r1[2][k] * r2[2][m] for m in range(3)] for k in range(3)]
+        zero = np.zeros(len(rows))
+        h1 = self.sizes[i]
+        return P.sep_obb_aabb(t, C, self.sizes[j], [zero, zero, zero], [np.full(len(rows), h1[a]) for a in range(3)])
 
     def collide_self(self, q) -> np.ndarray:
         """(B, D) -> (B,) self-collision or kinematic infeasibility."""

@@ -24,6 +24,7 @@ __all__ = [
     "check_vertical",
     "combine",
     "sep_box_box",
+    "sep_obb_aabb",
     "sep_sphere_box",
     "sep_sphere_sphere",
     "sep_sphere_vcyl",
@@ -46,8 +47,7 @@ def check_vertical(R: np.ndarray, what: str) -> None:
 def combine(radial: np.ndarray, axial: np.ndarray) -> np.ndarray:
     """Distance to a product set (disc x interval) from the two separations: exact when
     apart, max of the two (non-positive) when overlapping."""
-    both = (radial > 0) & (axial > 0)
-    return np.where(both, np.sqrt(np.maximum(radial, 0) ** 2 + np.maximum(axial, 0) ** 2), np.maximum(radial, axial))
+    return np.sqrt(np.maximum(radial, 0) ** 2 + np.maximum(axial, 0) ** 2) + np.minimum(np.maximum(radial, axial), 0)
 
 
 def sep_sphere_sphere(c1, r1, c2, r2) -> np.ndarray:
@@ -122,3 +122,47 @@ def sep_box_box(c1, R1, h1, c2, R2, h2) -> np.ndarray:
             )
             seps.append(np.where(ok, num / np.sqrt(np.where(ok, norm2, 1.0)), -np.inf))
     return np.max(np.stack(seps, axis=-1), axis=-1)
+
+
+def sep_obb_aabb(c, R, ha, b, hb) -> np.ndarray:
+    """Oriented box (centre columns ``c = (cx, cy, cz)``, rotation columns ``R[i][j]``,
+    half extents ``ha`` (3 scalars)) against axis-aligned boxes (centre columns ``b``, half
+    extent columns ``hb``): the separating axis theorem on 1-D arrays, as
+    :func:`sep_box_box` with box 1 axis-aligned. The 9 edge-edge axes are only evaluated
+    where the 6 face axes do not already separate the boxes, so for separated boxes the
+    value is the largest separation found (a lower bound of the distance, positive
+    exactly when the boxes are apart)."""
+    t = [b[0] - c[0], b[1] - c[1], b[2] - c[2]]  # offset in the AABB frame (the world)
+    A = [[np.abs(R[i][j]) for j in range(3)] for i in range(3)]
+    best = None
+    for i in range(3):  # world axes
+        s = np.abs(t[i]) - hb[i] - (ha[0] * A[i][0] + ha[1] * A[i][1] + ha[2] * A[i][2])
+        best = s if best is None else np.maximum(best, s)
+    for j in range(3):  # box axes
+        proj = t[0] * R[0][j] + t[1] * R[1][j] + t[2] * R[2][j]
+        s = np.abs(proj) - ha[j] - (hb[0] * A[0][j] + hb[1] * A[1][j] + hb[2] * A[2][j])
+        best = np.maximum(best, s)
+    k = np.flatnonzero(best <= 0)
+    if len(k) == 0:
+        return best
+    tk = [x[k] for x in t]
+    Rk = [[R[i][j][k] for j in range(3)] for i in range(3)]
+    Ak = [[A[i][j][k] for j in range(3)] for i in range(3)]
+    hbk = [x[k] for x in hb]
+    cross = best[k]
+    for i in range(3):
+        i1, i2 = (i + 1) % 3, (i + 2) % 3
+        for j in range(3):
+            j1, j2 = (j + 1) % 3, (j + 2) % 3
+            norm2 = 1.0 - Rk[i][j] ** 2
+            ok = norm2 > 1e-12
+            num = (
+                np.abs(tk[i2] * Rk[i1][j] - tk[i1] * Rk[i2][j])
+                - hbk[i1] * Ak[i2][j]
+                - hbk[i2] * Ak[i1][j]
+                - ha[j1] * Ak[i][j2]
+                - ha[j2] * Ak[i][j1]
+            )
+            cross = np.maximum(cross, np.where(ok, num / np.sqrt(np.where(ok, norm2, 1.0)), -np.inf))
+    best[k] = cross
+    return best

@@ -136,6 +136,45 @@ class RobotModel:
         """(J,) upper limits of the movable joints, URDF units."""
         return np.array([j.upper for j in self.movable_joints])
 
+    def _check_joint_values(self, joint_values: np.ndarray) -> np.ndarray:
+        qv = np.asarray(joint_values, dtype=float)
+        if qv.ndim != 2 or qv.shape[1] != len(self.movable_joints):
+            raise ValueError(
+                f"joint_values must have shape (B, {len(self.movable_joints)}), got {qv.shape}"
+            )
+        return qv
+
+    def link_frames(self, joint_values: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Batched forward kinematics as per-link rotations and translations.
+
+        Args:
+            joint_values: (B, J) values of :attr:`movable_joints` (rad or m).
+
+        Returns:
+            ``(R, t)``: lists indexed like :attr:`links` of (B, 3, 3) rotations and (B, 3)
+            positions in the root frame (contiguous arrays; the hot path of the checkers).
+        """
+        qv = self._check_joint_values(joint_values)
+        B = qv.shape[0]
+        Rs: dict[str, np.ndarray] = {self.root: np.broadcast_to(np.eye(3), (B, 3, 3))}
+        ts: dict[str, np.ndarray] = {self.root: np.zeros((B, 3))}
+        for j in self._order:
+            Rp, tp = Rs[j.parent], ts[j.parent]
+            Ro, to = j.origin[:3, :3], j.origin[:3, 3]
+            t_joint = tp + Rp @ to if np.any(to) else tp
+            R_joint = Rp @ Ro if not np.array_equal(Ro, np.eye(3)) else Rp
+            if j.type == "fixed":
+                Rs[j.child], ts[j.child] = R_joint, t_joint
+                continue
+            x = qv[:, self.joint_index[j.name]]
+            if j.type == "prismatic":
+                Rs[j.child] = R_joint
+                ts[j.child] = t_joint + x[:, None] * (R_joint @ j.axis)
+            else:
+                Rs[j.child] = R_joint @ _axis_angle(j.axis, x)
+                ts[j.child] = t_joint
+        return [Rs[n] for n in self.links], [ts[n] for n in self.links]
+
     def link_transforms(self, joint_values: np.ndarray) -> np.ndarray:
         """Batched forward kinematics.
 
@@ -145,28 +184,13 @@ class RobotModel:
         Returns:
             (B, L, 4, 4) pose of every link (order of :attr:`links`) in the root frame.
         """
-        qv = np.asarray(joint_values, dtype=float)
-        if qv.ndim != 2 or qv.shape[1] != len(self.movable_joints):
-            raise ValueError(
-                f"joint_values must have shape (B, {len(self.movable_joints)}), got {qv.shape}"
-            )
-        B = qv.shape[0]
-        T = np.empty((B, len(self.links), 4, 4))
-        T[:, self.link_index[self.root]] = np.eye(4)
-        for j in self._order:
-            parent = T[:, self.link_index[j.parent]]
-            if j.type == "fixed":
-                T[:, self.link_index[j.child]] = parent @ j.origin
-                continue
-            x = qv[:, self.joint_index[j.name]]
-            M = np.zeros((B, 4, 4))
-            M[:, 3, 3] = 1.0
-            if j.type == "prismatic":
-                M[:, 0, 0] = M[:, 1, 1] = M[:, 2, 2] = 1.0
-                M[:, :3, 3] = x[:, None] * j.axis
-            else:
-                M[:, :3, :3] = _axis_angle(j.axis, x)
-            T[:, self.link_index[j.child]] = (parent @ j.origin) @ M
+        Rs, ts = self.link_frames(joint_values)
+        B = len(ts[0])
+        T = np.zeros((B, len(self.links), 4, 4))
+        for i in range(len(self.links)):
+            T[:, i, :3, :3] = Rs[i]
+            T[:, i, :3, 3] = ts[i]
+        T[:, :, 3, 3] = 1.0
         return T
 
     def primitive_poses(self, link_T: np.ndarray) -> np.ndarray:
