@@ -1,0 +1,455 @@
+"""The learned signed distance field of a world (paper eq. 4) and its safety margin.
+
+:class:`NeuralSCDF` combines one obstacle-family network, evaluated once per obstacle
+vector ``g_k`` of the world, and the self-collision network (empty ``g``) by the minimum,
+``psi(q) = min(psi_obs(q, g_1), ..., psi_obs(q, g_K), psi_self(q))``. It satisfies
+:class:`nscdf.plan.field.DistanceField`; the gradient is that of the minimising
+component. Components are ordered: obstacles ``0..K-1`` then self-collision (if given).
+
+Evaluation has two paths, both without autograd:
+
+* small batches (``B < torch_threshold``): the weights are exported once to numpy with
+  the input normalisation folded into the first layer, and the per-obstacle part of the
+  first layer (``W1_g g_k + b1``) precomputed, so a forward pass is three matmuls per
+  network; the input gradient is a hand-written ReLU backprop
+  (``dpsi/dq = A_q^T (m1 * W2^T (m2 * W3^T (m3 * w4))))`` with ``m_i`` the ReLU masks);
+* large batches: the same algebra in torch (float32, chunked, ``inference_mode``), with
+  an optional intra-op thread count applied only during the call.
+
+The safety margin (:func:`calibrate_margin`) makes ``B(c) = {q : |q - c| <= psi(c) -
+margin}`` collision-free with the requested probability on held-out data.
+
+Example:
+    >>> obs_model, _ = load_model("results/sc3/models/sphere.safetensors")  # doctest: +SKIP
+    >>> self_model, _ = load_model("results/sc3/models/self.safetensors")   # doctest: +SKIP
+    >>> field = NeuralSCDF(obs_model, np.array([[0.3, 0.1, 0.2, 0.05]]), self_model)  # doctest: +SKIP
+    >>> v, grad = field.value_and_grad(np.zeros((1, 3)))                    # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from nscdf.learn.model import SCDFNet
+
+__all__ = ["MarginCalibration", "NeuralSCDF", "SignedDistanceField", "calibrate_margin"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class _NumpyNet:
+    """Exported weights of one network with K first-layer offsets.
+
+    Attributes:
+        a_q: (H, D) first-layer weights acting on q (normalisation folded in).
+        a_qt: (D, H) its transpose (contiguous).
+        c: (K, H) first-layer offsets, one per obstacle vector.
+        w2, w2t, b2, w3, w3t, b3: hidden layers (weights (out, in) and transposes).
+        w4: (H,) output weights.
+        b4: output bias.
+    """
+
+    a_q: np.ndarray
+    a_qt: np.ndarray
+    c: np.ndarray
+    w2: np.ndarray
+    w2t: np.ndarray
+    b2: np.ndarray
+    w3: np.ndarray
+    w3t: np.ndarray
+    b3: np.ndarray
+    w4: np.ndarray
+    b4: float
+
+    @classmethod
+    def export(cls, model: SCDFNet, geoms: np.ndarray, dtype: np.dtype) -> _NumpyNet:
+        """Fold normalisation into layer 1 and precompute per-obstacle offsets.
+
+        Args:
+            model: the network.
+            geoms: (K, G) obstacle vectors (G = 0 for self-collision, K = 1).
+            dtype: numpy float dtype of the exported weights.
+        """
+        lin = model.linear_layers()
+        w = [m.weight.detach().cpu().double().numpy() for m in lin]
+        b = [m.bias.detach().cpu().double().numpy() for m in lin]
+        mean = model.in_mean.detach().cpu().double().numpy()
+        std = model.in_std.detach().cpu().double().numpy()
+        w1 = w[0] / std  # (H, D+G)
+        b1 = b[0] - w1 @ mean
+        d = model.dof
+        c = b1[None, :] + geoms.astype(np.float64) @ w1[:, d:].T  # (K, H)
+        t = lambda a: np.ascontiguousarray(a, dtype=dtype)
+        return cls(
+            a_q=t(w1[:, :d]), a_qt=t(w1[:, :d].T), c=t(c),
+            w2=t(w[1]), w2t=t(w[1].T), b2=t(b[1]),
+            w3=t(w[2]), w3t=t(w[2].T), b3=t(b[2]),
+            w4=t(w[3][0]), b4=float(b[3][0]),
+        )
+
+    def forward_single(self, q: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        """(D,) -> values (K,) and the pre-activations (z1, z2, z3), each (K, H)."""
+        z1 = np.dot(q, self.a_qt) + self.c
+        z2 = np.dot(np.maximum(z1, 0.0), self.w2t)
+        z2 += self.b2
+        z3 = np.dot(np.maximum(z2, 0.0), self.w3t)
+        z3 += self.b3
+        return np.dot(np.maximum(z3, 0.0), self.w4) + self.b4, (z1, z2, z3)
+
+    def backward_single(self, cache: tuple[np.ndarray, ...], k: int) -> np.ndarray:
+        """Input gradient (D,) of component ``k`` from :meth:`forward_single`'s cache."""
+        z1, z2, z3 = cache
+        g = np.where(z3[k] > 0.0, self.w4, 0.0)
+        g = np.dot(g, self.w3)
+        g *= z2[k] > 0.0
+        g = np.dot(g, self.w2)
+        g *= z1[k] > 0.0
+        return np.dot(g, self.a_q)
+
+    def forward_cached(self, q: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        """(B, D) -> values (B, K) and pre-activations (z1, z2, z3), each (B*K, H)."""
+        bsz, k = q.shape[0], self.c.shape[0]
+        z1 = ((q @ self.a_qt)[:, None, :] + self.c).reshape(bsz * k, -1)
+        z2 = np.maximum(z1, 0.0) @ self.w2t
+        z2 += self.b2
+        z3 = np.maximum(z2, 0.0) @ self.w3t
+        z3 += self.b3
+        return (np.maximum(z3, 0.0) @ self.w4 + self.b4).reshape(bsz, k), (z1, z2, z3)
+
+    def backward_rows(self, cache: tuple[np.ndarray, ...], rows: np.ndarray) -> np.ndarray:
+        """Input gradients (R, D) of the flat rows ``b * K + k`` of the cache."""
+        z1, z2, z3 = (z[rows] for z in cache)
+        g = np.where(z3 > 0.0, self.w4, 0.0)
+        g = g @ self.w3
+        g *= z2 > 0.0
+        g = g @ self.w2
+        g *= z1 > 0.0
+        return g @ self.a_q
+
+    def forward(self, q: np.ndarray, grad: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """(B, D) -> values (B, K) and, if ``grad``, gradients (B, K, D)."""
+        bsz, k = q.shape[0], self.c.shape[0]
+        z1 = (q @ self.a_qt)[:, None, :] + self.c  # (B, K, H)
+        z1 = z1.reshape(bsz * k, -1)
+        h1 = np.maximum(z1, 0.0)
+        z2 = h1 @ self.w2t
+        z2 += self.b2
+        h2 = np.maximum(z2, 0.0)
+        z3 = h2 @ self.w3t
+        z3 += self.b3
+        h3 = np.maximum(z3, 0.0)
+        val = (h3 @ self.w4 + self.b4).reshape(bsz, k)
+        if not grad:
+            return val, None
+        g = (z3 > 0) * self.w4
+        g = (g @ self.w3) * (z2 > 0)
+        g = (g @ self.w2) * (z1 > 0)
+        return val, (g @ self.a_q).reshape(bsz, k, -1)
+
+
+@dataclass
+class _TorchNet:
+    """The same algebra as :class:`_NumpyNet` on torch float32 tensors."""
+
+    a_q: torch.Tensor
+    c: torch.Tensor
+    w2: torch.Tensor
+    b2: torch.Tensor
+    w3: torch.Tensor
+    b3: torch.Tensor
+    w4: torch.Tensor
+    b4: float
+
+    @classmethod
+    def from_numpy(cls, n: _NumpyNet) -> _TorchNet:
+        f = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))
+        return cls(f(n.a_q), f(n.c), f(n.w2), f(n.b2), f(n.w3), f(n.b3), f(n.w4), n.b4)
+
+    def forward(self, q: torch.Tensor, grad: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(B, D) -> values (B, K) and, if ``grad``, gradients (B, K, D)."""
+        bsz, k = q.shape[0], self.c.shape[0]
+        z1 = ((q @ self.a_q.T)[:, None, :] + self.c).reshape(bsz * k, -1)
+        z2 = torch.addmm(self.b2, torch.relu(z1), self.w2.T)
+        z3 = torch.addmm(self.b3, torch.relu(z2), self.w3.T)
+        val = (torch.relu(z3) @ self.w4 + self.b4).reshape(bsz, k)
+        if not grad:
+            return val, None
+        g = (z3 > 0) * self.w4
+        g = (g @ self.w3) * (z2 > 0)
+        g = (g @ self.w2) * (z1 > 0)
+        return val, (g @ self.a_q).reshape(bsz, k, -1)
+
+
+class NeuralSCDF:
+    """Learned SCDF of one world: min over obstacle copies and self-collision (eq. 4).
+
+    Args:
+        obstacle_model: network of the obstacle family, or None (self-collision only).
+        obstacles: (K, G) obstacle vectors of the world (K may be 0).
+        self_model: self-collision network (``n_geom == 0``), or None.
+        margin: calibrated safety margin delta (>= 0).
+        dtype: numpy dtype of the small-batch path and of all outputs: float32 (default,
+            the precision of the trained weights; fastest) or float64.
+        torch_threshold: batches at least this large use the torch path.
+        torch_threads: intra-op threads for the torch path (None: torch's setting).
+        chunk: rows per torch chunk (bounds memory).
+
+    Attributes:
+        dim: configuration dimension D.
+        margin: safety margin delta.
+        n_components: M = K + (1 if self_model else 0).
+    """
+
+    def __init__(
+        self,
+        obstacle_model: SCDFNet | None,
+        obstacles: np.ndarray | None,
+        self_model: SCDFNet | None = None,
+        margin: float = 0.0,
+        dtype: type = np.float32,
+        torch_threshold: int = 1000,
+        torch_threads: int | None = None,
+        chunk: int = 16384,
+    ) -> None:
+        if obstacle_model is None and self_model is None:
+            raise ValueError("need at least one of obstacle_model and self_model")
+        if not (math.isfinite(margin) and margin >= 0.0):
+            raise ValueError(f"margin must be finite and >= 0, got {margin}")
+        self.margin = float(margin)
+        self.dtype = np.dtype(dtype)
+        self.torch_threshold = int(torch_threshold)
+        self.torch_threads = torch_threads
+        self.chunk = int(chunk)
+        dims = {m.dof for m in (obstacle_model, self_model) if m is not None}
+        if len(dims) != 1:
+            raise ValueError(f"obstacle and self models have different dof: {sorted(dims)}")
+        self.dim = dims.pop()
+        self._nets: list[_NumpyNet] = []
+        k = 0
+        if obstacle_model is not None:
+            g = np.zeros((0, obstacle_model.n_geom)) if obstacles is None else obstacles
+            g = np.asarray(g, dtype=np.float64)
+            if g.ndim == 1 and obstacle_model.n_geom > 0 and g.size == obstacle_model.n_geom:
+                g = g[None, :]
+            if g.ndim != 2 or g.shape[1] != obstacle_model.n_geom:
+                raise ValueError(f"obstacles must have shape (K, {obstacle_model.n_geom}), "
+                                 f"got {g.shape}")
+            if not np.all(np.isfinite(g)):
+                raise ValueError("obstacles contain NaN or inf")
+            k = g.shape[0]
+            if k:
+                self._nets.append(_NumpyNet.export(obstacle_model, g, self.dtype))
+        elif obstacles is not None and np.asarray(obstacles).size:
+            raise ValueError("obstacles given but no obstacle_model")
+        if self_model is not None:
+            if self_model.n_geom != 0:
+                raise ValueError(f"self_model must have n_geom = 0, got {self_model.n_geom}")
+            self._nets.append(_NumpyNet.export(self_model, np.zeros((1, 0)), self.dtype))
+        if not self._nets:
+            raise ValueError("the field has no components (no obstacles and no self model)")
+        self.n_obstacles = k
+        self.n_components = k + (self_model is not None)
+        self._torch_nets = [_TorchNet.from_numpy(n) for n in self._nets]
+
+    # ------------------------------------------------------------------ evaluation
+
+    def _check(self, q: np.ndarray) -> np.ndarray:
+        q = np.asarray(q, dtype=self.dtype)
+        if q.ndim != 2 or q.shape[1] != self.dim:
+            raise ValueError(f"q must have shape (B, {self.dim}), got {q.shape}")
+        if not np.isfinite(q).all():
+            raise ValueError("q contains NaN or inf")
+        return q
+
+    def _numpy_components(self, q: np.ndarray, grad: bool):
+        if len(self._nets) == 1:
+            return self._nets[0].forward(q, grad)
+        outs = [n.forward(q, grad) for n in self._nets]
+        vals = np.concatenate([o[0] for o in outs], axis=1)
+        grads = np.concatenate([o[1] for o in outs], axis=1) if grad else None
+        return vals, grads
+
+    def _torch_components(self, q: np.ndarray, grad: bool):
+        old = torch.get_num_threads()
+        if self.torch_threads and self.torch_threads != old:
+            torch.set_num_threads(self.torch_threads)
+        try:
+            qt = torch.from_numpy(np.ascontiguousarray(q, dtype=np.float32))
+            vals, grads = [], []
+            with torch.inference_mode():
+                for s in range(0, qt.shape[0], self.chunk):
+                    qc = qt[s : s + self.chunk]
+                    outs = [n.forward(qc, grad) for n in self._torch_nets]
+                    vals.append(torch.cat([o[0] for o in outs], dim=1))
+                    if grad:
+                        grads.append(torch.cat([o[1] for o in outs], dim=1))
+            v = torch.cat(vals).numpy().astype(self.dtype, copy=False)
+            g = torch.cat(grads).numpy().astype(self.dtype, copy=False) if grad else None
+        finally:
+            if self.torch_threads and self.torch_threads != old:
+                torch.set_num_threads(old)
+        return v, g
+
+    def _components(self, q: np.ndarray, grad: bool):
+        if q.shape[0] >= self.torch_threshold:
+            return self._torch_components(q, grad)
+        return self._numpy_components(q, grad)
+
+    def _value_and_grad_single(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fast path for one configuration: forward every network, backprop only the
+        minimising component."""
+        best = None
+        for net in self._nets:
+            v, cache = net.forward_single(q)
+            k = int(v.argmin())
+            if best is None or v[k] < best[0]:
+                best = (v[k], net, cache, k)
+        val, net, cache, k = best
+        return np.array([val]), net.backward_single(cache, k)[None, :]
+
+    def _value_and_grad_numpy(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Small batches: forward all components, backprop only each row's minimiser."""
+        outs = [net.forward_cached(q) for net in self._nets]
+        vals = outs[0][0] if len(outs) == 1 else np.concatenate([o[0] for o in outs], axis=1)
+        win = vals.argmin(axis=1)
+        rows = np.arange(q.shape[0])
+        grad = np.empty(q.shape, dtype=self.dtype)
+        start = 0
+        for net, (v, cache) in zip(self._nets, outs, strict=True):
+            k = v.shape[1]
+            sel = np.nonzero((win >= start) & (win < start + k))[0]
+            if sel.size:
+                grad[sel] = net.backward_rows(cache, sel * k + (win[sel] - start))
+            start += k
+        return vals[rows, win], grad
+
+    def components(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Value and gradient of every component.
+
+        Args:
+            q: (B, D) configurations (planned coordinates).
+
+        Returns:
+            ``(values (B, M), gradients (B, M, D))``; obstacles first, self last.
+        """
+        q = self._check(q)
+        return self._components(q, grad=True)
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        """(B, D) -> (B,) combined signed distance (min over components)."""
+        q = self._check(q)
+        if q.shape[0] == 1:
+            return np.array([min(net.forward_single(q[0])[0].min() for net in self._nets)])
+        vals, _ = self._components(q, grad=False)
+        return vals.min(axis=1)
+
+    def value_and_grad(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Combined value and the gradient of the minimising component.
+
+        Args:
+            q: (B, D) configurations.
+
+        Returns:
+            ``(values (B,), gradients (B, D))``.
+        """
+        q = self._check(q)
+        if q.shape[0] == 1:
+            return self._value_and_grad_single(q[0])
+        if q.shape[0] < self.torch_threshold:
+            return self._value_and_grad_numpy(q)
+        vals, grads = self._components(q, grad=True)
+        if vals.shape[1] == 1:
+            return vals[:, 0], grads[:, 0]
+        i = vals.argmin(axis=1)
+        rows = np.arange(q.shape[0])
+        return vals[rows, i], grads[rows, i]
+
+
+SignedDistanceField = NeuralSCDF
+"""Alias used by the design document."""
+
+
+# ---------------------------------------------------------------------- safety margin
+
+
+@dataclass(frozen=True)
+class MarginCalibration:
+    """Result of :func:`calibrate_margin`.
+
+    Attributes:
+        margin: the calibrated delta (>= 0).
+        confidence: requested probability p.
+        n_free: free held-out samples used.
+        rank: 1-based order statistic used (``ceil(p (n + 1))``, capped at n).
+        exact_guarantee: False if n was too small for the distribution-free bound
+            (then the sample maximum is returned).
+        violation_rate: fraction of free samples with ``pred - margin > true``.
+    """
+
+    margin: float
+    confidence: float
+    n_free: int
+    rank: int
+    exact_guarantee: bool
+    violation_rate: float
+
+
+def calibrate_margin(
+    predicted: np.ndarray,
+    true_sdf: np.ndarray,
+    in_collision: np.ndarray,
+    confidence: float = 0.999,
+) -> MarginCalibration:
+    """Smallest margin delta with ``psi(c) - delta <= SCDF(c)`` w.p. >= ``confidence``.
+
+    The ball ``{q : |q - c| <= psi(c) - delta}`` around a free configuration ``c`` is
+    collision-free if its radius does not exceed the true clearance ``SCDF(c)`` (the
+    numerical SCDF is taken as the truth). On the free held-out samples the
+    over-estimation errors ``e_i = psi(c_i) - SCDF(c_i)`` are computed and delta is the
+    split-conformal quantile: the ``k = ceil(p (n + 1))``-th smallest error. For a new
+    exchangeable free sample, ``P(e <= delta) >= p`` holds distribution-free. If
+    ``n < p / (1 - p)`` (fewer than 999 samples for p = 0.999) that rank does not exist;
+    the maximum error is returned and ``exact_guarantee`` is False (logged as a warning).
+    Negative quantiles are clipped to 0 (the field is already conservative).
+
+    Args:
+        predicted: (S,) field values at held-out configurations.
+        true_sdf: (S,) numerical SCDF at the same configurations.
+        in_collision: (S,) exact verdicts; only free samples are used.
+        confidence: p in (0, 1).
+
+    Returns:
+        A :class:`MarginCalibration`.
+
+    Raises:
+        ValueError: on shape mismatch, NaN, or no free sample.
+    """
+    pred = np.asarray(predicted, dtype=np.float64)
+    true = np.asarray(true_sdf, dtype=np.float64)
+    coll = np.asarray(in_collision, dtype=bool)
+    if pred.ndim != 1 or true.shape != pred.shape or coll.shape != pred.shape:
+        raise ValueError(f"predicted, true_sdf and in_collision must all be (S,), got "
+                         f"{pred.shape}, {true.shape}, {coll.shape}")
+    if not (np.all(np.isfinite(pred)) and np.all(np.isfinite(true))):
+        raise ValueError("predicted or true_sdf contains NaN or inf")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    err = np.sort(pred[~coll] - true[~coll])
+    n = err.size
+    if n == 0:
+        raise ValueError("no free held-out samples to calibrate the margin on")
+    rank = math.ceil(confidence * (n + 1))
+    exact = rank <= n
+    if not exact:
+        logger.warning("only %d free samples: too few for a %.4f guarantee; using the max",
+                       n, confidence)
+        rank = n
+    margin = max(0.0, float(err[rank - 1]))
+    viol = float(np.mean(err > margin))
+    return MarginCalibration(margin, confidence, n, rank, exact, viol)

@@ -1,0 +1,236 @@
+"""Tests of the nSCDF network, training, persistence, the combined field and metrics."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from nscdf.learn.field import NeuralSCDF, calibrate_margin
+from nscdf.learn.metrics import accuracy, classification_metrics, precision, recall
+from nscdf.learn.model import SCDFNet, load_model, save_model, update_card
+from nscdf.learn.train import split_by_obstacle, train_model
+from nscdf.plan.field import DistanceField
+from nscdf.scdf.analytic import BallCObstacle
+from nscdf.scdf.dataset import ShardSpec, generate_shard
+
+
+@pytest.fixture(scope="module")
+def disc_data() -> pd.DataFrame:
+    obst = BallCObstacle(np.zeros(2), np.ones(2), n=16)
+    spec = ShardSpec(index=0, start=0, stop=20, n_samples=100, grid=16, seed=0, dof=2, n_geom=3)
+    return generate_shard(spec, obst.sample_obstacles, obst.label_grid, obst.label_points,
+                          obst.lower, obst.upper)
+
+
+def _nets(seed: int = 0) -> tuple[SCDFNet, SCDFNet]:
+    torch.manual_seed(seed)
+    obs = SCDFNet(3, 4, 128, mean=np.r_[0.1, -0.2, 0.0, 0.3, 0.2, 0.1, 0.2],
+                  std=np.r_[0.5, 0.6, 0.7, 0.3, 0.3, 0.3, 0.1])
+    slf = SCDFNet(3, 0, 32, mean=np.zeros(3), std=np.full(3, 0.8))
+    return obs, slf
+
+
+OBSTACLES = np.array([[0.3, 0.1, 0.2, 0.05], [0.1, 0.4, 0.0, 0.1]])
+
+
+# ----------------------------------------------------------------------------- training
+
+
+def test_split_is_by_obstacle(disc_data) -> None:
+    ids = disc_data.obstacle_id.to_numpy()
+    tr, te = split_by_obstacle(ids, 0.1, seed=0)
+    assert tr.size + te.size == ids.size
+    assert set(ids[tr]).isdisjoint(ids[te])
+    assert len(set(ids[te])) == 2
+
+
+def test_training_lowers_loss(disc_data) -> None:
+    _, hist = train_model(disc_data, dof=2, n_geom=3, hidden=32, lr=3e-3, batch_size=256,
+                              max_epochs=40, patience=40, seed=0, device="cpu")
+    var = float(disc_data.sdf.var())
+    assert hist.epochs == 40 and not hist.stopped_early
+    assert hist.train_loss[-1] < 0.2 * hist.train_loss[0]
+    assert min(hist.test_loss) < 0.2 * var
+    # the returned weights are those of the best test epoch
+    assert hist.best_epoch == int(np.argmin(hist.test_loss))
+
+
+def test_early_stopping_on_stalled_test_loss() -> None:
+    rng = np.random.default_rng(0)
+    n = 2000
+    ids = np.repeat(np.arange(20), n // 20)
+    x = rng.normal(size=(n, 3)).astype(np.float32)
+    y = rng.normal(size=n).astype(np.float32)  # pure noise: nothing generalises
+    calls = []
+    model, hist = train_model((ids, x, y), dof=2, n_geom=1, hidden=64, lr=1e-2,
+                              batch_size=128, max_epochs=300, patience=5, seed=0,
+                              device="cpu", progress=lambda *a: calls.append(a))
+    assert hist.stopped_early and hist.epochs < 300
+    assert hist.epochs == hist.best_epoch + 1 + 5
+    assert len(calls) == hist.epochs
+    te = np.isin(ids, ids[split_by_obstacle(ids, 0.1, 0)[1]])
+    with torch.no_grad():
+        mse = float(torch.mean((model(torch.from_numpy(x[te])) - torch.from_numpy(y[te])) ** 2))
+    assert mse == pytest.approx(hist.test_loss[hist.best_epoch], rel=1e-5)
+
+
+def test_training_is_deterministic(disc_data) -> None:
+    kw = {"dof": 2, "n_geom": 3, "hidden": 16, "batch_size": 512, "max_epochs": 3, "seed": 5,
+          "device": "cpu"}
+    m1, h1 = train_model(disc_data, **kw)
+    m2, h2 = train_model(disc_data, **kw)
+    assert h1.test_loss == h2.test_loss
+    for (k, a), b in zip(m1.state_dict().items(), m2.state_dict().values(), strict=True):
+        assert torch.equal(a, b), k
+
+
+def test_training_rejects_bad_data() -> None:
+    x = np.zeros((10, 3), np.float32)
+    with pytest.raises(ValueError, match=r"shape \(N, 4\)"):
+        train_model((np.zeros(10), x, np.zeros(10)), dof=2, n_geom=2)
+    x[0, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        train_model((np.zeros(10), x, np.zeros(10)), dof=2, n_geom=1)
+
+
+# ----------------------------------------------------------------------------- persistence
+
+
+def test_save_load_roundtrip_is_bit_identical(tmp_path: Path) -> None:
+    obs, _ = _nets()
+    path = tmp_path / "models" / "sphere.safetensors"
+    save_model(path, obs, {"train_loss": 0.1, "test_loss": 0.2, "epochs": 7})
+    loaded, card = load_model(path)
+    sd0, sd1 = obs.state_dict(), loaded.state_dict()
+    assert sd0.keys() == sd1.keys()
+    for k in sd0:
+        assert sd0[k].dtype == sd1[k].dtype and torch.equal(sd0[k], sd1[k]), k
+    assert card["architecture"]["hidden"] == 128 and card["architecture"]["n_geom"] == 4
+    assert card["margin"] == 0.0 and card["epochs"] == 7
+    assert card["normalisation"]["std"] == obs.in_std.tolist()
+    x = torch.randn(8, 7)
+    assert torch.equal(obs.eval()(x), loaded(x))
+    update_card(path, margin=0.03)
+    assert json.loads(path.with_suffix(".json").read_text())["margin"] == 0.03
+    with pytest.raises(ValueError, match="safetensors"):
+        save_model(tmp_path / "m.pt", obs)
+
+
+# ----------------------------------------------------------------------------- field
+
+
+def test_field_protocol_min_and_paths_agree() -> None:
+    obs, slf = _nets()
+    field = NeuralSCDF(obs, OBSTACLES, slf, margin=0.01, dtype=np.float64)
+    assert isinstance(field, DistanceField) and field.dim == 3 and field.margin == 0.01
+    q = np.random.default_rng(0).uniform(-1, 1, size=(50, 3))
+    vals, grads = field.components(q)
+    assert vals.shape == (50, 3) and grads.shape == (50, 3, 3)
+    # components equal the networks themselves
+    with torch.no_grad():
+        qt = torch.from_numpy(q).float()
+        ref = [obs(torch.cat([qt, torch.from_numpy(g).float().expand(50, 4)], 1))
+               for g in OBSTACLES] + [slf(qt)]
+    np.testing.assert_allclose(vals, torch.stack(ref, 1).numpy(), atol=1e-5)
+    # min combination (eq. 4) and gradient of the minimiser
+    v, gr = field.value_and_grad(q)
+    np.testing.assert_array_equal(field(q), vals.min(axis=1))
+    np.testing.assert_array_equal(v, vals.min(axis=1))
+    np.testing.assert_allclose(gr, grads[np.arange(50), vals.argmin(axis=1)], atol=1e-12)
+    assert len(set(vals.argmin(axis=1))) > 1  # several components are minimal somewhere
+    # batch-1 fast path and the torch path agree with the numpy batch path
+    v1, g1 = field.value_and_grad(q[3:4])
+    assert v1[0] == pytest.approx(v[3], abs=1e-12)
+    np.testing.assert_allclose(g1[0], gr[3], atol=1e-12)
+    assert field(q[3:4])[0] == pytest.approx(v[3], abs=1e-12)
+    big = NeuralSCDF(obs, OBSTACLES, slf, dtype=np.float64, torch_threshold=1, chunk=16)
+    vt, gt = big.value_and_grad(q)
+    np.testing.assert_allclose(vt, v, atol=1e-5)
+    np.testing.assert_allclose(gt, gr, atol=1e-4)
+    np.testing.assert_allclose(big(q), v, atol=1e-5)
+    np.testing.assert_allclose(big.components(q)[0], vals, atol=1e-5)
+
+
+def test_gradient_matches_finite_differences_and_autograd() -> None:
+    obs, slf = _nets(1)
+    field = NeuralSCDF(obs, OBSTACLES, slf, dtype=np.float64)
+    q = np.random.default_rng(3).uniform(-1, 1, size=(20, 3))
+    _, g = field.value_and_grad(q)
+    eps = 1e-6
+    fd = np.stack([(field(q + eps * e) - field(q - eps * e)) / (2 * eps) for e in np.eye(3)], 1)
+    # ReLU kinks or a change of minimiser inside +-eps are rare; require 18 of 20 rows
+    close = np.all(np.abs(fd - g) < 1e-5 * (1 + np.abs(g)), axis=1)
+    assert close.sum() >= 18
+    # autograd of the double-precision torch model on the minimising component
+    _, comp_g = field.components(q)
+    win = field.components(q)[0].argmin(axis=1)
+    obs64, slf64 = obs.double(), slf.double()
+    for i in range(20):
+        qt = torch.tensor(q[i : i + 1], requires_grad=True)
+        if win[i] < 2:
+            out = obs64(torch.cat([qt, torch.tensor(OBSTACLES[win[i]][None])], 1))
+        else:
+            out = slf64(qt)
+        (auto,) = torch.autograd.grad(out.sum(), qt)
+        np.testing.assert_allclose(g[i], auto.numpy()[0], atol=1e-10)
+        np.testing.assert_allclose(comp_g[i, win[i]], auto.numpy()[0], atol=1e-10)
+
+
+def test_field_rejects_bad_inputs() -> None:
+    obs, slf = _nets()
+    field = NeuralSCDF(obs, OBSTACLES, slf)
+    with pytest.raises(ValueError, match=r"shape \(B, 3\)"):
+        field(np.zeros((2, 4)))
+    with pytest.raises(ValueError, match=r"shape \(B, 3\)"):
+        field.value_and_grad(np.zeros(3))
+    with pytest.raises(ValueError, match="NaN"):
+        field.value_and_grad(np.array([[0.0, np.nan, 0.0]]))
+    with pytest.raises(ValueError, match=r"\(K, 4\)"):
+        NeuralSCDF(obs, np.zeros((2, 3)), slf)
+    with pytest.raises(ValueError, match="n_geom = 0"):
+        NeuralSCDF(obs, OBSTACLES, obs)
+    only_self = NeuralSCDF(None, None, slf)
+    assert only_self.n_components == 1 and only_self(np.zeros((4, 3))).shape == (4,)
+
+
+# ----------------------------------------------------------------------------- margin/metrics
+
+
+def test_calibrated_margin_covers_999_permille() -> None:
+    rng = np.random.default_rng(0)
+    true = rng.uniform(0.0, 1.0, 20000)
+    coll = rng.uniform(size=20000) < 0.2
+    pred = true + rng.normal(scale=0.01, size=20000) + 0.005
+    cal = calibrate_margin(pred, true, coll, confidence=0.999)
+    assert cal.exact_guarantee and cal.n_free == int((~coll).sum())
+    assert 0.005 + 0.01 * 2.9 < cal.margin < 0.005 + 0.01 * 3.5  # ~ 3.09 sigma quantile
+    fresh = rng.uniform(0.0, 1.0, 200000)
+    fresh_pred = fresh + rng.normal(scale=0.01, size=200000) + 0.005
+    assert np.mean(fresh_pred - cal.margin > fresh) < 0.002
+    small = calibrate_margin(pred[:100], true[:100], coll[:100])
+    assert not small.exact_guarantee
+    assert small.margin == pytest.approx(np.max((pred - true)[:100][~coll[:100]]))
+    conservative = calibrate_margin(true - 0.1, true, coll)
+    assert conservative.margin == 0.0
+    with pytest.raises(ValueError, match="NaN"):
+        calibrate_margin(np.array([np.nan]), np.zeros(1), np.zeros(1, bool))
+
+
+def test_metrics_on_a_hand_example() -> None:
+    pred = np.array([-0.2, -0.1, 0.05, 0.3, -0.4, 0.02])
+    coll = np.array([True, False, True, False, True, False])
+    # predicted colliding (< 0): rows 0, 1, 4 -> TP = 2 (0, 4), FP = 1 (1), FN = 1 (2)
+    assert accuracy(pred, coll) == pytest.approx(4 / 6)
+    assert recall(pred, coll) == pytest.approx(2 / 3)
+    assert precision(pred, coll) == pytest.approx(2 / 3)
+    m = classification_metrics(pred, coll, margin=0.1)  # rows 2, 5 become predicted too
+    assert (m["tp"], m["fp"], m["fn"], m["tn"]) == (3, 2, 0, 1)
+    assert m["recall"] == 1.0 and m["precision"] == pytest.approx(0.6)
+    assert np.isnan(precision(np.ones(3), np.zeros(3, bool)))
+    with pytest.raises(ValueError, match="both be"):
+        accuracy(pred, coll[:3])

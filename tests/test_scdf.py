@@ -1,0 +1,216 @@
+"""Tests of the numerical SCDF (paper App. A) and the dataset generator."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from nscdf.scdf.analytic import BallCObstacle, BoxCObstacle, NoCObstacle
+from nscdf.scdf.dataset import (
+    ShardSpec,
+    generate_dataset,
+    generate_shard,
+    load_dataset,
+    shard_path,
+    write_parquet_atomic,
+)
+from nscdf.scdf.numerical import (
+    approximation_error,
+    boundary_points,
+    brute_force_reference,
+    signed_distances,
+)
+
+N = 32
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture
+def disc2d() -> tuple[BallCObstacle, np.ndarray]:
+    return BallCObstacle(np.zeros(2), np.ones(2), n=N), np.array([0.43, 0.52, 0.21])
+
+
+@pytest.mark.parametrize(
+    "obst, g",
+    [
+        (BallCObstacle(np.zeros(2), np.ones(2), n=N), np.array([0.4, 0.6, 0.2])),
+        (BoxCObstacle(-np.ones(3), np.ones(3), n=N), np.array([0.1, -0.2, 0.3, 0.8, 0.5, 1.0])),
+    ],
+)
+def test_sign_equals_point_verdict(obst, g) -> None:
+    q = np.random.default_rng(0).uniform(obst.lower, obst.upper, size=(3000, obst.dim))
+    d = signed_distances(obst.label_grid(g), obst.label_points, g, obst.lower, obst.upper, q)
+    inside = obst.label_points(q, g)
+    assert inside.any() and (~inside).any()
+    np.testing.assert_array_equal(d < 0, inside)
+    assert np.all(np.isfinite(d))
+
+
+def test_lipschitz_within_grid_tolerance() -> None:
+    obst = BoxCObstacle(np.zeros(3), np.ones(3), n=N)
+    g = np.array([0.5, 0.4, 0.6, 0.3, 0.5, 0.2])
+    rng = np.random.default_rng(1)
+    a = rng.uniform(0, 1, size=(4000, 3))
+    b = a + rng.normal(scale=0.05, size=a.shape)
+    labels = obst.label_grid(g)
+    da = signed_distances(labels, obst.label_points, g, obst.lower, obst.upper, a)
+    db = signed_distances(labels, obst.label_points, g, obst.lower, obst.upper, b)
+    h = 1.0 / (N - 1)
+    # The unsigned distance to a point set is exactly 1-Lipschitz; across the boundary the
+    # two distances can each exceed the true one by the sampling error of the boundary
+    # (measured: about 0.3 cells refined, 0.55 unrefined); stated tolerance: one cell.
+    tol = h
+    excess = np.abs(da - db) - np.linalg.norm(a - b, axis=1)
+    assert excess.max() <= tol
+    assert np.any((da < 0) != (db < 0))  # some pairs straddle the boundary
+
+
+def test_matches_fine_reference_and_refinement_helps(disc2d) -> None:
+    obst, g = disc2d
+    q = np.random.default_rng(2).uniform(0, 1, size=(3000, 2))
+    exact = obst.exact(q, g)
+    ref = brute_force_reference(obst.label_points, g, obst.lower, obst.upper, q, n_fine=4 * N)
+    labels = obst.label_grid(g)
+    coarse = signed_distances(labels, obst.label_points, g, obst.lower, obst.upper, q,
+                              refine=False)
+    fine = signed_distances(labels, obst.label_points, g, obst.lower, obst.upper, q,
+                            refine=True)
+    h = 1.0 / (N - 1)
+    e_ref = approximation_error(ref, exact)
+    e_coarse = approximation_error(coarse, ref)
+    e_fine = approximation_error(fine, ref)
+    assert e_ref["mean"] < 0.01 * h  # the reference is close to the analytic truth
+    assert e_fine["mean"] < 0.05 * h
+    assert e_fine["mean"] < e_coarse["mean"] / 4  # refinement reduces the error
+    assert e_fine["max"] <= 0.6 * h and e_coarse["max"] <= 0.6 * h
+
+
+def test_refined_boundary_points_lie_on_the_boundary(disc2d) -> None:
+    obst, g = disc2d
+    pts = boundary_points(obst.label_grid(g), obst.label_points, g, obst.lower, obst.upper,
+                          refine=True, n_iter=12)
+    assert pts.shape[0] > 50
+    assert np.abs(obst.exact(pts, g)).max() < 1.0 / (N - 1) / 2**12
+
+
+def test_no_boundary_cases_are_explicit() -> None:
+    lo, hi = np.zeros(2), np.ones(2)
+    diag, half = np.sqrt(2.0), 0.5 / (N - 1)
+    q = np.array([[0.2, 0.3], [0.9, 0.1]])
+    free = NoCObstacle(lo, hi, n=N)
+    d = signed_distances(free.label_grid(np.zeros(0)), free.label_points, np.zeros(0), lo, hi, q)
+    np.testing.assert_allclose(d, diag)
+    # a disc smaller than a cell, between grid points: the grid is all free
+    tiny = BallCObstacle(lo, hi, n=N)
+    g = np.array([0.5 * (3 + 4) / (N - 1), 0.5 * (3 + 4) / (N - 1), 0.2 / (N - 1)])
+    labels = tiny.label_grid(g)
+    assert not labels.any()
+    d = signed_distances(labels, tiny.label_points, g, lo, hi, np.vstack([g[:2], q]))
+    np.testing.assert_allclose(d, [-half, diag, diag])
+    # everything colliding
+    huge = np.array([0.5, 0.5, 5.0])
+    d = signed_distances(tiny.label_grid(huge), tiny.label_points, huge, lo, hi, q)
+    np.testing.assert_allclose(d, -diag)
+
+
+def test_invalid_inputs_raise(disc2d) -> None:
+    obst, g = disc2d
+    labels = obst.label_grid(g)
+    q = np.full((4, 2), 0.5)
+    args = (obst.label_points, g, obst.lower, obst.upper)
+    with pytest.raises(ValueError, match="NaN"):
+        signed_distances(labels, *args, np.array([[0.1, np.nan]]))
+    with pytest.raises(ValueError, match=r"shape \(S, 2\)"):
+        signed_distances(labels, *args, np.zeros((4, 3)))
+    with pytest.raises(ValueError, match="2 axes"):
+        signed_distances(labels[..., None], *args, q)
+    with pytest.raises(ValueError, match="bool"):
+        signed_distances(labels.astype(float), *args, q)
+    with pytest.raises(ValueError, match="lower < upper"):
+        signed_distances(labels, obst.label_points, g, obst.upper, obst.lower, q)
+    with pytest.raises(ValueError, match="NaN"):
+        signed_distances(labels, obst.label_points, g, np.array([0.0, np.nan]), obst.upper, q)
+
+
+# ----------------------------------------------------------------------------- dataset
+
+
+def _gen(out: Path, n_workers: int, obst: BallCObstacle) -> dict:
+    return generate_dataset(
+        out, n_obstacles=10, n_samples=64, grid=16, shard_size=3, seed=11,
+        sample_obstacles=obst.sample_obstacles, label_grid=obst.label_grid,
+        label_points=obst.label_points, lower=obst.lower, upper=obst.upper,
+        n_workers=n_workers, progress=False,
+    )
+
+
+def test_resumed_generation_is_byte_identical(tmp_path: Path) -> None:
+    obst = BallCObstacle(np.zeros(3), np.ones(3), n=16)
+    card = _gen(tmp_path / "full", 1, obst)
+    assert card["n_shards"] == 4 and card["n_rows"] == 640
+    full = {k: _sha(shard_path(tmp_path / "full", k)) for k in range(4)}
+
+    part = tmp_path / "part"
+    _gen(part, 1, obst)
+    shard_path(part, 1).unlink()  # killed before shard 1 was written
+    shard_path(part, 2).write_bytes(shard_path(part, 2).read_bytes()[:100])  # garbage
+    untouched = shard_path(part, 0).stat().st_mtime_ns
+    card2 = _gen(part, 2, obst)  # resume in a process pool
+    assert card2["n_shards_generated"] == 2
+    assert shard_path(part, 0).stat().st_mtime_ns == untouched  # complete shard skipped
+    assert {k: _sha(shard_path(part, k)) for k in range(4)} == full
+    assert (part / "card.json").is_file()
+    assert not list(part.glob(".*tmp"))  # no temporary files left behind
+
+    df = load_dataset(part)
+    assert list(df.columns) == ["obstacle_id", "q0", "q1", "q2", "g0", "g1", "g2", "g3",
+                                "sdf", "in_collision"]
+    assert sorted(df.obstacle_id.unique()) == list(range(10))
+    q = df[["q0", "q1", "q2"]].to_numpy(np.float64)
+    g = df[["g0", "g1", "g2", "g3"]].to_numpy(np.float64)
+    exact = np.array([obst.exact(q[i : i + 1], g[i])[0] for i in range(len(df))])
+    np.testing.assert_array_equal(df.in_collision.to_numpy(), exact <= 0)
+    assert np.abs(df.sdf.to_numpy() - exact).max() < 0.5 / 15
+    assert card2["fraction_in_collision"] == pytest.approx(df.in_collision.mean())
+
+
+def test_parquet_write_is_deterministic(tmp_path: Path) -> None:
+    obst = BallCObstacle(np.zeros(2), np.ones(2), n=16)
+    spec = ShardSpec(index=0, start=0, stop=4, n_samples=32, grid=16, seed=3, dof=2, n_geom=3)
+    df = generate_shard(spec, obst.sample_obstacles, obst.label_grid, obst.label_points,
+                        obst.lower, obst.upper)
+    write_parquet_atomic(df, tmp_path / "a.parquet")
+    df2 = generate_shard(spec, obst.sample_obstacles, obst.label_grid, obst.label_points,
+                         obst.lower, obst.upper)
+    write_parquet_atomic(df2, tmp_path / "b.parquet")
+    assert _sha(tmp_path / "a.parquet") == _sha(tmp_path / "b.parquet")
+    pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "a.parquet"), df)
+
+
+def test_self_collision_shard_has_no_g_columns() -> None:
+    obst = BallCObstacle(np.zeros(2), np.ones(2), n=16)
+    fixed = np.array([0.5, 0.5, 0.25])
+    spec = ShardSpec(index=0, start=0, stop=2, n_samples=50, grid=16, seed=0, dof=2, n_geom=0)
+    df = generate_shard(spec, None, lambda g: obst.label_grid(fixed),
+                        lambda q, g: obst.label_points(q, fixed), obst.lower, obst.upper)
+    assert list(df.columns) == ["obstacle_id", "q0", "q1", "sdf", "in_collision"]
+    assert len(df) == 100
+
+
+def test_generator_rejects_bad_callables() -> None:
+    obst = BallCObstacle(np.zeros(2), np.ones(2), n=16)
+    spec = ShardSpec(index=0, start=0, stop=2, n_samples=8, grid=8, seed=0, dof=2, n_geom=3)
+    with pytest.raises(ValueError, match="label_grid returned shape"):
+        generate_shard(spec, obst.sample_obstacles, obst.label_grid, obst.label_points,
+                       obst.lower, obst.upper)
+    spec = ShardSpec(index=0, start=0, stop=2, n_samples=8, grid=16, seed=0, dof=2, n_geom=3)
+    with pytest.raises(ValueError, match="NaN"):
+        generate_shard(spec, lambda n, rng: np.full((n, 3), np.nan), obst.label_grid,
+                       obst.label_points, obst.lower, obst.upper)
