@@ -19,6 +19,8 @@ import sys
 COMMANDS: list[tuple[tuple[str, ...], str]] = [
     (("systems",), "nscdf.systems.cli"),
     (("bench", "collision"), "nscdf.bench.collision"),
+    (("plan",), "nscdf.plan.cli"),
+    (("bench", "plan"), "nscdf.bench.plan_bench"),
 ]
 
 

@@ -97,7 +97,10 @@ class _Poses:
         self._col: dict[tuple, np.ndarray] = {}
 
     def link_point(self, L: _Link) -> np.ndarray:
-        return self.R[L.index] @ L.centre + self.t[L.index]
+        key = ("p", L.index)
+        if key not in self._col:
+            self._col[key] = self.R[L.index] @ L.centre + self.t[L.index]
+        return self._col[key]
 
     def link_z_range(self, L: _Link) -> tuple[np.ndarray, np.ndarray]:
         """(B,), (B,) lowest and highest world z of a link's primitives."""
@@ -502,6 +505,23 @@ class BatchedChecker:
         pairs whose bounding spheres are apart are skipped (same semantics as
         :meth:`obstacle_separation`: verdicts and non-positive values exact)."""
         q = self.system.check_q(q)
+        step = 8192
+        if len(q) > step:
+            out = np.empty(len(q))
+
+            def run(s: int) -> None:
+                out[s : s + step] = self._self_chunk(q[s : s + step], cull)
+
+            starts = range(0, len(q), step)
+            if self.n_threads > 1:
+                list(_pool(self.n_threads).map(run, starts))
+            else:
+                for s in starts:
+                    run(s)
+            return out
+        return self._self_chunk(q, cull)
+
+    def _self_chunk(self, q: np.ndarray, cull: bool) -> np.ndarray:
         B = len(q)
         ps = self._poses(q, 0.0)
         sep = np.full(B, np.inf)

@@ -188,9 +188,30 @@ def generate_shard(
     inside = np.empty((n_obs, spec.n_samples), dtype=bool)
     expected = (spec.grid,) * spec.dof
     cached_self: np.ndarray | None = None  # self-collision: one grid for every "obstacle"
-    for i in range(n_obs):
+    # a labeller with ``many(G)`` labels the grid for the whole shard in one batched call
+    many = getattr(label_grid, "__self__", None)
+    batch = many.many(geoms.astype(np.float64)) if spec.n_geom and hasattr(many, "many") else None
+    if spec.n_geom == 0:
+        # self-collision: one grid and one boundary for every group; a single call gives
+        # the same values as one call per group, with one boundary and one KD-tree
+        labels = np.asarray(label_grid(np.zeros(0)))
+        if labels.shape != expected:
+            raise ValueError(f"label_grid returned shape {labels.shape}, expected {expected}")
+        q = qs.reshape(-1, spec.dof).astype(np.float64)
+        ins = np.asarray(label_points(q, np.zeros(0)), dtype=bool)
+        d = signed_distances(
+            labels, label_points, np.zeros(0), lower, upper, q,
+            refine=spec.refine, n_iter=spec.n_iter, inside=ins,
+        )
+        sdf[:] = d.reshape(n_obs, spec.n_samples)
+        inside[:] = ins.reshape(n_obs, spec.n_samples)
+    for i in range(n_obs if spec.n_geom else 0):
         g = geoms[i].astype(np.float64)
-        if cached_self is not None:
+        if batch is not None:
+            labels = batch[i]
+            if labels.shape != expected:
+                raise ValueError(f"label_grid returned shape {labels.shape}, expected {expected}")
+        elif cached_self is not None:
             labels = cached_self
         else:
             labels = np.asarray(label_grid(g))

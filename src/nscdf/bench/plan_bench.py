@@ -1,0 +1,267 @@
+"""Benchmark PBRM, PBRM*, PRM and PRM* on the same seeded worlds and queries (paper App. D).
+
+For every world (:func:`nscdf.bench.worlds.make_worlds`) and its queries
+(:func:`~nscdf.bench.worlds.make_queries`: free pairs no straight free segment connects),
+every planner configuration is built offline once per world and answers every query.
+Configurations (labels): ``pbrm``, ``pbrm_star`` (one field), and ``prm_<checker>``,
+``prm_star_<checker>`` for each selected OMPL validity checker (``fcl``, ``batched``).
+Every path is re-checked by the exact python-fcl checker at the OMPL adapters' motion
+resolution (``fcl_collision_free``).
+
+Per configuration: median and p95 query time, success rate, mean length over the queries
+EVERY configuration solved (``mean_length_common``) and over its own successes
+(``mean_length_own``), the rate of returned paths the exact checker rejects, and the
+offline build time (mean over worlds). PRM* spends its whole budget on every query.
+
+With ``mcap_dir`` one MCAP file per configuration, ``<mcap_dir>/<label>.mcap``
+(the DVC stage passes ``results/<system>/runs``): ``/world`` once per world, ``/query``
+once per query (``planner`` = the label).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from nscdf.bench.worlds import SETTINGS, make_queries, make_worlds
+from nscdf.collision import ExactChecker
+from nscdf.plan.api import CHECKERS, PLANNERS, Planner, PlannerSettings
+from nscdf.plan.ompl_adapters import DEFAULT_RESOLUTION
+from nscdf.systems import get
+
+__all__ = ["format_table", "run_plan_benchmark"]
+
+_OMPL = ("prm", "prm_star")
+
+
+def _configs(planners, checkers) -> list[tuple[str, str | None]]:
+    out = []
+    for p in planners:
+        if p not in PLANNERS:
+            raise ValueError(f"unknown planner {p!r}; valid: {', '.join(PLANNERS)}")
+        if p in _OMPL:
+            out.extend((p, c) for c in checkers)
+        else:
+            out.append((p, None))
+    for c in checkers:
+        if c not in CHECKERS:
+            raise ValueError(f"unknown checker {c!r}; valid: {', '.join(CHECKERS)}")
+    return out
+
+
+def _label(planner: str, checker: str | None) -> str:
+    return planner if checker is None else f"{planner}_{checker}"
+
+
+def run_plan_benchmark(
+    system_id: str,
+    n_worlds: int = 10,
+    n_queries: int = 10,
+    setting: str = "paper",
+    planners=("pbrm", "pbrm_star", "prm", "prm_star"),
+    checkers=("fcl", "batched"),
+    prm_star_time: float = 1.0,
+    n_balls: int = 250,
+    prm_vertices: int = 500,
+    k_neighbors: int = 10,
+    field: str = "clearance",
+    models_dir: str | Path | None = None,
+    seed: int = 0,
+    n_obstacles: int = 5,
+    resolution: float = DEFAULT_RESOLUTION,
+    mcap_dir: str | Path | None = None,
+    metadata_params: dict | None = None,
+) -> dict:
+    """Run the benchmark; returns a JSON-ready dict ``{"config", "summary", "queries"}``.
+
+    Args:
+        system_id: system id.
+        n_worlds, n_queries: worlds and queries per world (paper: 10 x 10).
+        setting: ``"paper"`` or ``"cluttered"`` (see :mod:`nscdf.bench.worlds`).
+        planners: subset of :data:`nscdf.plan.api.PLANNERS`.
+        checkers: OMPL validity checkers, each run as its own configuration.
+        prm_star_time: PRM* budget per query (s; paper 1).
+        n_balls, prm_vertices, k_neighbors: roadmap sizes and online neighbours.
+        field: PBRM field, ``"clearance"`` or ``"learned"`` (``models_dir``).
+        seed: seeds worlds, queries, roadmaps and OMPL.
+        n_obstacles: obstacles per world in the cluttered setting.
+        resolution: OMPL motion validation and exact path re-check (planned units).
+        mcap_dir: if given, write ``<mcap_dir>/<label>.mcap`` per configuration.
+        metadata_params: parameters hashed into the MCAP ``run`` record (default: the
+            arguments of this call).
+
+    ``summary[label]``: ``n_queries``, ``success_rate``, ``median_ms``, ``p95_ms``,
+    ``mean_length_common`` (over the ``n_common`` queries every configuration solved),
+    ``mean_length_own``, ``exact_reject_rate`` (of successful paths), ``build_s_mean``,
+    ``build_s_total``.
+    """
+    from nscdf.plan.cli import load_field
+
+    system = get(system_id)
+    configs = _configs(planners, checkers)
+    if not configs:
+        raise ValueError("no planner configuration selected")
+    rng = np.random.default_rng(seed)
+    worlds = make_worlds(system, n_worlds, setting, rng, n_obstacles=n_obstacles)
+    exact = ExactChecker(system)
+    params = metadata_params or {
+        "system": system_id, "n_worlds": n_worlds, "n_queries": n_queries, "setting": setting,
+        "planners": list(planners), "checkers": list(checkers), "prm_star_time": prm_star_time,
+        "n_balls": n_balls, "prm_vertices": prm_vertices, "k_neighbors": k_neighbors,
+        "field": field, "seed": seed, "n_obstacles": n_obstacles, "resolution": resolution,
+    }
+    writers = {}
+    if mcap_dir is not None:
+        from nscdf.bench.log import RunLogWriter, run_metadata
+
+        meta = run_metadata(params)
+        for p, c in configs:
+            lab = _label(p, c)
+            writers[lab] = RunLogWriter(Path(mcap_dir) / f"{lab}.mcap", meta).open()
+    rows: list[dict] = []
+    builds: dict[str, list[float]] = {_label(p, c): [] for p, c in configs}
+    field_name = None
+    try:
+        for wi, world in enumerate(worlds):
+            queries = make_queries(system, world, n_queries, rng, checker=exact, resolution=resolution)
+            for w in writers.values():
+                w.write_world(world, world_id=wi)
+            fobj = None
+            roadmap = None  # PBRM and PBRM* share one roadmap per world
+            for p, c in configs:
+                lab = _label(p, c)
+                if p.startswith("pbrm") and fobj is None:
+                    fobj, field_name = load_field(field, system, world, models_dir)
+                settings = PlannerSettings(
+                    n_balls=n_balls, prm_vertices=prm_vertices, k_neighbors=k_neighbors,
+                    prm_star_time=prm_star_time, resolution=resolution,
+                    checker=c or "batched", seed=seed + wi,
+                )
+                shared = p.startswith("pbrm") and roadmap is not None
+                planner = Planner(p, system, world, field=fobj if p.startswith("pbrm") else None,
+                                  roadmap=roadmap if p.startswith("pbrm") else None, settings=settings)
+                if p.startswith("pbrm"):
+                    # a shared roadmap costs its build once: report the original build time
+                    builds[lab].append(roadmap.stats["time_total_s"] if shared else planner.build_info["build_s"])
+                    roadmap = planner.roadmap
+                else:
+                    builds[lab].append(planner.build_info["build_s"])
+                for qi, (a, b) in enumerate(queries):
+                    res = planner.plan(a, b)
+                    rows.append({
+                        "world_id": wi, "query_id": qi, "label": lab, "success": bool(res.success),
+                        "time_ms": float(res.time_ms),
+                        "length": float(res.length) if res.success else None,
+                        "fcl_collision_free": res.fcl_collision_free,
+                        "n_collision_checks": int(res.n_collision_checks), "message": res.message,
+                    })
+                    if lab in writers:
+                        writers[lab].write_result(res, world_id=wi, query_id=qi, system=system.id,
+                                                  start=a, goal=b, planner=lab)
+    except BaseException:
+        for w in writers.values():
+            w.abort()
+        raise
+    for w in writers.values():
+        w.close()
+    summary = _summarise(rows, builds)
+    return {
+        "config": {**params, "field": field_name or field,
+                   "labels": [_label(p, c) for p, c in configs],
+                   "mcap_files": {k: str(w.path) for k, w in writers.items()}},
+        "summary": summary,
+        "queries": rows,
+    }
+
+
+def _summarise(rows: list[dict], builds: dict[str, list[float]]) -> dict:
+    labels = list(builds)
+    solved: dict[tuple, set] = {}
+    for r in rows:
+        if r["success"]:
+            solved.setdefault((r["world_id"], r["query_id"]), set()).add(r["label"])
+    common = {k for k, v in solved.items() if v >= set(labels)}
+    out = {}
+    for lab in labels:
+        rs = [r for r in rows if r["label"] == lab]
+        t = np.array([r["time_ms"] for r in rs])
+        ok = [r for r in rs if r["success"]]
+        own = [r["length"] for r in ok]
+        com = [r["length"] for r in ok if (r["world_id"], r["query_id"]) in common]
+        rejected = sum(1 for r in ok if r["fcl_collision_free"] is False)
+        out[lab] = {
+            "n_queries": len(rs),
+            "success_rate": len(ok) / len(rs) if rs else float("nan"),
+            "median_ms": float(np.median(t)) if len(t) else float("nan"),
+            "p95_ms": float(np.percentile(t, 95)) if len(t) else float("nan"),
+            "mean_length_common": float(np.mean(com)) if com else None,
+            "n_common": len(common),
+            "mean_length_own": float(np.mean(own)) if own else None,
+            "exact_reject_rate": rejected / len(ok) if ok else 0.0,
+            "build_s_mean": float(np.mean(builds[lab])) if builds[lab] else 0.0,
+            "build_s_total": float(np.sum(builds[lab])),
+        }
+    return out
+
+
+def format_table(result: dict) -> str:
+    """Plain-text summary table (times in ms, lengths in planned units)."""
+    cols = ["planner", "success", "median ms", "p95 ms", "len common", "len own", "exact reject", "build s"]
+    lines = []
+    for lab, s in result["summary"].items():
+        f = lambda v, fmt: "-" if v is None else format(v, fmt)
+        lines.append([
+            lab, f"{s['success_rate']:.0%}", f(s["median_ms"], ".2f"), f(s["p95_ms"], ".2f"),
+            f(s["mean_length_common"], ".3f"), f(s["mean_length_own"], ".3f"),
+            f"{s['exact_reject_rate']:.0%}", f(s["build_s_mean"], ".2f"),
+        ])
+    widths = [max(len(c), *(len(r[i]) for r in lines)) for i, c in enumerate(cols)]
+    fmt = lambda r: "  ".join(v.rjust(w) if i else v.ljust(w) for i, (v, w) in enumerate(zip(r, widths)))
+    cfg = result["config"]
+    head = (f"system {cfg['system']}, {cfg['n_worlds']} worlds x {cfg['n_queries']} queries "
+            f"({cfg['setting']}), field {cfg['field']}, PRM* {cfg['prm_star_time']} s, "
+            f"{cfg['n_balls']} balls, PRM {cfg['prm_vertices']} vertices; "
+            f"common solved queries: {next(iter(result['summary'].values()))['n_common']}")
+    return "\n".join([head, fmt(cols), fmt(["-" * w for w in widths]), *map(fmt, lines)])
+
+
+def _csv(text: str) -> list[str]:
+    return [v.strip() for v in text.split(",") if v.strip()]
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--system", required=True)
+    p.add_argument("--worlds", type=int, default=10)
+    p.add_argument("--queries", type=int, default=10)
+    p.add_argument("--setting", choices=SETTINGS, default="paper")
+    p.add_argument("--obstacles", type=int, default=5, help="obstacles per world (cluttered)")
+    p.add_argument("--planners", type=_csv, default=list(PLANNERS))
+    p.add_argument("--checker", type=_csv, default=["fcl", "batched"], help="OMPL checkers, e.g. fcl,batched")
+    p.add_argument("--prm-star-time", type=float, default=1.0)
+    p.add_argument("--balls", type=int, default=250)
+    p.add_argument("--prm-vertices", type=int, default=500)
+    p.add_argument("--field", choices=("clearance", "learned"), default="clearance")
+    p.add_argument("--models", type=Path, default=None)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--mcap-dir", type=Path, default=None, help="write <DIR>/<planner>.mcap")
+    p.add_argument("--json", action="store_true", help="print the full result as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    t0 = time.perf_counter()
+    res = run_plan_benchmark(
+        args.system, n_worlds=args.worlds, n_queries=args.queries, setting=args.setting,
+        planners=args.planners, checkers=args.checker, prm_star_time=args.prm_star_time,
+        n_balls=args.balls, prm_vertices=args.prm_vertices, field=args.field,
+        models_dir=args.models, seed=args.seed, n_obstacles=args.obstacles, mcap_dir=args.mcap_dir,
+    )
+    res["config"]["wall_s"] = time.perf_counter() - t0
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(format_table(res))
+    return 0

@@ -1,0 +1,344 @@
+"""One entry point over the four planners: PBRM, PBRM*, PRM and PRM*.
+
+:class:`Planner` (or :func:`make_planner`) builds the offline part once and answers
+``plan(start, goal) -> PlanResult`` for one system and world:
+
+============  ===================================================================  ========
+name          offline                                                               online
+============  ===================================================================  ========
+pbrm          PBRM roadmap (:func:`~nscdf.plan.roadmap.build_roadmap`, 250 balls)   centre path
+pbrm_star     same roadmap                                                          corridor program
+prm           OMPL PRM roadmap, fixed at 500 vertices                               10 nearest, Dijkstra
+prm_star      none                                                                   OMPL PRM*, 1 s budget
+============  ===================================================================  ========
+
+PBRM/PBRM* use a distance field (``DistanceField`` protocol): the learned field, or by
+default the certified :class:`~nscdf.plan.clearance_field.ClearanceField`. The OMPL
+baselines use a validity checker, selectable by name (:data:`CHECKERS`) and reported in
+:attr:`Planner.label`: ``"fcl"``, the exact python-fcl checker, or ``"batched"``, the
+project's fastest exact-equivalent checker (:class:`~nscdf.collision.BatchedChecker`, the same
+URDF primitives with closed-form tests; verdicts equal FCL's except within 1e-5 m of contact).
+
+Verification. Every returned path is re-checked by the exact python-fcl checker on the path
+densified at ``resolution`` planned units (Euclidean), by default
+:data:`~nscdf.plan.ompl_adapters.DEFAULT_RESOLUTION` = 0.02, the OMPL adapters'
+motion-validation resolution (the same :func:`~nscdf.plan.ompl_adapters.densify`, so never
+coarser than what OMPL checked); the verdict is ``PlanResult.fcl_collision_free``. The
+verification is not part of ``time_ms``; its duration is :attr:`Planner.last_verify_ms`.
+
+Inputs. ``start`` and ``goal`` must have shape (D,), be finite and inside the planned joint
+limits (``ValueError`` naming which), and be collision-free for the exact checker
+(``ValueError("start in collision ...")`` / ``"goal in collision ..."``). A free query the
+planner cannot connect (e.g. a zero field radius at a joint limit) is a failed
+``PlanResult`` with a message, not an exception.
+
+Example:
+    >>> import numpy as np
+    >>> from nscdf import World, systems
+    >>> s = systems.get("sc3")
+    >>> w = World("sc3", [{"family": "sphere", "g": [0.3, 0.2, 0.1, 0.05]}])
+    >>> p = make_planner("pbrm_star", s, w, n_balls=40, seed=0)
+    >>> r = p.plan(np.array([-1.0, 0.5, 0.5]), np.array([1.0, -0.5, 0.5]))
+    >>> r.planner, r.fcl_collision_free in (True, None)
+    ('pbrm_star', True)
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from dataclasses import field as dc_field
+from pathlib import Path
+
+import numpy as np
+
+from nscdf.collision import BatchedChecker, ExactChecker
+from nscdf.plan.field import DistanceField
+from nscdf.plan.ompl_adapters import DEFAULT_RESOLUTION, PRMBaseline, PRMStarBaseline, densify
+from nscdf.plan.pbrm import PBRMPlanner
+from nscdf.plan.result import PlanResult, failure
+from nscdf.plan.roadmap import Roadmap, build_roadmap
+from nscdf.systems.registry import System
+from nscdf.world import World
+
+__all__ = ["CHECKERS", "PLANNERS", "Planner", "PlannerSettings", "make_planner", "verify_path"]
+
+
+@dataclass
+class PlannerSettings:
+    """Offline and online settings (paper Appendix D defaults).
+
+    Attributes:
+        n_balls: PBRM roadmap balls (paper 250).
+        prm_vertices: PRM roadmap vertices (paper 500).
+        k_neighbors: nearest neighbours tried online by PBRM and PRM (paper 10).
+        prm_star_time: PRM* time budget per query in seconds (paper 1 s).
+        resolution: motion-validation resolution of the OMPL planners AND of the exact
+            re-check of every returned path (planned units, Euclidean).
+        checker: validity checker of the OMPL baselines, a key of :data:`CHECKERS`.
+        seed: seeds the PBRM roadmap sampling and OMPL's (process-wide) RNG.
+        roadmap_kwargs: extra keyword arguments of :func:`build_roadmap`.
+    """
+
+    n_balls: int = 250
+    prm_vertices: int = 500
+    k_neighbors: int = 10
+    prm_star_time: float = 1.0
+    resolution: float = DEFAULT_RESOLUTION
+    checker: str = "batched"
+    seed: int | None = 0
+    roadmap_kwargs: dict = dc_field(default_factory=dict)
+
+
+def _fcl_validity(system: System, world: World) -> Callable[[np.ndarray], np.ndarray]:
+    chk = ExactChecker(system)
+    return lambda q: ~chk.in_collision(q, world)
+
+
+def _batched_validity(system: System, world: World) -> Callable[[np.ndarray], np.ndarray]:
+    chk = BatchedChecker(system, n_threads=1)  # small batches: threads only add overhead
+    return lambda q: ~chk.in_collision(q, world)
+
+
+#: validity checkers of the OMPL baselines: name -> factory(system, world) -> is_valid
+CHECKERS: dict[str, Callable[[System, World], Callable[[np.ndarray], np.ndarray]]] = {
+    "fcl": _fcl_validity,
+    "batched": _batched_validity,
+}
+
+
+# ---------------------------------------------------------------------------- backends
+class _PBRMBackend:
+    uses_field = True
+    uses_checker = False
+
+    def __init__(self, p: Planner, star: bool) -> None:
+        self.p, self.star = p, star
+        self.impl: PBRMPlanner | None = None
+
+    def build(self) -> dict:
+        p = self.p
+        t0 = time.perf_counter()
+        if p.roadmap is None:
+            p.roadmap = build_roadmap(
+                p.field, p.system.lower, p.system.upper, n_balls=p.settings.n_balls,
+                rng=p.settings.seed, **p.settings.roadmap_kwargs,
+            )
+        else:
+            rm = p.roadmap
+            if rm.dim != p.system.dof or not (
+                np.allclose(rm.lower, p.system.lower) and np.allclose(rm.upper, p.system.upper)
+            ):
+                raise ValueError(
+                    f"roadmap (dim {rm.dim}, limits {rm.lower}..{rm.upper}) does not match "
+                    f"system {p.system.id}"
+                )
+        self.impl = PBRMPlanner(
+            p.field, p.system.lower, p.system.upper, p.roadmap,
+            k_neighbors=p.settings.k_neighbors, star=self.star,
+        )
+        return {"build_s": time.perf_counter() - t0, **{
+            k: v for k, v in p.roadmap.stats.items() if isinstance(v, (int, float, bool))
+        }}
+
+    def plan(self, start: np.ndarray, goal: np.ndarray) -> PlanResult:
+        return self.impl.plan(start, goal)
+
+
+class _PRMBackend:
+    uses_field = False
+    uses_checker = True
+
+    def __init__(self, p: Planner) -> None:
+        self.p = p
+        self.impl = PRMBaseline(
+            p.system.lower, p.system.upper, CHECKERS[p.settings.checker](p.system, p.world),
+            resolution=p.settings.resolution, k_neighbors=p.settings.k_neighbors,
+        )
+
+    def build(self) -> dict:
+        t0 = time.perf_counter()
+        self.impl.build(n_vertices=self.p.settings.prm_vertices, seed=self.p.settings.seed)
+        return {"build_s": time.perf_counter() - t0, **self.impl.build_info}
+
+    def plan(self, start: np.ndarray, goal: np.ndarray) -> PlanResult:
+        return self.impl.plan(start, goal)
+
+
+class _PRMStarBackend:
+    uses_field = False
+    uses_checker = True
+
+    def __init__(self, p: Planner) -> None:
+        self.p = p
+        self.impl = PRMStarBaseline(
+            p.system.lower, p.system.upper, CHECKERS[p.settings.checker](p.system, p.world),
+            resolution=p.settings.resolution, seed=p.settings.seed,
+        )
+
+    def build(self) -> dict:
+        return {"build_s": 0.0}
+
+    def plan(self, start: np.ndarray, goal: np.ndarray) -> PlanResult:
+        return self.impl.plan(start, goal, time_limit=self.p.settings.prm_star_time)
+
+
+#: planner name -> backend factory(Planner)
+PLANNERS: dict[str, Callable[[Planner], object]] = {
+    "pbrm": lambda p: _PBRMBackend(p, star=False),
+    "pbrm_star": lambda p: _PBRMBackend(p, star=True),
+    "prm": _PRMBackend,
+    "prm_star": _PRMStarBackend,
+}
+
+
+def verify_path(checker: ExactChecker, world: World, path: np.ndarray, resolution: float) -> bool:
+    """Exact verdict on a whole path: every state of ``densify(path, resolution)`` is free."""
+    path = np.asarray(path, dtype=float)
+    if len(path) == 0:
+        return False
+    return not bool(checker.in_collision(densify(path, resolution), world).any())
+
+
+class Planner:
+    """One planner (a key of :data:`PLANNERS`) for one system and world.
+
+    Args:
+        name: ``"pbrm"``, ``"pbrm_star"``, ``"prm"`` or ``"prm_star"``.
+        system: the robot system.
+        world: a world of that system.
+        field: distance field of PBRM/PBRM* (default: a new ClearanceField); ignored by
+            the OMPL planners.
+        roadmap: a prebuilt PBRM roadmap (e.g. :meth:`Roadmap.load`) to use instead of
+            building one; it must belong to this field and world.
+        settings: :class:`PlannerSettings`; keyword arguments override its fields.
+        build: build the offline part now (default); else call :meth:`build` later.
+
+    Attributes:
+        label: name, plus ``"_<checker>"`` for the OMPL baselines (e.g. ``prm_star_fcl``).
+        build_info: offline statistics, ``build_s`` = offline time in seconds.
+        exact: the python-fcl checker used for inputs and path verification.
+        last_verify_ms: duration of the last exact path re-check.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        system: System,
+        world: World,
+        field: DistanceField | None = None,
+        roadmap: Roadmap | None = None,
+        settings: PlannerSettings | None = None,
+        build: bool = True,
+        **overrides,
+    ) -> None:
+        if name not in PLANNERS:
+            raise ValueError(f"unknown planner {name!r}; valid: {', '.join(PLANNERS)}")
+        system.check_world(world)
+        settings = settings or PlannerSettings()
+        unknown = set(overrides) - set(PlannerSettings.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"unknown planner setting(s) {sorted(unknown)}")
+        for k, v in overrides.items():
+            setattr(settings, k, v)
+        if settings.checker not in CHECKERS:
+            raise ValueError(f"unknown checker {settings.checker!r}; valid: {', '.join(CHECKERS)}")
+        if not (settings.resolution > 0 and settings.resolution <= DEFAULT_RESOLUTION):
+            raise ValueError(
+                f"resolution must be in (0, {DEFAULT_RESOLUTION}] (no coarser than the OMPL "
+                f"adapters' motion validation), got {settings.resolution}"
+            )
+        self.name, self.system, self.world, self.settings = name, system, world, settings
+        self.exact = ExactChecker(system)
+        self.roadmap = roadmap
+        self._backend = None
+        self.field = None
+        if name.startswith("pbrm"):
+            if field is None:
+                from nscdf.plan.clearance_field import ClearanceField
+
+                field = ClearanceField(system, world)
+            if int(field.dim) != system.dof:
+                raise ValueError(f"field dimension {field.dim} != system {system.id} dof {system.dof}")
+            self.field = field
+        self.label = name if name.startswith("pbrm") else f"{name}_{settings.checker}"
+        self.build_info: dict = {}
+        self.last_verify_ms = 0.0
+        if build:
+            self.build()
+
+    @property
+    def field_name(self) -> str | None:
+        """Name of the distance field (``"clearance"``, ``"learned"``, ...) or None."""
+        if self.field is None:
+            return None
+        return getattr(self.field, "name", type(self.field).__name__)
+
+    def build(self) -> dict:
+        """Build the offline part (PBRM roadmap / PRM roadmap); returns :attr:`build_info`."""
+        self._backend = PLANNERS[self.name](self)
+        self.build_info = self._backend.build()
+        return self.build_info
+
+    def save_roadmap(self, path: str | Path) -> None:
+        """Save the PBRM roadmap (``.npz``); ValueError for the OMPL planners."""
+        if self.roadmap is None:
+            raise ValueError(f"planner {self.name} has no PBRM roadmap to save")
+        self.roadmap.save(path)
+
+    def _check_input(self, q, what: str) -> np.ndarray:
+        arr = np.asarray(q, dtype=float)
+        if arr.shape != (self.system.dof,):
+            raise ValueError(
+                f"{what} must have shape ({self.system.dof},) for joints "
+                f"{self.system.joint_names}, got {np.shape(q)}"
+            )
+        arr = self.system.check_q(arr, what)[0]  # non-finite / outside limits, named
+        if self.exact.in_collision(arr[None], self.world)[0]:
+            raise ValueError(f"{what} in collision (exact checker): {arr.tolist()}")
+        return arr
+
+    def plan(self, start, goal) -> PlanResult:
+        """Answer one query; the result carries the exact checker's verdict on the path.
+
+        Raises:
+            RuntimeError: offline part not built.
+            ValueError: malformed start/goal (shape, non-finite, outside limits) or start /
+                goal in collision for the exact checker.
+        """
+        if self._backend is None:
+            raise RuntimeError("call build() before plan()")
+        start = self._check_input(start, "start")
+        goal = self._check_input(goal, "goal")
+        t0 = time.perf_counter()
+        try:
+            res = self._backend.plan(start, goal)
+        except ValueError as exc:  # inputs are valid and free: the planner cannot use them
+            res = failure(
+                self.name, self.system.dof, (time.perf_counter() - t0) * 1e3,
+                f"free for the exact checker but not usable by {self.name}: {exc}",
+            )
+        res.planner = self.name
+        t1 = time.perf_counter()
+        res.fcl_collision_free = (
+            verify_path(self.exact, self.world, res.path, self.settings.resolution)
+            if res.success
+            else None
+        )
+        self.last_verify_ms = (time.perf_counter() - t1) * 1e3
+        return res
+
+
+def make_planner(
+    name: str,
+    system: System,
+    world: World,
+    field: DistanceField | None = None,
+    roadmap: Roadmap | None = None,
+    **settings,
+) -> Planner:
+    """Build a :class:`Planner` (offline part included); ``settings`` are
+    :class:`PlannerSettings` fields (``n_balls``, ``prm_vertices``, ``k_neighbors``,
+    ``prm_star_time``, ``resolution``, ``checker``, ``seed``, ``roadmap_kwargs``)."""
+    return Planner(name, system, world, field=field, roadmap=roadmap, **settings)

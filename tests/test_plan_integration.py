@@ -1,0 +1,212 @@
+"""Integration tests of the planning API, the certified clearance field, benchmark worlds
+and queries, and the ``nscdf plan`` / ``nscdf bench plan`` commands (real libraries)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from nscdf import systems
+from nscdf.bench.log import read_queries, read_worlds
+from nscdf.bench.worlds import make_queries, make_worlds
+from nscdf.cli import main
+from nscdf.collision import ExactChecker
+from nscdf.plan.api import PLANNERS, make_planner, verify_path
+from nscdf.plan.clearance_field import ClearanceField, lipschitz_bounds
+from nscdf.plan.field import DistanceField
+from nscdf.plan.ompl_adapters import densify
+from nscdf.plan.roadmap import Roadmap
+from nscdf.world import World
+
+SC3_WORLD = World("sc3", [{"family": "sphere", "g": [0.30, 0.20, 0.30, 0.08]}])
+
+
+@pytest.fixture(scope="module")
+def sc3():
+    return systems.get("sc3")
+
+
+@pytest.fixture(scope="module")
+def sc3_queries(sc3):
+    return make_queries(sc3, SC3_WORLD, 4, np.random.default_rng(7))
+
+
+@pytest.fixture(scope="module")
+def sc3_pbrm(sc3):
+    return make_planner("pbrm", sc3, SC3_WORLD, n_balls=80, seed=3)
+
+
+# ------------------------------------------------------------------ clearance field
+@pytest.mark.parametrize("sid,n_obs", [("sc3", 3), ("wd", 3)])
+def test_clearance_ball_is_free(sid, n_obs):
+    s = systems.get(sid)
+    rng = np.random.default_rng(11)
+    world = World(sid, [{"family": s.family, "g": g} for g in s.sample_obstacles(n_obs, rng)])
+    field = ClearanceField(s, world)
+    assert isinstance(field, DistanceField) and field.margin == 0.0
+    exact = ExactChecker(s)
+    q = s.sample_free(25, world, rng)
+    r = field(q)
+    assert np.all(r > 0)
+    pts = []
+    for qi, ri in zip(q, r):
+        d = rng.normal(size=(40, s.dof))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        # half on the sphere of radius 0.999 r (the hardest points), half uniform inside
+        rad = ri * np.r_[np.full(20, 0.999), rng.uniform(0, 1, 20) ** (1 / s.dof)]
+        p = qi + d * rad[:, None]
+        pts.append(p[np.all((p >= s.lower) & (p <= s.upper), axis=1)])
+    pts = np.concatenate(pts)
+    assert len(pts) > 500
+    assert not exact.in_collision(pts, world).any()
+
+
+def test_clearance_field_shapes_gradient_and_bounds(sc3):
+    field = ClearanceField(sc3, SC3_WORLD)
+    q = sc3.sample_free(6, SC3_WORLD, np.random.default_rng(0))
+    vals, grads = field.components(q)
+    assert vals.shape == (6, 2) and grads.shape == (6, 2, 3)
+    v, g = field.value_and_grad(q)
+    np.testing.assert_allclose(v, field(q))
+    # gradient norm of a 1-Lipschitz field is at most 1 (up to finite-difference error)
+    assert np.all(np.linalg.norm(g, axis=1) <= 1 + 1e-3)
+    b = lipschitz_bounds(sc3)
+    assert 0 < b["L_self"] <= 2 * b["L"] + 1e-12
+    with pytest.raises(ValueError):
+        field(np.full((1, 3), np.nan))
+
+
+# ------------------------------------------------------------------ worlds and queries
+def test_queries_free_and_not_straight_line_connectable(sc3, sc3_queries):
+    exact = ExactChecker(sc3)
+    assert sc3_queries.shape == (4, 2, 3)
+    assert not exact.in_collision(sc3_queries.reshape(-1, 3), SC3_WORLD).any()
+    for a, b in sc3_queries:
+        assert exact.in_collision(densify(np.stack([a, b]), 0.02), SC3_WORLD).any()
+
+
+def test_worlds_settings(sc3):
+    w = make_worlds(sc3, 3, "paper", np.random.default_rng(0))
+    assert [len(x.obstacles) for x in w] == [1, 1, 1]
+    w2 = make_worlds(sc3, 2, "paper", np.random.default_rng(0))
+    assert w2 == w[:2]  # seeded
+    assert [len(x.obstacles) for x in make_worlds(sc3, 2, "cluttered", 0)] == [5, 5]
+    with pytest.raises(ValueError, match="mr"):
+        make_worlds(systems.get("mr"), 1, "cluttered", 0)
+    with pytest.raises(ValueError, match="setting"):
+        make_worlds(sc3, 1, "dense", 0)
+
+
+def test_make_queries_guard(sc3):
+    empty = World("sc3", [])
+    with pytest.raises(RuntimeError, match="found only"):
+        make_queries(sc3, empty, 2, 0, max_attempts=1)
+
+
+# ------------------------------------------------------------------ planners
+def test_pbrm_and_star_solve_and_paths_pass_exact_checker(sc3, sc3_pbrm, sc3_queries):
+    star = make_planner("pbrm_star", sc3, SC3_WORLD, roadmap=sc3_pbrm.roadmap)
+    exact = ExactChecker(sc3)
+    for planner in (sc3_pbrm, star):
+        results = [planner.plan(a, b) for a, b in sc3_queries]
+        ok = [r for r in results if r.success]
+        assert len(ok) >= 2, [r.message for r in results]
+        for r, (a, b) in zip(results, sc3_queries):
+            if not r.success:
+                continue
+            assert r.planner == planner.name
+            np.testing.assert_allclose(r.path[0], a)
+            np.testing.assert_allclose(r.path[-1], b)
+            assert r.fcl_collision_free is True
+            assert verify_path(exact, SC3_WORLD, r.path, 0.005)  # 4x denser than OMPL
+
+
+def test_invalid_inputs(sc3, sc3_pbrm, sc3_queries):
+    a, b = sc3_queries[0]
+    exact = ExactChecker(sc3)
+    q = sc3.sample_uniform(500, np.random.default_rng(1))
+    bad = q[exact.in_collision(q, SC3_WORLD)][0]
+    with pytest.raises(ValueError, match="start in collision"):
+        sc3_pbrm.plan(bad, b)
+    with pytest.raises(ValueError, match="goal in collision"):
+        sc3_pbrm.plan(a, bad)
+    with pytest.raises(ValueError, match="start"):
+        sc3_pbrm.plan(a[:2], b)
+    with pytest.raises(ValueError, match="goal"):
+        sc3_pbrm.plan(a, np.array([np.nan, 0.0, 0.0]))
+    with pytest.raises(ValueError, match="q1"):
+        sc3_pbrm.plan(np.array([9.0, 0.0, 0.5]), b)
+    with pytest.raises(ValueError, match="unknown planner"):
+        make_planner("rrt", sc3, SC3_WORLD)
+    assert set(PLANNERS) == {"pbrm", "pbrm_star", "prm", "prm_star"}
+
+
+def test_saved_roadmap_answers_identically(sc3, sc3_pbrm, sc3_queries, tmp_path):
+    path = tmp_path / "rm.npz"
+    sc3_pbrm.save_roadmap(path)
+    again = make_planner("pbrm", sc3, SC3_WORLD, roadmap=Roadmap.load(path))
+    for a, b in sc3_queries:
+        r1, r2 = sc3_pbrm.plan(a, b), again.plan(a, b)
+        assert r1.success == r2.success
+        np.testing.assert_array_equal(r1.path, r2.path)
+        assert r1.length == r2.length
+
+
+@pytest.mark.parametrize("checker", ["batched", "fcl"])
+def test_ompl_baselines_report_checker(sc3, sc3_queries, checker):
+    prm = make_planner("prm", sc3, SC3_WORLD, prm_vertices=40, checker=checker, seed=1)
+    assert prm.label == f"prm_{checker}"
+    star = make_planner("prm_star", sc3, SC3_WORLD, prm_star_time=0.05, checker=checker, seed=1)
+    for planner in (prm, star):
+        r = planner.plan(*sc3_queries[0])
+        if r.success:
+            assert r.fcl_collision_free is True
+
+
+# ------------------------------------------------------------------ command line
+def test_cli_plan_json(sc3, sc3_queries, tmp_path, capsys):
+    wpath = tmp_path / "world.json"
+    SC3_WORLD.save(wpath)
+    a, b = sc3_queries[1]
+    argv = ["plan", "--system", "sc3", "--world", str(wpath), "--start=" + ",".join(map(str, a)),
+            "--goal=" + ",".join(map(str, b)), "--planner", "pbrm_star", "--balls", "60",
+            "--field", "clearance", "--roadmap", str(tmp_path / "rm.npz"), "--json"]
+    rc = main(argv)
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0 and out["success"] is True and out["fcl_collision_free"] is True
+    assert out["field"] == "clearance" and out["planner"] == "pbrm_star"
+    assert (tmp_path / "rm.npz").is_file()
+    assert main(argv) == 0  # second run loads the saved roadmap
+    again = json.loads(capsys.readouterr().out)
+    assert again["path"] == out["path"]
+    # learned field without models: clear error, exit code 2
+    assert main([*argv[:-1], "--field", "learned", "--models", str(tmp_path / "none")]) == 2
+    assert "learned models not found" in capsys.readouterr().err
+
+
+def test_cli_bench_plan_writes_mcap(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    rc = main(["bench", "plan", "--system", "sc3", "--worlds", "1", "--queries", "3",
+               "--prm-star-time", "0.1", "--balls", "60", "--prm-vertices", "60",
+               "--mcap-dir", str(runs), "--json"])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out)
+    labels = ["pbrm", "pbrm_star", "prm_fcl", "prm_batched", "prm_star_fcl", "prm_star_batched"]
+    assert list(res["summary"]) == labels
+    for lab in labels:
+        s = res["summary"][lab]
+        assert s["n_queries"] == 3 and 0 <= s["success_rate"] <= 1
+        assert s["exact_reject_rate"] == 0.0
+        df = read_queries(runs / f"{lab}.mcap")
+        assert len(df) == 3 and set(df["planner"]) == {lab}
+        assert sorted(df["query_id"]) == [0, 1, 2]
+        assert df.loc[df["success"], "fcl_collision_free"].all()
+        assert len(read_worlds(runs / f"{lab}.mcap")) == 1
+    assert res["summary"]["pbrm"]["success_rate"] > 0
+
+
+def test_cli_bench_cluttered_mr_rejected(capsys):
+    assert main(["bench", "plan", "--system", "mr", "--setting", "cluttered", "--worlds", "1"]) == 2
+    assert "mr" in capsys.readouterr().err
