@@ -18,3 +18,57 @@ systems:
 systems_stage:
   n_configs: 4
   n_obstacles: 3
+
+# Scale presets: `scale: quick` (default; every system in minutes on 2 cores) or
+# `scale: paper` (App. C: 4096 obstacles x 2048 configurations, grid 32).
+scales:
+  quick:
+    generate:
+      per_system:
+        sc3: {n_obstacles: 768, n_samples: 256, grid: 32}
+        sc4: {n_obstacles: 384, n_samples: 256, grid: 16}
+        mr: {n_obstacles: 64, n_samples: 2048, grid: 16}
+        wd: {n_obstacles: 768, n_samples: 256, grid: 32}
+    train: {max_epochs: 200}
+    benchmark: {n_worlds: 2, n_queries: 5}
+    validate: {n_obstacles: 10, grid: 16}
+  paper:
+    generate:
+      per_system:
+        sc3: {n_obstacles: 4096, n_samples: 2048, grid: 32}
+        sc4: {n_obstacles: 4096, n_samples: 2048, grid: 32}
+        mr: {n_obstacles: 32, n_samples: 262144, grid: 32}
+        wd: {n_obstacles: 4096, n_samples: 2048, grid: 32}
+    train: {max_epochs: 2000}
+    benchmark: {n_worlds: 10, n_queries: 10}
+    validate: {n_obstacles: 10, grid: 32}
+
+generate:
+  shard_size: 16        # obstacles per Parquet shard (the unit of resumption)
+  n_workers: 0          # 0: all cores
+  refine: true          # bisection of boundary points between grid cells
+  n_iter: 10            # bisection steps (edge length / 1024)
+
+train:
+  hidden: 128           # obstacle families (paper App. C)
+  hidden_self: 32       # self-collision
+  lr: 0.001
+  batch_size: 4096
+  patience: 30          # early stopping: epochs without test-loss improvement
+  test_fraction: 0.1    # split by obstacle
+  margin_confidence: 0.999
+  truncate: 1.0         # train on min(sdf, truncate): a truncated SCDF is still a 1-Lipschitz
+                        # lower bound of the distance, and the loss stays on the region where
+                        # balls and planners need accuracy (planned units, rad)
+  device: ""            # "" = cuda if available, else cpu
+  num_threads: 0        # 0 = torch default
+
+benchmark:
+  planners: [pbrm, pbrm_star, prm, prm_star]
+  checkers: [fcl, fastest]   # OMPL validity checkers: python-fcl and the fastest exact-equivalent one
+  field: learned             # PBRM field: learned (the trained nSCDF) or clearance (certified)
+  n_balls: 250               # PBRM vertices (paper App. D)
+  prm_vertices: 500          # PRM offline roadmap (paper App. D)
+  k_neighbors: 10            # online neighbours, all planners
+  prm_star_time: 1.0         # PRM* online budget per query (s)
+  cluttered_obstacles: 5     # obstacles per world in the cluttered setting

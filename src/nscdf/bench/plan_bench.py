@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from nscdf.plan.roadmap import Roadmap
+
 from nscdf.bench.worlds import SETTINGS, make_queries, make_worlds
 from nscdf.collision import ExactChecker
 from nscdf.plan.api import CHECKERS, PLANNERS, Planner, PlannerSettings
@@ -75,6 +77,7 @@ def run_plan_benchmark(
     resolution: float = DEFAULT_RESOLUTION,
     mcap_dir: str | Path | None = None,
     metadata_params: dict | None = None,
+    roadmap_dir: str | Path | None = None,
 ) -> dict:
     """Run the benchmark; returns a JSON-ready dict ``{"config", "summary", "queries"}``.
 
@@ -93,6 +96,9 @@ def run_plan_benchmark(
         mcap_dir: if given, write ``<mcap_dir>/<label>.mcap`` per configuration.
         metadata_params: parameters hashed into the MCAP ``run`` record (default: the
             arguments of this call).
+        roadmap_dir: prebuilt PBRM roadmaps ``world_<i>.npz`` (the ``roadmap`` stage, see
+            :func:`build_roadmaps`); their recorded build times are reported. Built here
+            when absent.
 
     ``summary[label]``: ``n_queries``, ``success_rate``, ``median_ms``, ``p95_ms``,
     ``mean_length_common`` (over the ``n_common`` queries every configuration solved),
@@ -132,6 +138,8 @@ def run_plan_benchmark(
                 w.write_world(world, world_id=wi)
             fobj = None
             roadmap = None  # PBRM and PBRM* share one roadmap per world
+            if roadmap_dir is not None and any(p.startswith("pbrm") for p, _ in configs):
+                roadmap = load_world_roadmap(Path(roadmap_dir), wi, world)
             for p, c in configs:
                 lab = _label(p, c)
                 if p.startswith("pbrm") and fobj is None:
@@ -176,6 +184,49 @@ def run_plan_benchmark(
         "summary": summary,
         "queries": rows,
     }
+
+
+def load_world_roadmap(roadmap_dir: Path, world_id: int, world) -> Roadmap:
+    """Roadmap ``world_<id>.npz`` of :func:`build_roadmaps`, checked against its world."""
+    path = roadmap_dir / f"world_{world_id:03d}.npz"
+    if not path.is_file():
+        raise FileNotFoundError(f"roadmap {path} not found; run the `roadmap` stage first")
+    rm = Roadmap.load(path)
+    saved = rm.stats.get("world")
+    if saved is not None and saved != world.to_dict():
+        raise ValueError(f"roadmap {path} was built for another world (seed or settings changed)")
+    return rm
+
+
+def build_roadmaps(system_id: str, n_worlds: int, setting: str, seed: int, n_balls: int,
+                   field: str, models_dir: str | Path | None, out_dir: str | Path,
+                   n_obstacles: int = 5) -> dict:
+    """The ``roadmap`` stage: one PBRM roadmap per benchmark world (same worlds as
+    :func:`run_plan_benchmark` with the same seed), saved as ``world_<i>.npz``."""
+    from nscdf.io import atomic_write_json
+    from nscdf.plan.cli import load_field
+
+    system = get(system_id)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    worlds = make_worlds(system, n_worlds, setting, rng, n_obstacles=n_obstacles)
+    stats = []
+    for wi, world in enumerate(worlds):
+        fobj, field_name = load_field(field, system, world, models_dir)
+        planner = Planner("pbrm", system, world, field=fobj, settings=PlannerSettings(n_balls=n_balls, seed=seed + wi))
+        rm = planner.roadmap
+        rm.stats["world"] = world.to_dict()
+        rm.stats["field"] = field_name
+        tmp = out / f".world_{wi:03d}.tmp.npz"
+        rm.save(tmp)
+        tmp.replace(out / f"world_{wi:03d}.npz")
+        stats.append({"world_id": wi, "field": field_name, "n_balls": int(len(rm.radii)),
+                      "n_edges": int(len(rm.edges)), "build_s": float(rm.stats.get("time_total_s", 0.0)),
+                      "mean_radius": float(np.mean(rm.radii))})
+    summary = {"system": system_id, "setting": setting, "worlds": stats}
+    atomic_write_json(out / "roadmaps.json", summary)
+    return summary
 
 
 def _summarise(rows: list[dict], builds: dict[str, list[float]]) -> dict:

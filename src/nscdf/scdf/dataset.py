@@ -416,6 +416,10 @@ def generate_dataset(
         for k in range(n_shards)
     ]
     todo = [s for s in specs if not shard_is_complete(shard_path(out, s.index), s)]
+    for stale in out.glob("shard-*.parquet"):  # shards of an earlier, larger run
+        if int(stale.stem.split("-")[1]) >= n_shards:
+            logger.info("removing stale shard %s", stale.name)
+            stale.unlink()
     logger.info("%s: %d shards, %d complete, %d to generate", out, n_shards,
                 n_shards - len(todo), len(todo))
 

@@ -34,7 +34,8 @@ class SystemLabeller:
     """Labels configurations of ``system_id`` against one obstacle of ``family``
     (or self-collision for ``family == "self"``) on an ``grid``^D grid over the limits."""
 
-    def __init__(self, system_id: str, family: str, grid: int, obstacle_ranges: dict | None = None) -> None:
+    def __init__(self, system_id: str, family: str, grid: int, obstacle_ranges: dict | None = None,
+                 threads: int | None = None) -> None:
         s = get(system_id)
         if family not in families(system_id):
             raise ValueError(f"system {system_id} has families {families(system_id)}, not {family!r}")
@@ -42,6 +43,7 @@ class SystemLabeller:
             raise ValueError(f"grid must be >= 2, got {grid}")
         self.system_id, self.family, self.grid = system_id, family, int(grid)
         self.obstacle_ranges = obstacle_ranges
+        self.threads = threads
         self.lower, self.upper = s.lower.copy(), s.upper.copy()
         self.dof = s.dof
         self.n_geom = 0 if family == "self" else s.geom_dim
@@ -58,7 +60,7 @@ class SystemLabeller:
         if self._checker is None:
             from nscdf.collision import BatchedChecker
 
-            self._checker = BatchedChecker(get(self.system_id))
+            self._checker = BatchedChecker(get(self.system_id), n_threads=self.threads)
         return self._checker
 
     @property

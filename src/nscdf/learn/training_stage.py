@@ -1,0 +1,118 @@
+"""Library side of the `generate` and `train` stages: one (system, family) at a time.
+
+Stage scripts parse params and call :func:`generate_family` / :func:`train_family` with
+plain arguments; nothing here reads a config file.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from nscdf.io import atomic_write_json
+from nscdf.learn.field import calibrate_margin
+from nscdf.learn.model import save_model
+from nscdf.learn.train import split_by_obstacle, train_model
+from nscdf.scdf.dataset import generate_dataset, load_dataset
+from nscdf.scdf.labelling import SystemLabeller, families
+from nscdf.systems import get
+
+__all__ = ["generate_family", "train_family"]
+
+log = logging.getLogger(__name__)
+
+
+def generate_family(system_id: str, family: str, out_dir: Path, n_obstacles: int, n_samples: int,
+                    grid: int, shard_size: int, seed: int, obstacle_ranges: dict | None = None,
+                    n_workers: int | None = None, refine: bool = True, n_iter: int = 10) -> dict:
+    """Generate (or resume) ``data/<system>/<family>`` with the batched checker as labeller.
+
+    The seed stream of family f is ``seed + index of f in families(system)``, so the
+    obstacle and self datasets of a system are independent; validation uses a disjoint
+    stream (see :mod:`nscdf.learn.validation`).
+    """
+    if family not in families(system_id):
+        raise ValueError(f"system {system_id} has families {families(system_id)}, not {family!r}")
+    n_workers = n_workers or os.cpu_count() or 1
+    lab = SystemLabeller(system_id, family, grid, obstacle_ranges, threads=1 if n_workers > 1 else None)
+    fam_seed = int(seed) + families(system_id).index(family)
+    return generate_dataset(
+        out_dir, n_obstacles=n_obstacles, n_samples=n_samples, grid=grid, shard_size=shard_size,
+        seed=fam_seed, sample_obstacles=lab.sample_obstacles if lab.n_geom else None,
+        label_grid=lab.label_grid, label_points=lab.label_points, lower=lab.lower, upper=lab.upper,
+        n_workers=n_workers, n_geom=lab.n_geom, refine=refine, n_iter=n_iter,
+    )
+
+
+def train_family(system_id: str, family: str, data_dir: Path, model_path: Path, history_path: Path,
+                 hidden: int, lr: float, batch_size: int, max_epochs: int, patience: int, seed: int,
+                 test_fraction: float = 0.1, confidence: float = 0.999, device: str | None = None,
+                 num_threads: int | None = None, truncate: float | None = None) -> dict:
+    """Train the nSCDF of one (system, family), calibrate its margin, save it.
+
+    Writes ``model_path`` (safetensors + JSON card with the calibrated ``margin``) and
+    ``history_path`` (per-epoch train/test losses, for ``dvc plots``).
+
+    With ``truncate``, targets are ``min(sdf, truncate)``: the truncated SCDF is still
+    1-Lipschitz and never above the true distance, so balls built from it stay safe, while
+    the loss concentrates where accuracy matters (near obstacles); the margin is calibrated
+    against the same truncated truth.
+    """
+    s = get(system_id)
+    df = load_dataset(data_dir)
+    if truncate is not None and truncate > 0:
+        df["sdf"] = np.minimum(df["sdf"].to_numpy(), np.float32(truncate))
+    n_geom = 0 if family == "self" else s.geom_dim
+    t0 = time.perf_counter()
+    logged = {"last": 0.0}
+
+    def progress(epoch: int, train_loss: float, test_loss: float, *rest) -> None:
+        now = time.perf_counter()
+        if now - logged["last"] > 10 or epoch == 0:
+            logged["last"] = now
+            log.info("%s/%s epoch %d train %.5f test %.5f", system_id, family, epoch, train_loss, test_loss)
+
+    model, hist = train_model(
+        df, dof=s.dof, n_geom=n_geom, hidden=hidden, lr=lr, batch_size=batch_size,
+        max_epochs=max_epochs, patience=patience, seed=seed, device=device,
+        test_fraction=test_fraction, progress=progress, num_threads=num_threads,
+    )
+    # margin on the held-out obstacles (the same split as training)
+    _, test_rows = split_by_obstacle(df["obstacle_id"].to_numpy(), test_fraction, seed)
+    test = df.iloc[test_rows]
+    cols = [f"q{j}" for j in range(s.dof)] + [f"g{j}" for j in range(n_geom)]
+    x = torch.as_tensor(test[cols].to_numpy(np.float32))
+    model = model.cpu().eval()
+    with torch.no_grad():
+        pred = np.concatenate([model(x[i : i + 65536]).numpy().ravel() for i in range(0, len(x), 65536)])
+    cal = calibrate_margin(pred, test["sdf"].to_numpy(), test["in_collision"].to_numpy(), confidence)
+    card = {
+        "system": system_id,
+        "family": family,
+        **hist.card(),
+        "margin": float(cal.margin),
+        "margin_calibration": {k: (float(v) if isinstance(v, (int, float, np.floating)) else v)
+                               for k, v in vars(cal).items()},
+        "lr": lr,
+        "batch_size": batch_size,
+        "patience": patience,
+        "seed": seed,
+        "dataset_rows": len(df),
+        "truncate": truncate,
+        "wall_time_s": time.perf_counter() - t0,
+    }
+    save_model(model_path, model, card)
+    atomic_write_json(history_path, {
+        "system": system_id, "family": family,
+        "epochs": [{"epoch": i, "train_loss": a, "test_loss": b}
+                   for i, (a, b) in enumerate(zip(hist.train_loss, hist.test_loss))],
+        "best_epoch": hist.best_epoch, "margin": float(cal.margin),
+    })
+    log.info("%s/%s: %d epochs, best test loss %.5f, margin %.4f", system_id, family, hist.epochs,
+             card["test_loss"], cal.margin)
+    return card

@@ -1,0 +1,63 @@
+"""Load the learned field of a system for a world from the trained models.
+
+Models live at ``<models_dir>/<family>.safetensors`` (+ ``.json`` card) with one file for
+the system's obstacle family and one for ``self`` (DESIGN.md, "Models"). The field's
+safety margin is the largest calibrated margin of the two cards (``margin`` entry), so a
+ball of radius ``field(c) - margin`` is free with the calibrated confidence for both.
+
+Example:
+    >>> field = load_world_field("sc3", world, "results/sc3/models")  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from nscdf.learn.field import NeuralSCDF
+from nscdf.learn.model import load_model
+from nscdf.systems import get
+from nscdf.world import World
+
+__all__ = ["load_world_field", "model_paths"]
+
+
+def model_paths(system_id: str, models_dir: str | Path) -> dict[str, Path]:
+    """``{family: path}`` of the two model files of a system (obstacle family, self)."""
+    s = get(system_id)
+    d = Path(models_dir)
+    return {s.family: d / f"{s.family}.safetensors", "self": d / "self.safetensors"}
+
+
+def load_world_field(system_id: str, world: World, models_dir: str | Path, margin: float | None = None,
+                     **kwargs) -> NeuralSCDF:
+    """The learned signed distance field of ``world`` (min over its obstacles and self).
+
+    Args:
+        system_id: system id.
+        world: a world of that system.
+        models_dir: folder with ``<family>.safetensors`` and ``self.safetensors``.
+        margin: override the calibrated margin (default: max of the cards' margins).
+        **kwargs: passed to :class:`NeuralSCDF` (dtype, thresholds).
+
+    Raises:
+        FileNotFoundError: a model file is missing (names it and the stage that writes it).
+    """
+    s = get(system_id)
+    s.check_world(world)
+    paths = model_paths(system_id, models_dir)
+    for fam, p in paths.items():
+        if not p.is_file():
+            raise FileNotFoundError(
+                f"learned model {p} for system {system_id} family {fam!r} not found; "
+                f"run `dvc repro train` (or `dvc repro`) first"
+            )
+    obs_model, obs_card = load_model(paths[s.family])
+    self_model, self_card = load_model(paths["self"])
+    G = world.geometry(s.family)
+    if margin is None:
+        margin = max(float(obs_card.get("margin", 0.0)), float(self_card.get("margin", 0.0)))
+    field = NeuralSCDF(obs_model, G if len(G) else np.zeros((0, s.geom_dim)), self_model, margin=margin, **kwargs)
+    field.name = "learned"
+    return field
