@@ -66,6 +66,8 @@ __all__ = [
     "generate_dataset",
     "generate_shard",
     "load_dataset",
+    "make_specs",
+    "run_shard",
     "shard_is_complete",
     "shard_path",
     "shard_rng",
@@ -309,6 +311,28 @@ def shard_is_complete(path: str | os.PathLike, spec: ShardSpec) -> bool:
     return meta.num_rows == spec.n_rows
 
 
+def make_specs(n_obstacles: int, n_samples: int, grid: int, shard_size: int, seed: int, dof: int,
+               n_geom: int, refine: bool = True, n_iter: int = DEFAULT_BISECTION_ITERS) -> list[ShardSpec]:
+    """The shard specs of a dataset (shard k: obstacles ``[k * shard_size, ...)``)."""
+    n_shards = -(-n_obstacles // shard_size)
+    return [
+        ShardSpec(index=k, start=k * shard_size, stop=min((k + 1) * shard_size, n_obstacles),
+                  n_samples=n_samples, grid=grid, seed=seed, dof=dof, n_geom=n_geom,
+                  refine=refine, n_iter=n_iter)
+        for k in range(n_shards)
+    ]
+
+
+def run_shard(spec: ShardSpec, out_dir: str | os.PathLike, sample_obstacles, label_grid, label_points,
+              lower: np.ndarray, upper: np.ndarray) -> bool:
+    """Generate and write one shard unless it is already complete; True if written."""
+    if shard_is_complete(shard_path(out_dir, spec.index), spec):
+        return False
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    _run_shard(spec, str(out_dir), sample_obstacles, label_grid, label_points, lower, upper)
+    return True
+
+
 def _run_shard(
     spec: ShardSpec,
     out_dir: str,
@@ -408,13 +432,8 @@ def generate_dataset(
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
 
-    n_shards = -(-n_obstacles // shard_size)
-    specs = [
-        ShardSpec(index=k, start=k * shard_size, stop=min((k + 1) * shard_size, n_obstacles),
-                  n_samples=n_samples, grid=grid, seed=seed, dof=dof, n_geom=n_geom,
-                  refine=refine, n_iter=n_iter)
-        for k in range(n_shards)
-    ]
+    specs = make_specs(n_obstacles, n_samples, grid, shard_size, seed, dof, n_geom, refine, n_iter)
+    n_shards = len(specs)
     todo = [s for s in specs if not shard_is_complete(shard_path(out, s.index), s)]
     for stale in out.glob("shard-*.parquet"):  # shards of an earlier, larger run
         if int(stale.stem.split("-")[1]) >= n_shards:
