@@ -64,6 +64,45 @@ stages:
         - results/${item.system}/train_${item.family}.json:
             cache: false
 
+  validate:
+    foreach: [sc3, sc4, mr, wd]
+    do:
+      cmd: python stages/validate.py system=${item}
+      deps:
+        - stages/validate.py
+        - src/nscdf/learn
+        - src/nscdf/collision
+        - src/nscdf/systems
+        - src/nscdf/scdf/numerical.py
+        - results/${item}/models
+      params:
+        - seed
+        - scale
+        - scales.quick.validate
+        - scales.paper.validate
+        - validate
+        - systems.obstacles
+      metrics:
+        - results/${item}/validation.json:
+            cache: false
+
+  validation_table:
+    cmd: python stages/validate.py table
+    deps:
+      - stages/validate.py
+      - src/nscdf/report/tables.py
+      - results/sc3/validation.json
+      - results/sc4/validation.json
+      - results/mr/validation.json
+      - results/wd/validation.json
+    outs:
+      - results/tables/validation.md:
+          cache: false
+      - results/tables/validation.tex:
+          cache: false
+      - results/tables/validation.csv:
+          cache: false
+
   roadmap:
     foreach: &settings
       sc3-paper: {system: sc3, setting: paper}
@@ -114,6 +153,35 @@ stages:
       metrics:
         - results/${item.system}/bench_${item.setting}.json:
             cache: false
+
+  report:
+    cmd: python stages/report.py
+    deps:
+      - stages/report.py
+      - src/nscdf/report/benchmark.py
+      - src/nscdf/bench/log.py
+      - results/sc3/runs/paper
+      - results/sc3/runs/cluttered
+      - results/sc4/runs/paper
+      - results/sc4/runs/cluttered
+      - results/mr/runs/paper
+      - results/wd/runs/paper
+      - results/wd/runs/cluttered
+    outs:
+      - results/tables/benchmark_paper.md:
+          cache: false
+      - results/tables/benchmark_paper.tex:
+          cache: false
+      - results/tables/benchmark_paper.csv:
+          cache: false
+      - results/tables/benchmark_cluttered.md:
+          cache: false
+      - results/tables/benchmark_cluttered.tex:
+          cache: false
+      - results/tables/benchmark_cluttered.csv:
+          cache: false
+      - results/figures:
+          cache: false
 
 plots:
   - train_loss:

@@ -72,3 +72,9 @@ benchmark:
   k_neighbors: 10            # online neighbours, all planners
   prm_star_time: 1.0         # PRM* online budget per query (s)
   cluttered_obstacles: 5     # obstacles per world in the cluttered setting
+
+validate:
+  n_obstacles: ${scales.${scale}.validate.n_obstacles}   # unseen geometry vectors (App. C: 10)
+  grid: ${scales.${scale}.validate.grid}                 # grid^D configurations per obstacle
+  truth: exact              # exact (python-fcl, the paper's truth) or batched
+  n_workers: 0              # 0: all cores

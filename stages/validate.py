@@ -9,7 +9,8 @@ Usage:
 Params: ``seed`` (top level), ``systems.obstacles.<id>`` (sampling ranges) and a
 ``validate`` section with ``n_obstacles``, ``grid`` (an int, e.g. through
 ``${scales.${scale}.validate.grid}``, or a mapping ``{default: 32, arm6: 8}`` keyed by
-system id), ``truth`` (exact | batched) and optionally ``n_workers`` (null = all cores).
+system id), ``truth`` (exact | batched, default exact) and ``n_workers`` (0 / null = all
+cores). A key missing from ``validate`` is read from ``scales.<scale>.validate``.
 """
 
 import logging
@@ -49,21 +50,31 @@ def main(argv: list[str]) -> None:
     if "system" not in sel:
         raise ValueError("usage: python stages/validate.py system=<id> | table")
     system = sel["system"]
-    if "validate" not in cfg:
-        raise ValueError("params.yaml has no 'validate' section (n_obstacles, grid, truth)")
-    v = cfg.validate
+    v = cfg.get("validate") or OmegaConf.create({})
+    preset = OmegaConf.select(cfg, f"scales.{cfg.get('scale')}.validate") or OmegaConf.create({})
+
+    def pick(key: str, default=None):
+        if key in v and v[key] is not None:
+            return v[key]
+        if key in preset and preset[key] is not None:
+            return preset[key]
+        if default is None:
+            raise ValueError(f"params: neither validate.{key} nor scales.<scale>.validate.{key} is set")
+        return default
+
     ranges = None
     if "systems" in cfg and "obstacles" in cfg.systems and system in cfg.systems.obstacles:
         ranges = OmegaConf.to_container(cfg.systems.obstacles[system], resolve=True)
+    n_workers = int(v.get("n_workers") or 0)  # 0 / null: all cores
     result = validate_system(
         system,
         Path("results") / system / "models",
-        n_obstacles=int(v.n_obstacles),
-        grid=_grid(v.grid, system),
+        n_obstacles=int(pick("n_obstacles")),
+        grid=_grid(pick("grid"), system),
         seed=int(cfg.seed),
         obstacle_ranges=ranges,
-        truth=str(v.get("truth", "exact")),
-        n_workers=None if v.get("n_workers") is None else int(v.n_workers),
+        truth=str(pick("truth", "exact")),
+        n_workers=n_workers or None,
     )
     atomic_write_json(Path("results") / system / "validation.json", result)
 

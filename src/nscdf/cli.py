@@ -21,6 +21,7 @@ COMMANDS: list[tuple[tuple[str, ...], str]] = [
     (("bench", "collision"), "nscdf.bench.collision"),
     (("plan",), "nscdf.plan.cli"),
     (("bench", "plan"), "nscdf.bench.plan_bench"),
+    (("bench", "field"), "nscdf.bench.field_bench"),
 ]
 
 
