@@ -1,4 +1,5 @@
-"""Collision checkers built from the URDF/SRDF assets: exact (python-fcl) and batched (numpy).
+"""Collision checkers built from the URDF/SRDF assets: exact (python-fcl), batched (numpy)
+and the fastest (per-call dispatch by batch size between the two).
 
 Example:
     >>> from nscdf import systems
@@ -9,5 +10,6 @@ Example:
 
 from nscdf.collision.batched import BatchedChecker
 from nscdf.collision.exact import ExactChecker
+from nscdf.collision.hybrid import FastestChecker
 
-__all__ = ["BatchedChecker", "ExactChecker"]
+__all__ = ["BatchedChecker", "ExactChecker", "FastestChecker"]

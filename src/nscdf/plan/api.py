@@ -53,7 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nscdf.collision import BatchedChecker, ExactChecker
+from nscdf.collision import BatchedChecker, ExactChecker, FastestChecker
 from nscdf.plan.field import DistanceField
 from nscdf.plan.ompl_adapters import DEFAULT_RESOLUTION, PRMBaseline, PRMStarBaseline, densify
 from nscdf.plan.pbrm import PBRMPlanner
@@ -105,6 +105,8 @@ def _batched_validity(system: System, world: World) -> Callable[[np.ndarray], np
 CHECKERS: dict[str, Callable[[System, World], Callable[[np.ndarray], np.ndarray]]] = {
     "fcl": _fcl_validity,
     "batched": _batched_validity,
+    # FCL below the system's crossover batch size, numpy above (nscdf.collision.hybrid)
+    "fastest": lambda system, world: FastestChecker(system, n_threads=1).validity(world),
 }
 
 

@@ -1,0 +1,221 @@
+"""Correctness of the speed-ups of the exact checker and of the fastest (dispatching) one.
+
+No timing assertions: the optimised :class:`ExactChecker` (batched FK, quaternions, bounding
+sphere broad phase, cached obstacles, scalar path for small batches) and
+:class:`FastestChecker` must give the batched checker's verdicts on random configurations
+(away from contact, where ``tests/test_collision.py`` shows both agree exactly).
+"""
+
+from __future__ import annotations
+
+import zlib
+
+import fcl
+import numpy as np
+import pytest
+
+from nscdf import Obstacle, World, systems
+from nscdf.collision import BatchedChecker, ExactChecker, FastestChecker
+from nscdf.collision import exact as exact_mod
+from nscdf.collision.exact import rotation_to_quaternion
+
+ALL = systems.names()
+N_RANDOM = 5000
+
+
+def _seed(*parts) -> int:
+    return zlib.crc32("/".join(str(p) for p in parts).encode())
+
+
+def _world(s, rng, n=3):
+    k = 1 if s.family == "offset" else n
+    return World(s.id, [Obstacle(s.family, g) for g in s.sample_obstacles(k, rng)])
+
+
+def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
+    K = np.zeros(axis.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -axis[..., 2], axis[..., 1], -axis[..., 0]
+    K = K - np.swapaxes(K, -1, -2)
+    a = angle[..., None, None]
+    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * (K @ K)
+
+
+def _test_rotations(rng) -> np.ndarray:
+    """Random rotations plus the hard cases: identity, exactly and nearly 180 degrees about
+    the coordinate axes and random axes, and near-180 about axes close to x, y, z."""
+    n = 2000
+    q = rng.normal(size=(n, 4))
+    R = [_quat_to_matrix(q / np.linalg.norm(q, axis=1, keepdims=True))]
+    eye = np.eye(3)
+    R.append(eye[None])
+    for e in eye:
+        for ang in (np.pi, np.pi - 1e-9, np.pi - 1e-4, -np.pi + 1e-7):
+            R.append(_axis_angle(e[None], np.array([ang])))
+    axes = rng.normal(size=(500, 3))
+    R.append(_axis_angle(axes, np.pi - rng.uniform(0, 1e-6, 500)))
+    R.append(_axis_angle(axes, np.full(500, np.pi)))
+    for e in eye:  # axes near a coordinate axis: that component dominates the diagonal
+        ax = e + 1e-3 * rng.normal(size=(100, 3))
+        R.append(_axis_angle(ax, np.pi - rng.uniform(0, 1e-3, 100)))
+    return np.concatenate(R)
+
+
+def test_quaternion_round_trips_all_shepperd_branches():
+    rng = np.random.default_rng(_seed("quaternion"))
+    R = _test_rotations(rng)
+    q = rotation_to_quaternion(R)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1.0, atol=1e-14)
+    np.testing.assert_allclose(_quat_to_matrix(q), R, atol=1e-12)
+    # every branch was exercised: trace, R00, R11, R22 largest
+    diag = np.stack([np.trace(R, axis1=-2, axis2=-1), R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]], -1)
+    assert set(np.argmax(diag, axis=-1).tolist()) == {0, 1, 2, 3}
+    # the scalar version (small batches) gives the same quaternions
+    qs = np.array([exact_mod._quat(tuple(r.ravel())) for r in R])
+    np.testing.assert_allclose(qs, q, atol=1e-14)
+    # FCL's order is (w, x, y, z): FCL rebuilds the same matrix
+    obj = fcl.CollisionObject(fcl.Sphere(0.1))
+    for i in rng.choice(len(R), 200, replace=False):
+        obj.setQuatRotation(q[i])
+        np.testing.assert_allclose(obj.getRotation(), R[i], atol=1e-12)
+    # batch axes are kept
+    assert rotation_to_quaternion(R[:12].reshape(3, 4, 3, 3)).shape == (3, 4, 4)
+
+
+@pytest.mark.parametrize("sid", ALL)
+def test_scalar_poses_equal_batched_poses(sid):
+    s = systems.get(sid)
+    chk = ExactChecker(s)
+    rng = np.random.default_rng(_seed(sid, "poses"))
+    q = s.sample_uniform(50, rng)
+    offset = 0.7 if s.family == "offset" else 0.0
+    fr = chk._frames(q, offset)
+    for b, u in enumerate(s.to_urdf(q, offset).tolist()):
+        PR, PT = chk._scalar_poses(u)
+        np.testing.assert_allclose(np.array(PT), fr.t[b], atol=1e-12)
+        qs = np.array([exact_mod._quat(r) for r in PR])
+        np.testing.assert_allclose(_quat_to_matrix(qs), _quat_to_matrix(fr.quat[b]), atol=1e-12)
+    # and both equal the model's own forward kinematics
+    P = s.model.primitive_poses(s.model.link_transforms(s.to_urdf(q, offset)))
+    np.testing.assert_allclose(fr.t, P[..., :3, 3], atol=1e-12)
+    np.testing.assert_allclose(_quat_to_matrix(fr.quat), P[..., :3, :3], atol=1e-12)
+
+
+@pytest.mark.parametrize("sid", ALL)
+def test_optimised_exact_equals_batched_on_random_configurations(sid):
+    rng = np.random.default_rng(_seed(sid, "random"))
+    s = systems.get(sid)
+    exact, fast = ExactChecker(s), BatchedChecker(s)
+    world = _world(s, rng)
+    q = s.sample_uniform(N_RANDOM, rng)
+    vb = fast.in_collision(q, world)
+    assert 0.02 < vb.mean() < 0.98, "the world must produce both verdicts"
+    np.testing.assert_array_equal(exact.in_collision(q, world), vb)
+    # small batches take the scalar (plain float) path
+    small = np.concatenate([exact.in_collision(c, world) for c in np.array_split(q, N_RANDOM // 7)])
+    np.testing.assert_array_equal(small, vb)
+    ones = np.array([exact.in_collision(x, world)[0] for x in q[:500]])
+    np.testing.assert_array_equal(ones, vb[:500])
+    # self-collision and per obstacle, big and small batches
+    np.testing.assert_array_equal(exact.collide_self(q), fast.collide_self(q))
+    np.testing.assert_array_equal(
+        np.concatenate([exact.collide_self(c) for c in np.array_split(q[:1000], 1000 // 7)]),
+        fast.collide_self(q[:1000]),
+    )
+    G = world.geometry(s.family)
+    np.testing.assert_array_equal(exact.collide_obstacles(q, G), fast.collide_obstacles(q, G))
+    G8 = s.sample_obstacles(8, rng)  # several obstacles at once (mr: several offsets)
+    np.testing.assert_array_equal(
+        exact.collide_obstacles(q[:1000], G8), fast.collide_obstacles(q[:1000], G8)
+    )
+    # an empty world: self-collision only
+    if s.family != "offset":
+        empty = World(sid, [])
+        np.testing.assert_array_equal(
+            exact.in_collision(q[:1000], empty), fast.collide_self(q[:1000])
+        )
+        np.testing.assert_array_equal(exact.in_collision(q[:3], empty), fast.collide_self(q[:3]))
+
+
+@pytest.mark.parametrize("sid", ALL)
+def test_fastest_checker_equals_batched_for_all_batch_sizes(sid):
+    rng = np.random.default_rng(_seed(sid, "fastest"))
+    s = systems.get(sid)
+    fast, fastest = BatchedChecker(s), FastestChecker(s)
+    assert 1 < fastest.crossover <= 5000
+    world = _world(s, rng)
+    q = s.sample_uniform(N_RANDOM, rng)
+    vb = fast.in_collision(q, world)
+    np.testing.assert_array_equal(fastest.in_collision(q, world), vb)
+    np.testing.assert_array_equal(
+        np.array([fastest.in_collision(x, world)[0] for x in q[:300]]), vb[:300]
+    )
+    np.testing.assert_array_equal(fastest.in_collision(q[0], world), vb[:1])  # shape (D,)
+    chunks = np.array_split(q[:2100], 300)
+    assert {len(c) for c in chunks} == {7}
+    np.testing.assert_array_equal(
+        np.concatenate([fastest.in_collision(c, world) for c in chunks]), vb[:2100]
+    )
+    # the FCL side on the big batch as well (crossover above it)
+    forced = FastestChecker(s, crossover=10**9)
+    np.testing.assert_array_equal(forced.in_collision(q, world), vb)
+    G = world.geometry(s.family)
+    for chk in (fastest, forced):
+        np.testing.assert_array_equal(chk.collide_self(q[:7]), fast.collide_self(q[:7]))
+        np.testing.assert_array_equal(
+            chk.collide_obstacles(q[:7], G), fast.collide_obstacles(q[:7], G)
+        )
+        np.testing.assert_array_equal(chk.collide_self(q), fast.collide_self(q))
+        np.testing.assert_array_equal(chk.collide_obstacles(q, G), fast.collide_obstacles(q, G))
+    with pytest.raises(ValueError, match="crossover"):
+        FastestChecker(s, crossover=0)
+
+
+@pytest.mark.parametrize("sid", ["sc3", "mr", "wd"])
+def test_obstacle_cache_does_not_leak_across_worlds(sid):
+    rng = np.random.default_rng(_seed(sid, "cache"))
+    s = systems.get(sid)
+    q = s.sample_uniform(2000, rng)
+    fast = BatchedChecker(s)
+    worlds = [_world(s, rng) for _ in range(2)]
+    want = [fast.in_collision(q, w) for w in worlds]
+    assert (want[0] != want[1]).any(), "the two worlds must give different verdicts"
+    chk = ExactChecker(s)  # one checker, both worlds interleaved, big and small batches
+    for _ in range(2):
+        for w, v in zip(worlds, want):
+            np.testing.assert_array_equal(chk.in_collision(q, w), v)
+            np.testing.assert_array_equal(
+                np.array([chk.in_collision(x, w)[0] for x in q[:200]]), v[:200]
+            )
+    # obstacles passed directly: each G gets its own objects
+    Ga, Gb = s.sample_obstacles(3, rng), s.sample_obstacles(3, rng)
+    for G in (Ga, Gb, Ga):
+        np.testing.assert_array_equal(chk.collide_obstacles(q, G), fast.collide_obstacles(q, G))
+    # a world equal to a cached one (same obstacles, new object) gives the same verdicts
+    again = World(sid, [Obstacle(o.family, o.g) for o in worlds[0].obstacles])
+    np.testing.assert_array_equal(chk.in_collision(q, again), want[0])
+
+
+def test_optimised_exact_still_validates_input():
+    s = systems.get("sc3")
+    chk = ExactChecker(s)
+    w = World("sc3", [])
+    for q in ([[0.0, 0.0, 5.0]], [[0.0, 0.0, 5.0]] * 40):
+        with pytest.raises(ValueError, match="outside its limits"):
+            chk.in_collision(q, w)
+    with pytest.raises(ValueError, match="non-finite"):
+        chk.collide_self([[0.0, np.nan, 0.0]])
+    with pytest.raises(ValueError, match="not 'sc3'"):
+        chk.in_collision([[0.0, 0.0, 0.0]], World("sc4", []))
