@@ -25,11 +25,11 @@ scales:
   quick:
     generate:
       per_system:
-        sc3: {n_obstacles: 768, n_samples: 256, grid: 32}
-        sc4: {n_obstacles: 384, n_samples: 256, grid: 16}
+        sc3: {n_obstacles: 2048, n_samples: 128, grid: 32}
+        sc4: {n_obstacles: 768, n_samples: 128, grid: 16}
         mr: {n_obstacles: 64, n_samples: 2048, grid: 16}
-        wd: {n_obstacles: 768, n_samples: 256, grid: 32}
-    train: {max_epochs: 200}
+        wd: {n_obstacles: 2048, n_samples: 128, grid: 32}
+    train: {max_epochs: 150}
     benchmark: {n_worlds: 2, n_queries: 5}
     validate: {n_obstacles: 10, grid: 16}
   paper:

@@ -37,4 +37,5 @@ def main(argv: list[str]) -> None:
 
 if __name__ == "__main__":
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    logging.getLogger("nscdf.plan.ompl").setLevel(logging.WARNING)  # OMPL's per-query chatter
     main(sys.argv[1:])

@@ -114,7 +114,7 @@ def run_plan_benchmark(
     rng = np.random.default_rng(seed)
     worlds = make_worlds(system, n_worlds, setting, rng, n_obstacles=n_obstacles)
     exact = ExactChecker(system)
-    params = metadata_params or {
+    params = {
         "system": system_id, "n_worlds": n_worlds, "n_queries": n_queries, "setting": setting,
         "planners": list(planners), "checkers": list(checkers), "prm_star_time": prm_star_time,
         "n_balls": n_balls, "prm_vertices": prm_vertices, "k_neighbors": k_neighbors,
@@ -124,7 +124,7 @@ def run_plan_benchmark(
     if mcap_dir is not None:
         from nscdf.bench.log import RunLogWriter, run_metadata
 
-        meta = run_metadata(params)
+        meta = run_metadata(metadata_params or params)
         for p, c in configs:
             lab = _label(p, c)
             writers[lab] = RunLogWriter(Path(mcap_dir) / f"{lab}.mcap", meta).open()

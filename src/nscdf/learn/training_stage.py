@@ -86,7 +86,7 @@ def train_family(system_id: str, family: str, data_dir: Path, model_path: Path, 
     _, test_rows = split_by_obstacle(df["obstacle_id"].to_numpy(), test_fraction, seed)
     test = df.iloc[test_rows]
     cols = [f"q{j}" for j in range(s.dof)] + [f"g{j}" for j in range(n_geom)]
-    x = torch.as_tensor(test[cols].to_numpy(np.float32))
+    x = torch.as_tensor(np.ascontiguousarray(test[cols].to_numpy(np.float32)).copy())
     model = model.cpu().eval()
     with torch.no_grad():
         pred = np.concatenate([model(x[i : i + 65536]).numpy().ravel() for i in range(0, len(x), 65536)])

@@ -79,6 +79,8 @@ class PlannerSettings:
         checker: validity checker of the OMPL baselines, a key of :data:`CHECKERS`.
         seed: seeds the PBRM roadmap sampling and OMPL's (process-wide) RNG.
         roadmap_kwargs: extra keyword arguments of :func:`build_roadmap`.
+        hybrid: PBRM/PBRM* connect a start or goal that the field cannot certify (inside
+            the safety margin) to the roadmap with exact-checked segments (paper Sec. 5).
     """
 
     n_balls: int = 250
@@ -89,6 +91,7 @@ class PlannerSettings:
     checker: str = "batched"
     seed: int | None = 0
     roadmap_kwargs: dict = dc_field(default_factory=dict)
+    hybrid: bool = True
 
 
 def _fcl_validity(system: System, world: World) -> Callable[[np.ndarray], np.ndarray]:
@@ -139,6 +142,7 @@ class _PBRMBackend:
         self.impl = PBRMPlanner(
             p.field, p.system.lower, p.system.upper, p.roadmap,
             k_neighbors=p.settings.k_neighbors, star=self.star,
+            segment_checker=self._segments_free if p.settings.hybrid else None,
         )
         return {"build_s": time.perf_counter() - t0, **{
             k: v for k, v in p.roadmap.stats.items() if isinstance(v, (int, float, bool))
@@ -146,6 +150,18 @@ class _PBRMBackend:
 
     def plan(self, start: np.ndarray, goal: np.ndarray) -> PlanResult:
         return self.impl.plan(start, goal)
+
+    def _segments_free(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Hybrid connection (paper Sec. 5): segments proven free by the exact checker,
+        densified at the planner's resolution."""
+        p = self.p
+        out = np.zeros(len(a), dtype=bool)
+        for k in range(len(a)):
+            pts = densify(np.stack([a[k], b[k]]), p.settings.resolution)
+            out[k] = not p.exact.in_collision(pts, p.world).any()
+            if out[k]:
+                break  # one checked connection is enough; nearest centres come first
+        return out
 
 
 class _PRMBackend:

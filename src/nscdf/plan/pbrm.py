@@ -69,6 +69,12 @@ class PBRMPlanner:
         corridor_backend: ``"clarabel"`` (default) or ``"cvxpy"`` for PBRM*.
         trace_eps: sphere-tracing failure radius.
         trace_max_steps: sphere-tracing step limit.
+        segment_checker: optional ``(a (S, D), b (S, D)) -> (S,) bool`` proving straight
+            segments free with a conventional collision checker. With it, a start or goal
+            that the field cannot certify (effective radius <= 0, e.g. inside the safety
+            margin) is connected to its nearest roadmap centres by checked segments: the
+            paper's hybrid planning (Sec. 5, "Hybrid path planning"). Without it, such a
+            query raises ValueError.
     """
 
     def __init__(
@@ -83,8 +89,10 @@ class PBRMPlanner:
         corridor_backend: str = "clarabel",
         trace_eps: float = 1e-4,
         trace_max_steps: int = 2000,
+        segment_checker=None,
     ) -> None:
         self.field = field
+        self.segment_checker = segment_checker
         self.dim = int(field.dim)
         self.lower = np.asarray(lower, dtype=float).reshape(-1)
         self.upper = np.asarray(upper, dtype=float).reshape(-1)
@@ -155,11 +163,13 @@ class PBRMPlanner:
         ends = np.stack([start, goal])
         r_ends = effective_radius(self.field, ends, self.lower, self.upper)
         n_checks = 2
-        if r_ends[0] <= 0:
-            raise ValueError(f"start in collision (effective radius {r_ends[0]:.3g} <= 0)")
-        if r_ends[1] <= 0:
-            raise ValueError(f"goal in collision (effective radius {r_ends[1]:.3g} <= 0)")
-        r_s, r_g = float(r_ends[0]), float(r_ends[1])
+        hybrid = [False, False]
+        for i, what in enumerate(("start", "goal")):
+            if r_ends[i] <= 0:
+                if self.segment_checker is None:
+                    raise ValueError(f"{what} in collision (effective radius {r_ends[i]:.3g} <= 0)")
+                hybrid[i] = True  # connect with the conventional checker
+        r_s, r_g = max(float(r_ends[0]), 0.0), max(float(r_ends[1]), 0.0)
 
         # ---- connect
         m = self._centres.shape[0]
@@ -181,16 +191,23 @@ class PBRMPlanner:
                 [np.repeat(ends[i : i + 1], len(t), axis=0) for i, t in zip(need, tried)]
             )
             b = self._centres[np.concatenate(tried)]
-            free, n = segments_free(
-                self.field,
-                a,
-                b,
-                self.lower,
-                self.upper,
-                eps=self.trace_eps,
-                max_steps=self.trace_max_steps,
-            )
-            n_checks += n
+            free = np.zeros(len(a), dtype=bool)
+            by_field = np.concatenate([np.full(len(t), not hybrid[i]) for i, t in zip(need, tried)])
+            if by_field.any():
+                f, n = segments_free(
+                    self.field,
+                    a[by_field],
+                    b[by_field],
+                    self.lower,
+                    self.upper,
+                    eps=self.trace_eps,
+                    max_steps=self.trace_max_steps,
+                )
+                free[by_field] = f
+                n_checks += n
+            if (~by_field).any():
+                free[~by_field] = self.segment_checker(a[~by_field], b[~by_field])
+                n_checks += int((~by_field).sum())
             off = 0
             for i, t in zip(need, tried):
                 nodes = t[free[off : off + len(t)]]
