@@ -48,6 +48,10 @@ generate:
   n_workers: 0          # 0: all cores
   refine: true          # bisection of boundary points between grid cells
   n_iter: 10            # bisection steps (edge length / 1024)
+  boundary_fraction: 0.5  # share of each obstacle's configurations drawn near its C-obstacle
+                        # boundary (0 = the paper's uniform sampling); the sign still comes
+                        # from the checker at the exact configuration
+  boundary_noise: 1.0   # std of the offset from the boundary point, in grid cells
 
 train:
   hidden: 128           # obstacle families (paper App. C)
@@ -60,6 +64,9 @@ train:
   truncate: 1.0         # train on min(sdf, truncate): a truncated SCDF is still a 1-Lipschitz
                         # lower bound of the distance, and the loss stays on the region where
                         # balls and planners need accuracy (planned units, rad)
+  overestimate_weight: 4.0  # squared errors where the net over-estimates the distance count
+                        # this many times (1 = the paper's plain MSE): a conservative field
+                        # needs a smaller safety margin
   device: ""            # "" = cuda if available, else cpu
   num_threads: 0        # 0 = torch default
 

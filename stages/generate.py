@@ -24,6 +24,7 @@ def main(argv: list[str]) -> None:
         shard_size=int(g.shard_size), seed=int(cfg.seed),
         obstacle_ranges={k: list(v) for k, v in cfg.systems.obstacles[system].items()},
         n_workers=int(g.n_workers) if g.n_workers else None, refine=bool(g.refine), n_iter=int(g.n_iter),
+        boundary_fraction=float(g.boundary_fraction), boundary_noise=float(g.boundary_noise),
     )
 
 

@@ -28,6 +28,7 @@ def main(argv: list[str]) -> None:
         confidence=float(t.margin_confidence), device=t.device or None,
         num_threads=int(t.num_threads) if t.num_threads else None,
         truncate=float(t.truncate) if t.truncate else None,
+        overestimate_weight=float(t.overestimate_weight),
     )
 
 

@@ -171,7 +171,7 @@ def test_resumed_generation_is_byte_identical(tmp_path: Path) -> None:
 
     df = load_dataset(part)
     assert list(df.columns) == ["obstacle_id", "q0", "q1", "q2", "g0", "g1", "g2", "g3",
-                                "sdf", "in_collision"]
+                                "sdf", "in_collision", "near_boundary"]
     assert sorted(df.obstacle_id.unique()) == list(range(10))
     q = df[["q0", "q1", "q2"]].to_numpy(np.float64)
     g = df[["g0", "g1", "g2", "g3"]].to_numpy(np.float64)
@@ -200,7 +200,7 @@ def test_self_collision_shard_has_no_g_columns() -> None:
     spec = ShardSpec(index=0, start=0, stop=2, n_samples=50, grid=16, seed=0, dof=2, n_geom=0)
     df = generate_shard(spec, None, lambda g: obst.label_grid(fixed),
                         lambda q, g: obst.label_points(q, fixed), obst.lower, obst.upper)
-    assert list(df.columns) == ["obstacle_id", "q0", "q1", "sdf", "in_collision"]
+    assert list(df.columns) == ["obstacle_id", "q0", "q1", "sdf", "in_collision", "near_boundary"]
     assert len(df) == 100
 
 
@@ -214,3 +214,28 @@ def test_generator_rejects_bad_callables() -> None:
     with pytest.raises(ValueError, match="NaN"):
         generate_shard(spec, lambda n, rng: np.full((n, 3), np.nan), obst.label_grid,
                        obst.label_points, obst.lower, obst.upper)
+
+
+def test_near_boundary_sampling_is_seeded_and_flagged(tmp_path):
+    """Half of each obstacle's configurations near its C-obstacle boundary: reproducible,
+    flagged, inside the limits, and closer to the boundary than uniform ones."""
+    from nscdf.scdf.labelling import SystemLabeller
+    from nscdf.scdf.dataset import ShardSpec, generate_shard
+
+    lab = SystemLabeller("sc3", "sphere", grid=12)
+    spec = ShardSpec(index=0, start=0, stop=4, n_samples=64, grid=12, seed=5, dof=3, n_geom=4,
+                     refine=True, n_iter=6, boundary_fraction=0.5, boundary_noise=1.0)
+    args = (lab.sample_obstacles, lab.label_grid, lab.label_points, lab.lower, lab.upper)
+    a, b = generate_shard(spec, *args), generate_shard(spec, *args)
+    pd.testing.assert_frame_equal(a, b)
+    assert a["near_boundary"].sum() > 0 and (~a["near_boundary"]).sum() > 0
+    q = a[["q0", "q1", "q2"]].to_numpy()
+    assert np.all((q >= lab.lower - 1e-6) & (q <= lab.upper + 1e-6))
+    near = a[a["near_boundary"]]["sdf"].abs().median()
+    far = a[~a["near_boundary"]]["sdf"].abs().median()
+    assert near < far
+    # the sign still comes from the checker at the stored configuration
+    for _, grp in a.groupby("obstacle_id"):
+        g = grp[["g0", "g1", "g2", "g3"]].to_numpy()[0].astype(float)
+        v = lab.label_points(grp[["q0", "q1", "q2"]].to_numpy().astype(float), g)
+        np.testing.assert_array_equal(v, grp["in_collision"].to_numpy())

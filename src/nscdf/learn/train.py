@@ -127,6 +127,17 @@ def split_by_obstacle(
     return np.nonzero(~is_test)[0], np.nonzero(is_test)[0]
 
 
+def _loss(pred: torch.Tensor, y: torch.Tensor, overestimate_weight: float) -> torch.Tensor:
+    """MSE (paper App. C); with ``overestimate_weight`` w > 1, squared errors where the
+    network over-estimates the distance (pred > y: balls that would be too large) count w
+    times, which makes the field conservative and shrinks the calibrated margin."""
+    r = pred - y
+    if overestimate_weight == 1.0:
+        return (r * r).mean()
+    w = torch.where(r > 0, overestimate_weight, 1.0)
+    return (w * r * r).mean()
+
+
 def _mse(model: SCDFNet, x: torch.Tensor, y: torch.Tensor, chunk: int = 1 << 16) -> float:
     model.eval()
     total = 0.0
@@ -151,6 +162,7 @@ def train_model(
     test_fraction: float = 0.1,
     progress: ProgressCallback | None = None,
     num_threads: int | None = None,
+    overestimate_weight: float = 1.0,
 ) -> tuple[SCDFNet, TrainHistory]:
     """Train an nSCDF network with early stopping.
 
@@ -191,6 +203,8 @@ def train_model(
                          f"got {ids.shape} and {y.shape}")
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
         raise ValueError("training data contains NaN or inf")
+    if not overestimate_weight >= 1.0:
+        raise ValueError(f"overestimate_weight must be >= 1, got {overestimate_weight}")
     if batch_size < 1 or max_epochs < 1 or patience < 1 or lr <= 0:
         raise ValueError("batch_size, max_epochs and patience must be >= 1 and lr > 0")
     hidden = hidden or (OBSTACLE_HIDDEN if n_geom > 0 else SELF_HIDDEN)
@@ -223,7 +237,7 @@ def train_model(
             total = 0.0
             for s in range(0, n, batch_size):
                 idx = perm[s : s + batch_size]
-                loss = torch.nn.functional.mse_loss(model(x_tr[idx]), y_tr[idx])
+                loss = _loss(model(x_tr[idx]), y_tr[idx], overestimate_weight)
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()

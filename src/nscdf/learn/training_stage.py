@@ -29,7 +29,8 @@ log = logging.getLogger(__name__)
 
 def generate_family(system_id: str, family: str, out_dir: Path, n_obstacles: int, n_samples: int,
                     grid: int, shard_size: int, seed: int, obstacle_ranges: dict | None = None,
-                    n_workers: int | None = None, refine: bool = True, n_iter: int = 10) -> dict:
+                    n_workers: int | None = None, refine: bool = True, n_iter: int = 10,
+                    boundary_fraction: float = 0.0, boundary_noise: float = 1.0) -> dict:
     """Generate (or resume) ``data/<system>/<family>`` with the batched checker as labeller.
 
     The seed stream of family f is ``seed + index of f in families(system)``, so the
@@ -46,13 +47,15 @@ def generate_family(system_id: str, family: str, out_dir: Path, n_obstacles: int
         seed=fam_seed, sample_obstacles=lab.sample_obstacles if lab.n_geom else None,
         label_grid=lab.label_grid, label_points=lab.label_points, lower=lab.lower, upper=lab.upper,
         n_workers=n_workers, n_geom=lab.n_geom, refine=refine, n_iter=n_iter,
+        boundary_fraction=boundary_fraction, boundary_noise=boundary_noise,
     )
 
 
 def train_family(system_id: str, family: str, data_dir: Path, model_path: Path, history_path: Path,
                  hidden: int, lr: float, batch_size: int, max_epochs: int, patience: int, seed: int,
                  test_fraction: float = 0.1, confidence: float = 0.999, device: str | None = None,
-                 num_threads: int | None = None, truncate: float | None = None) -> dict:
+                 num_threads: int | None = None, truncate: float | None = None,
+                 overestimate_weight: float = 1.0) -> dict:
     """Train the nSCDF of one (system, family), calibrate its margin, save it.
 
     Writes ``model_path`` (safetensors + JSON card with the calibrated ``margin``) and
@@ -81,10 +84,13 @@ def train_family(system_id: str, family: str, data_dir: Path, model_path: Path, 
         df, dof=s.dof, n_geom=n_geom, hidden=hidden, lr=lr, batch_size=batch_size,
         max_epochs=max_epochs, patience=patience, seed=seed, device=device,
         test_fraction=test_fraction, progress=progress, num_threads=num_threads,
+        overestimate_weight=overestimate_weight,
     )
     # margin on the held-out obstacles (the same split as training)
     _, test_rows = split_by_obstacle(df["obstacle_id"].to_numpy(), test_fraction, seed)
     test = df.iloc[test_rows]
+    if "near_boundary" in test.columns:  # the guarantee is for uniformly drawn configurations
+        test = test[~test["near_boundary"].to_numpy(dtype=bool)]
     cols = [f"q{j}" for j in range(s.dof)] + [f"g{j}" for j in range(n_geom)]
     x = torch.as_tensor(np.ascontiguousarray(test[cols].to_numpy(np.float32)).copy())
     model = model.cpu().eval()
@@ -104,6 +110,7 @@ def train_family(system_id: str, family: str, data_dir: Path, model_path: Path, 
         "seed": seed,
         "dataset_rows": len(df),
         "truncate": truncate,
+        "overestimate_weight": overestimate_weight,
         "wall_time_s": time.perf_counter() - t0,
     }
     save_model(model_path, model, card)

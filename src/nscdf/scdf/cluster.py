@@ -51,7 +51,8 @@ def run_job(job: ShardJob) -> dict:
     lab = SystemLabeller(job.system, job.family, int(per.grid), ranges, threads=1)
     seed = int(cfg.seed) + families(job.system).index(job.family)
     specs = make_specs(int(per.n_obstacles), int(per.n_samples), int(per.grid), int(g.shard_size), seed,
-                       lab.dof, lab.n_geom, bool(g.refine), int(g.n_iter))
+                       lab.dof, lab.n_geom, bool(g.refine), int(g.n_iter),
+                       float(g.get("boundary_fraction", 0.0)), float(g.get("boundary_noise", 1.0)))
     if not 0 <= job.shard < len(specs):
         raise ValueError(f"shard {job.shard} out of range: the dataset has {len(specs)} shards")
     out = Path(job.data_root) / job.system / job.family

@@ -5,7 +5,8 @@ Layout of ``out_dir`` (the dataset contract of docs/design.md):
 * ``shard-00000.parquet``, ``shard-00001.parquet``, ...: one row per labelled
   configuration with columns ``obstacle_id`` (int64), ``q0..q{D-1}`` (float32),
   ``g0..g{G-1}`` (float32, none for self-collision), ``sdf`` (float32, the numerical SCDF
-  of :mod:`nscdf.scdf.numerical`) and ``in_collision`` (bool, the exact verdict);
+  of :mod:`nscdf.scdf.numerical`), ``in_collision`` (bool, the exact verdict) and
+  ``near_boundary`` (bool: drawn near the C-obstacle boundary instead of uniformly);
 * ``card.json``: seed, grid size, counts, fraction in collision, generation time and
   library versions.
 
@@ -56,6 +57,7 @@ import pyarrow.parquet as pq
 
 from nscdf.scdf.numerical import (
     DEFAULT_BISECTION_ITERS,
+    boundary_points,
     LabelPoints,
     signed_distances,
     validate_box,
@@ -100,6 +102,11 @@ class ShardSpec:
         n_geom: obstacle vector length G.
         refine: bisection refinement of boundary points.
         n_iter: bisection iterations.
+        boundary_fraction: fraction of each obstacle's configurations drawn near its
+            C-obstacle boundary (a boundary point plus Gaussian noise) instead of uniformly;
+            0 is the paper's uniform sampling.
+        boundary_noise: standard deviation of that noise, in grid cells.
+        format_version: shard layout version (part of the completeness check).
     """
 
     index: int
@@ -112,6 +119,9 @@ class ShardSpec:
     n_geom: int
     refine: bool = True
     n_iter: int = DEFAULT_BISECTION_ITERS
+    boundary_fraction: float = 0.0
+    boundary_noise: float = 1.0
+    format_version: int = 2  # bump when the columns change: older shards are regenerated
 
     @property
     def n_rows(self) -> int:
@@ -138,7 +148,7 @@ def _columns(dof: int, n_geom: int) -> list[str]:
         ["obstacle_id"]
         + [f"q{j}" for j in range(dof)]
         + [f"g{j}" for j in range(n_geom)]
-        + ["sdf", "in_collision"]
+        + ["sdf", "in_collision", "near_boundary"]
     )
 
 
@@ -207,6 +217,10 @@ def generate_shard(
         )
         sdf[:] = d.reshape(n_obs, spec.n_samples)
         inside[:] = ins.reshape(n_obs, spec.n_samples)
+    n_near = int(round(spec.boundary_fraction * spec.n_samples))
+    near_flag = np.zeros((n_obs, spec.n_samples), dtype=bool)
+    near_rng = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(spec.index, 1)))
+    cell = (upper - lower) / (spec.grid - 1)
     for i in range(n_obs if spec.n_geom else 0):
         g = geoms[i].astype(np.float64)
         if batch is not None:
@@ -221,6 +235,13 @@ def generate_shard(
                 raise ValueError(f"label_grid returned shape {labels.shape}, expected {expected}")
             if spec.n_geom == 0:
                 cached_self = labels
+        if n_near and labels.any() and not labels.all():
+            # importance sampling near the C-obstacle: thin obstacles get supervision
+            bp = boundary_points(labels, label_points, g, lower, upper, refine=False)
+            pick = bp[near_rng.integers(len(bp), size=n_near)]
+            near = pick + near_rng.normal(0.0, spec.boundary_noise, pick.shape) * cell
+            qs[i, :n_near] = np.clip(near, lower, upper).astype(np.float32)
+            near_flag[i, :n_near] = True
         q = qs[i].astype(np.float64)
         ins = np.asarray(label_points(q, g), dtype=bool)
         d = signed_distances(
@@ -240,6 +261,7 @@ def generate_shard(
         data[f"g{j}"] = np.repeat(geoms[:, j], spec.n_samples)
     data["sdf"] = sdf.ravel()
     data["in_collision"] = inside.ravel()
+    data["near_boundary"] = near_flag.ravel()
     return pd.DataFrame(data, columns=_columns(spec.dof, spec.n_geom))
 
 
@@ -312,13 +334,15 @@ def shard_is_complete(path: str | os.PathLike, spec: ShardSpec) -> bool:
 
 
 def make_specs(n_obstacles: int, n_samples: int, grid: int, shard_size: int, seed: int, dof: int,
-               n_geom: int, refine: bool = True, n_iter: int = DEFAULT_BISECTION_ITERS) -> list[ShardSpec]:
+               n_geom: int, refine: bool = True, n_iter: int = DEFAULT_BISECTION_ITERS,
+               boundary_fraction: float = 0.0, boundary_noise: float = 1.0) -> list[ShardSpec]:
     """The shard specs of a dataset (shard k: obstacles ``[k * shard_size, ...)``)."""
     n_shards = -(-n_obstacles // shard_size)
     return [
         ShardSpec(index=k, start=k * shard_size, stop=min((k + 1) * shard_size, n_obstacles),
                   n_samples=n_samples, grid=grid, seed=seed, dof=dof, n_geom=n_geom,
-                  refine=refine, n_iter=n_iter)
+                  refine=refine, n_iter=n_iter, boundary_fraction=float(boundary_fraction),
+                  boundary_noise=float(boundary_noise))
         for k in range(n_shards)
     ]
 
@@ -379,6 +403,8 @@ def generate_dataset(
     n_iter: int = DEFAULT_BISECTION_ITERS,
     progress: bool = True,
     mp_context: str = "spawn",
+    boundary_fraction: float = 0.0,
+    boundary_noise: float = 1.0,
 ) -> dict:
     """Generate (or resume) a dataset for one (system, family).
 
@@ -432,7 +458,8 @@ def generate_dataset(
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
 
-    specs = make_specs(n_obstacles, n_samples, grid, shard_size, seed, dof, n_geom, refine, n_iter)
+    specs = make_specs(n_obstacles, n_samples, grid, shard_size, seed, dof, n_geom, refine, n_iter,
+                       boundary_fraction, boundary_noise)
     n_shards = len(specs)
     todo = [s for s in specs if not shard_is_complete(shard_path(out, s.index), s)]
     for stale in out.glob("shard-*.parquet"):  # shards of an earlier, larger run
