@@ -45,7 +45,7 @@ from nscdf.plan.field import DistanceField
 from nscdf.plan.query import RoadmapGraph
 from nscdf.plan.result import PlanResult, failure, path_length
 from nscdf.plan.roadmap import OVERLAP_TOL, Roadmap
-from nscdf.plan.tracing import effective_radius, segments_free
+from nscdf.plan.tracing import effective_radius, segments_free, trace_chains
 
 __all__ = ["PBRMPlanner"]
 
@@ -90,8 +90,10 @@ class PBRMPlanner:
         trace_eps: float = 1e-4,
         trace_max_steps: int = 2000,
         segment_checker=None,
+        cover_segments: bool = True,
     ) -> None:
         self.field = field
+        self.cover_segments = bool(cover_segments)
         self.segment_checker = segment_checker
         self.dim = int(field.dim)
         self.lower = np.asarray(lower, dtype=float).reshape(-1)
@@ -266,7 +268,7 @@ class PBRMPlanner:
         if star:
             opt = self._optimise(centres, radii, joins, length)
             if opt is not None:
-                path, length = opt
+                path, length, centres, radii = opt  # the corridor the path was optimised in
         t3 = time.perf_counter()
         phases["optimize"] = (t3 - t2) * 1e3 if star else 0.0  # same keys for both planners
         return PlanResult(
@@ -283,13 +285,16 @@ class PBRMPlanner:
 
     def _optimise(
         self, centres: np.ndarray, radii: np.ndarray, joins: np.ndarray, ref_length: float
-    ) -> tuple[np.ndarray, float] | None:
-        """Corridor program (Appendix E) on each run of intersecting balls.
+    ) -> tuple[np.ndarray, float, np.ndarray, np.ndarray] | None:
+        """Corridor program (Appendix E) on each run of intersecting balls, after traced
+        segments are covered by ball chains (:meth:`_cover_segments`).
 
         Returns:
-            ``(path, length)`` if every run solved and verified and the result is not longer
-            than ``ref_length``; otherwise None (caller keeps the centre path).
+            ``(path, length, centres, radii)`` of the optimised path and the corridor it lies
+            in, if every run solved and verified and the result is not longer than
+            ``ref_length``; otherwise None (caller keeps the centre path).
         """
+        centres, radii, joins = self._cover_segments(centres, radii, joins)
         n = len(radii)
         cuts = np.flatnonzero(joins == _SEGMENT)  # segment between ball i and i+1
         bounds = np.concatenate([[0], cuts + 1, [n]])
@@ -317,7 +322,34 @@ class PBRMPlanner:
                 ref_length,
             )
             return None
-        return path, length
+        return path, length, centres, radii
+
+    def _cover_segments(
+        self, centres: np.ndarray, radii: np.ndarray, joins: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Replace traced segment joins by chains of overlapping field balls
+        (:func:`trace_chains`), so the corridor program can shorten across them; joins
+        with a non-certified end (hybrid connection, radius 0) or that cannot be covered
+        stay segments."""
+        seg = np.flatnonzero((joins == _SEGMENT) & (radii[:-1] > 0) & (radii[1:] > 0))
+        if seg.size == 0 or not self.cover_segments:
+            return centres, radii, joins
+        chains = trace_chains(self.field, centres[seg], centres[seg + 1])
+        out_c, out_r, out_j = [centres[:1]], [radii[:1]], []
+        for i in range(len(joins)):
+            k = np.searchsorted(seg, i)
+            chain = chains[k] if k < len(seg) and seg[k] == i else None
+            if chain is not None and len(chain[1]) > 1:
+                c, r = chain[0][1:], chain[1][1:]  # chain[0] is ball i itself
+                out_c.append(c)
+                out_r.append(r)
+                out_j.append(np.full(len(r), _BALL, dtype=np.int8))
+                out_j.append(np.array([_BALL], dtype=np.int8))  # last chain ball contains i+1
+            else:
+                out_j.append(joins[i : i + 1] if chain is None else np.array([_BALL], dtype=np.int8))
+            out_c.append(centres[i + 1 : i + 2])
+            out_r.append(radii[i + 1 : i + 2])
+        return np.vstack(out_c), np.concatenate(out_r), np.concatenate(out_j)
 
 
 class _CostlyField:

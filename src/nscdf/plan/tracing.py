@@ -212,3 +212,66 @@ def segment_free(
         max_steps,
     )
     return bool(free[0]), n_evals
+
+
+def trace_chains(
+    field: DistanceField,
+    a: np.ndarray,
+    b: np.ndarray,
+    margin: float | None = None,
+    step_fraction: float = 0.9,
+    eps: float = 1e-4,
+    max_balls: int = 64,
+) -> list[tuple[np.ndarray, np.ndarray] | None]:
+    """Cover straight segments with chains of overlapping free balls (sphere tracing).
+
+    From ``p_0 = a`` the chain steps ``p_{j+1} = p_j + step_fraction * r_j * u`` toward
+    ``b`` with ``r_j = field(p_j) - margin``; since ``p_{j+1}`` lies strictly inside
+    ``B(p_j, r_j)``, consecutive balls overlap with a lens of positive volume, so the chain
+    is a corridor for the Appendix E program. The joint-limit box is not part of the radii:
+    the corridor program constrains its points to the box (convex, and the segment lies in
+    it). Vectorised over segments, one field call per step.
+
+    Args:
+        field: the signed distance field.
+        a, b: (S, D) segment ends.
+        margin: safety margin; ``field.margin`` if None.
+        step_fraction: step as a fraction of the local radius, in (0, 1).
+        eps: a chain fails where the radius drops below ``eps``.
+        max_balls: a chain fails if it needs more balls (including the one at ``a``).
+
+    Returns:
+        Per segment ``(centres (k, D), radii (k,))`` with ``centres[0] = a`` and ``b`` inside
+        the last ball, or None where the segment could not be covered.
+    """
+    if not 0.0 < step_fraction < 1.0:
+        raise ValueError(f"step_fraction must be in (0, 1), got {step_fraction}")
+    a = np.atleast_2d(np.asarray(a, dtype=float))
+    b = np.atleast_2d(np.asarray(b, dtype=float))
+    m = _margin(field, margin)
+    n = len(a)
+    delta = b - a
+    length = np.linalg.norm(delta, axis=1)
+    u = delta / np.where(length > 0, length, 1.0)[:, None]
+    t = np.zeros(n)
+    pts: list[list[np.ndarray]] = [[] for _ in range(n)]
+    rads: list[list[float]] = [[] for _ in range(n)]
+    active = np.arange(n)
+    ok = np.zeros(n, dtype=bool)
+    for _ in range(max_balls):
+        if active.size == 0:
+            break
+        p = a[active] + t[active, None] * u[active]
+        r = np.asarray(field(p), dtype=float) - m
+        good = r > eps
+        for k, i in enumerate(active):
+            if good[k]:
+                pts[i].append(p[k])
+                rads[i].append(float(r[k]))
+        reached = good & (t[active] + r > length[active])
+        ok[active[reached]] = True
+        t[active] += step_fraction * np.where(good, r, 0.0)
+        active = active[good & ~reached]
+    return [
+        (np.asarray(pts[i]), np.asarray(rads[i])) if ok[i] else None for i in range(n)
+    ]
