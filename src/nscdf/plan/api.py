@@ -45,6 +45,7 @@ Example:
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -58,9 +59,11 @@ from nscdf.plan.field import DistanceField
 from nscdf.plan.ompl_adapters import DEFAULT_RESOLUTION, PRMBaseline, PRMStarBaseline, densify
 from nscdf.plan.pbrm import PBRMPlanner
 from nscdf.plan.result import PlanResult, failure
-from nscdf.plan.roadmap import Roadmap, build_roadmap
+from nscdf.plan.roadmap import Roadmap, build_roadmap, connect_components
 from nscdf.systems.registry import System
 from nscdf.world import World
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["CHECKERS", "PLANNERS", "Planner", "PlannerSettings", "make_planner", "verify_path"]
 
@@ -130,6 +133,13 @@ class _PBRMBackend:
                 p.field, p.system.lower, p.system.upper, n_balls=p.settings.n_balls,
                 rng=p.settings.seed, **p.settings.roadmap_kwargs,
             )
+            if p.settings.hybrid:  # join components the conservative field left apart
+                t1 = time.perf_counter()
+                n = connect_components(p.roadmap, self._segments_free_all)
+                p.roadmap.stats["time_hybrid_s"] = time.perf_counter() - t1
+                p.roadmap.stats["time_total_s"] = p.roadmap.stats.get("time_total_s", 0.0) + (
+                    time.perf_counter() - t1)
+                logger.info("PBRM roadmap: %d hybrid edges join its components", n)
         else:
             rm = p.roadmap
             if rm.dim != p.system.dof or not (
@@ -150,6 +160,14 @@ class _PBRMBackend:
 
     def plan(self, start: np.ndarray, goal: np.ndarray) -> PlanResult:
         return self.impl.plan(start, goal)
+
+    def _segments_free_all(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Every segment checked with the exact checker at the planner's resolution."""
+        p = self.p
+        return np.array([
+            not p.exact.in_collision(densify(np.stack([x, y]), p.settings.resolution), p.world).any()
+            for x, y in zip(a, b)
+        ])
 
     def _segments_free(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Hybrid connection (paper Sec. 5): segments proven free by the exact checker,

@@ -54,6 +54,10 @@ logger = logging.getLogger(__name__)
 _BALL, _SEGMENT = 0, 1  # how consecutive corridor balls are joined
 
 
+#: a hybrid connection enters a roadmap ball at this fraction of its radius from the centre
+HYBRID_ENTRY = 0.9
+
+
 class PBRMPlanner:
     """Multi-query planner over a PBRM roadmap.
 
@@ -182,17 +186,27 @@ class PBRMPlanner:
             dist = np.zeros((2, 0))
             s_nodes = g_nodes = np.zeros(0, dtype=np.int64)
         s_kind, g_kind = _BALL, _BALL
+        waypoints: list[np.ndarray | None] = [None, None]  # hybrid: where the segment enters a ball
         need = [i for i, nodes in enumerate((s_nodes, g_nodes)) if nodes.size == 0]
         if need and m:
             k = min(self.k_neighbors, m)
-            tried = []
+            tried, targets = [], []
             for i in need:
-                near = np.argpartition(dist[i], k - 1)[:k] if k < m else np.arange(m)
-                tried.append(near[np.argsort(dist[i][near])])
+                # hybrid ends aim at the nearest ball surfaces, traced ends at centres
+                key = dist[i] - self._radii if hybrid[i] else dist[i]
+                near = np.argpartition(key, k - 1)[:k] if k < m else np.arange(m)
+                near = near[np.argsort(key[near])]
+                tried.append(near)
+                c, r = self._centres[near], self._radii[near]
+                if hybrid[i]:
+                    u = (ends[i] - c) / np.maximum(dist[i][near], 1e-12)[:, None]
+                    targets.append(c + (HYBRID_ENTRY * r)[:, None] * u)
+                else:
+                    targets.append(c)
             a = np.concatenate(
                 [np.repeat(ends[i : i + 1], len(t), axis=0) for i, t in zip(need, tried)]
             )
-            b = self._centres[np.concatenate(tried)]
+            b = np.concatenate(targets)
             free = np.zeros(len(a), dtype=bool)
             by_field = np.concatenate([np.full(len(t), not hybrid[i]) for i, t in zip(need, tried)])
             if by_field.any():
@@ -212,7 +226,11 @@ class PBRMPlanner:
                 n_checks += int((~by_field).sum())
             off = 0
             for i, t in zip(need, tried):
-                nodes = t[free[off : off + len(t)]]
+                ok = free[off : off + len(t)]
+                nodes = t[ok]
+                if hybrid[i] and nodes.size:
+                    nodes = nodes[:1]
+                    waypoints[i] = b[off + int(np.flatnonzero(ok)[0])]
                 off += len(t)
                 if i == 0:
                     s_nodes, s_kind = nodes, _SEGMENT
@@ -253,6 +271,11 @@ class PBRMPlanner:
         nodes = np.asarray(nodes, dtype=np.int64)
         centres = np.vstack([start, self._centres[nodes], goal])
         radii = np.concatenate([[r_s], self._radii[nodes], [r_g]])
+        entry = [None, None]
+        if nodes.size:  # hybrid waypoints: a small ball inside the entered roadmap ball
+            for i, wpt in enumerate(waypoints):
+                if wpt is not None:
+                    entry[i] = (wpt, (1.0 - HYBRID_ENTRY) * float(self._radii[nodes[0 if i == 0 else -1]]))
         # how consecutive corridor balls are joined
         joins = np.empty(len(radii) - 1, dtype=np.int8)
         if nodes.size == 0:
@@ -261,6 +284,25 @@ class PBRMPlanner:
             joins[0], joins[-1] = s_kind, g_kind
             inner = np.linalg.norm(np.diff(centres[1:-1], axis=0), axis=1)
             joins[1:-1] = np.where(inner < radii[1:-2] + radii[2:-1] - OVERLAP_TOL, _BALL, _SEGMENT)
+        if entry[0] is not None or entry[1] is not None:
+            c_list, r_list, j_list = [centres[:1]], [radii[:1]], []
+            if entry[0] is not None:
+                c_list.append(entry[0][0][None])
+                r_list.append([entry[0][1]])
+                j_list.append([_SEGMENT])
+                joins[0] = _BALL  # waypoint ball lies inside the first roadmap ball
+            c_list.append(centres[1:-1])
+            r_list.append(radii[1:-1])
+            j_list.append(joins[:-1] if entry[1] is not None else joins)
+            if entry[1] is not None:
+                c_list.append(entry[1][0][None])
+                r_list.append([entry[1][1]])
+                j_list.append([_BALL, _SEGMENT])
+            c_list.append(centres[-1:])
+            r_list.append(radii[-1:])
+            centres = np.vstack(c_list)
+            radii = np.concatenate([np.asarray(x, dtype=float) for x in r_list])
+            joins = np.concatenate([np.asarray(x, dtype=np.int8) for x in j_list])
         path = centres
         length = path_length(path)
 

@@ -35,13 +35,16 @@ from scipy.spatial import cKDTree
 from nscdf.plan.field import DistanceField
 from nscdf.plan.tracing import effective_radius, effective_radius_and_grad, segments_free
 
-__all__ = ["EDGE_BALL", "EDGE_POLYTOPE", "Roadmap", "balls_overlap", "build_roadmap"]
+__all__ = ["EDGE_BALL", "EDGE_HYBRID", "EDGE_POLYTOPE", "Roadmap", "balls_overlap", "build_roadmap",
+           "connect_components"]
 
 logger = logging.getLogger(__name__)
 
 EDGE_BALL = 0
 """Edge kind: the two balls intersect (the centre segment is covered by their union)."""
 EDGE_POLYTOPE = 1
+#: edge proven free by a conventional collision checker (hybrid roadmap repair)
+EDGE_HYBRID = 2
 """Edge kind: found through the approximate free polytope, segment proven by tracing."""
 
 OVERLAP_TOL = 1e-6
@@ -397,3 +400,56 @@ def build_roadmap(
         t4 - t0,
     )
     return Roadmap(centres, radii, edges, kinds, lower.copy(), upper.copy(), margin, stats)
+
+
+def connect_components(roadmap: Roadmap, segments_free, k: int = 5) -> int:
+    """Join the roadmap's connected components with segments proven free by a
+    conventional checker (hybrid planning, paper Sec. 5, applied offline).
+
+    Where the field is conservative (inside its safety margin) balls stay apart and the
+    roadmap splits into components. For every component but the largest, up to ``k``
+    nearest centre pairs to the rest of the roadmap are tried, nearest first, with
+    ``segments_free(a (S, D), b (S, D)) -> (S,) bool``; the first free one becomes an
+    :data:`EDGE_HYBRID` edge. Repeats until no component can be joined.
+
+    Returns:
+        Number of edges added (``roadmap`` is updated in place; ``stats`` records it).
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    m = len(roadmap.radii)
+    added = 0
+    tried: set[tuple[int, int]] = set()
+    while m > 1:
+        e = roadmap.edges.reshape(-1, 2)
+        adj = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(m, m))
+        n_comp, label = connected_components(adj, directed=False)
+        if n_comp <= 1:
+            break
+        sizes = np.bincount(label)
+        new_edges = []
+        for c in np.argsort(sizes):  # smallest components first
+            if sizes[c] == sizes.max() and c == np.argmax(sizes):
+                continue
+            inside = np.flatnonzero(label == c)
+            outside = np.flatnonzero(label != c)
+            tree = cKDTree(roadmap.centres[outside])
+            d, j = tree.query(roadmap.centres[inside], k=min(k, len(outside)))
+            d, j = np.atleast_2d(d.reshape(len(inside), -1)), np.atleast_2d(j.reshape(len(inside), -1))
+            order = np.argsort(d, axis=None)[: 4 * k]
+            pairs = [(int(inside[a]), int(outside[j[a, b]])) for a, b in zip(*np.unravel_index(order, d.shape))]
+            pairs = [p for p in pairs if (min(p), max(p)) not in tried][:k]
+            tried.update((min(p), max(p)) for p in pairs)
+            for a, b in pairs:
+                if segments_free(roadmap.centres[a][None], roadmap.centres[b][None])[0]:
+                    new_edges.append((a, b))
+                    break
+        if not new_edges:
+            break
+        roadmap.edges = np.concatenate([roadmap.edges.reshape(-1, 2), np.array(new_edges, dtype=roadmap.edges.dtype)])
+        roadmap.edge_kinds = np.concatenate([roadmap.edge_kinds, np.full(len(new_edges), EDGE_HYBRID, np.int8)])
+        added += len(new_edges)
+    roadmap.stats["n_hybrid_edges"] = int(roadmap.stats.get("n_hybrid_edges", 0)) + added
+    return added
