@@ -219,8 +219,8 @@ def test_generator_rejects_bad_callables() -> None:
 def test_near_boundary_sampling_is_seeded_and_flagged(tmp_path):
     """Half of each obstacle's configurations near its C-obstacle boundary: reproducible,
     flagged, inside the limits, and closer to the boundary than uniform ones."""
-    from nscdf.scdf.labelling import SystemLabeller
     from nscdf.scdf.dataset import ShardSpec, generate_shard
+    from nscdf.scdf.labelling import SystemLabeller
 
     lab = SystemLabeller("sc3", "sphere", grid=12)
     spec = ShardSpec(index=0, start=0, stop=4, n_samples=64, grid=12, seed=5, dof=3, n_geom=4,

@@ -27,12 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from nscdf.plan.roadmap import Roadmap
-
 from nscdf.bench.worlds import SETTINGS, make_queries, make_worlds
 from nscdf.collision import ExactChecker
 from nscdf.plan.api import CHECKERS, PLANNERS, Planner, PlannerSettings
 from nscdf.plan.ompl_adapters import DEFAULT_RESOLUTION
+from nscdf.plan.roadmap import Roadmap
 from nscdf.systems import get
 
 __all__ = ["format_table", "run_plan_benchmark"]
@@ -221,8 +220,8 @@ def build_roadmaps(system_id: str, n_worlds: int, setting: str, seed: int, n_bal
         tmp = out / f".world_{wi:03d}.tmp.npz"
         rm.save(tmp)
         tmp.replace(out / f"world_{wi:03d}.npz")
-        stats.append({"world_id": wi, "field": field_name, "n_balls": int(len(rm.radii)),
-                      "n_edges": int(len(rm.edges)), "build_s": float(rm.stats.get("time_total_s", 0.0)),
+        stats.append({"world_id": wi, "field": field_name, "n_balls": len(rm.radii),
+                      "n_edges": len(rm.edges), "build_s": float(rm.stats.get("time_total_s", 0.0)),
                       "mean_radius": float(np.mean(rm.radii))})
     summary = {"system": system_id, "setting": setting, "worlds": stats}
     atomic_write_json(out / "roadmaps.json", summary)

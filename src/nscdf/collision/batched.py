@@ -89,7 +89,7 @@ class _Poses:
     """World poses of one batch: link frames from forward kinematics, primitive centres
     and rotations computed lazily (rotations only for the primitives that need them)."""
 
-    def __init__(self, chk: "BatchedChecker", q: np.ndarray, offset: float) -> None:
+    def __init__(self, chk: BatchedChecker, q: np.ndarray, offset: float) -> None:
         self.chk = chk
         self.R, self.t = chk.model.link_frames(chk.system.to_urdf(q, offset))
         self._c: dict[int, np.ndarray] = {}

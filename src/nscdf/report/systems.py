@@ -8,14 +8,14 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from nscdf.io import atomic_write_json  # noqa: E402
-from nscdf.report.draw import draw_configuration, draw_world  # noqa: E402
-from nscdf.systems.cli import summary  # noqa: E402
-from nscdf.systems.registry import get  # noqa: E402
-from nscdf.world import Obstacle, World  # noqa: E402
+from nscdf.io import atomic_write_json
+from nscdf.report.draw import draw_configuration, draw_world
+from nscdf.systems.cli import summary
+from nscdf.systems.registry import get
+from nscdf.world import Obstacle, World
 
 log = logging.getLogger(__name__)
 _COLORS = ["tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:cyan"]

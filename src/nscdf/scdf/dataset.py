@@ -57,8 +57,8 @@ import pyarrow.parquet as pq
 
 from nscdf.scdf.numerical import (
     DEFAULT_BISECTION_ITERS,
-    boundary_points,
     LabelPoints,
+    boundary_points,
     signed_distances,
     validate_box,
 )

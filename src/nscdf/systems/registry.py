@@ -23,17 +23,17 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from nscdf.systems.urdf import RobotModel, load_robot
 from nscdf.world import FAMILIES, World
 
-__all__ = ["System", "get", "names", "DEFAULT_OBSTACLE_RANGES"]
+__all__ = ["DEFAULT_OBSTACLE_RANGES", "System", "get", "names"]
 
 ASSETS = Path(__file__).parent / "assets"
 DEG = np.pi / 180.0
