@@ -134,3 +134,14 @@ def test_checkers_reject_bad_input():
             chk.in_collision([[0.0, np.nan, 0.0]], w)
     with pytest.raises(ValueError, match=r"shape \(N, 4\)"):
         fast.collide_obstacles(np.zeros((2, 3)), np.zeros((3, 3)))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sid", ALL)
+def test_agreement_on_many_configurations_and_cluttered_worlds(sid):
+    """Slow tier: 200,000 configurations against 5-obstacle worlds (mr: one offset)."""
+    rng = np.random.default_rng(zlib.crc32(f"slow-{sid}".encode()))
+    s = systems.get(sid)
+    world = _world(s, rng, n=5)
+    q = s.sample_uniform(200_000, rng)
+    np.testing.assert_array_equal(BatchedChecker(s).in_collision(q, world), ExactChecker(s).in_collision(q, world))
