@@ -241,6 +241,9 @@ class _CvxpyCorridor:
         return np.asarray(self.X.value, dtype=float), status
 
 
+_SHARED_PROGRAMS: dict[str, dict[tuple[int, int], object]] = {}
+
+
 class CorridorSolver:
     """Solve the Appendix E corridor program, caching one problem per corridor length.
 
@@ -257,7 +260,9 @@ class CorridorSolver:
         self.backend = backend
         self.shrink = float(shrink)
         self.tol = float(tol)
-        self._cache: dict[tuple[int, int], object] = {}
+        # programs depend only on (corridor length, D, backend): shared by every solver in
+        # the process, so a new planner (new world) starts with warm programs
+        self._cache = _SHARED_PROGRAMS.setdefault(backend, {})
 
     def _program(self, n: int, dim: int):
         key = (n, dim)
