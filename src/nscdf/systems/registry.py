@@ -90,6 +90,13 @@ class System:
     def model(self) -> RobotModel:
         return load_robot(self.urdf_path, self.srdf_path)
 
+    @cached_property
+    def batched_checker(self):
+        """The system's :class:`nscdf.collision.BatchedChecker` (built once, for the samplers)."""
+        from nscdf.collision.batched import BatchedChecker
+
+        return BatchedChecker(self)
+
     # ------------------------------------------------------------------ inputs
     def check_q(self, q, name: str = "q") -> np.ndarray:
         """Validate configurations: (D,) or (B, D), finite, inside the planned limits.
@@ -211,9 +218,7 @@ class System:
                 raise ValueError(f"obstacle range {k!r}: lower {lo} above upper {hi}")
         if self.family == "offset":
             return rng.uniform(*rg["p"], size=(n, 1))
-        from nscdf.collision.batched import BatchedChecker
-
-        checker = BatchedChecker(self)
+        checker = self.batched_checker
         out = np.empty((0, self.geom_dim))
         for _ in range(1000):
             m = max(2 * (n - len(out)), 16)
@@ -241,9 +246,7 @@ class System:
             RuntimeError: if fewer than n free configurations were found in ``max_batches``
                 batches (the world is (almost) fully blocked).
         """
-        from nscdf.collision.batched import BatchedChecker
-
-        checker = BatchedChecker(self)
+        checker = self.batched_checker
         self.check_world(world)
         out = []
         have = 0
