@@ -285,3 +285,21 @@ def test_corridor_reports_infeasible_and_projection_works():
     p = project_into_lens(x, ca, ra, cb, rb, 1e-9)
     assert np.all(np.linalg.norm(p - ca, axis=1) <= ra)
     assert np.all(np.linalg.norm(p - cb, axis=1) <= rb)
+
+
+def test_corridor_pruning_keeps_a_valid_corridor():
+    """Redundant balls are dropped only where their neighbours intersect; ends and segment
+    joins stay."""
+    from nscdf.plan.pbrm import _BALL, _SEGMENT, _prune_corridor
+
+    c = np.array([[0.0, 0], [0.5, 0], [1.0, 0], [1.5, 0], [3.0, 0], [3.5, 0]])
+    r = np.array([0.6, 0.6, 0.6, 0.6, 0.6, 0.6])
+    j = np.array([_BALL, _BALL, _BALL, _SEGMENT, _BALL], dtype=np.int8)
+    pc, pr, pj = _prune_corridor(c, r, j)
+    assert pc[0].tolist() == [0.0, 0.0] and pc[-1].tolist() == [3.5, 0.0]
+    assert [1.5, 0.0] in pc.tolist() and [3.0, 0.0] in pc.tolist()  # segment ends kept
+    assert len(pc) < len(c)
+    for k in range(len(pj)):
+        d = np.linalg.norm(pc[k + 1] - pc[k])
+        assert pj[k] == _SEGMENT or d < pr[k] + pr[k + 1]
+    assert list(pj).count(_SEGMENT) == 1

@@ -337,6 +337,7 @@ class PBRMPlanner:
             ``ref_length``; otherwise None (caller keeps the centre path).
         """
         centres, radii, joins = self._cover_segments(centres, radii, joins)
+        centres, radii, joins = _prune_corridor(centres, radii, joins)
         n = len(radii)
         cuts = np.flatnonzero(joins == _SEGMENT)  # segment between ball i and i+1
         bounds = np.concatenate([[0], cuts + 1, [n]])
@@ -392,6 +393,33 @@ class PBRMPlanner:
             out_c.append(centres[i + 1 : i + 2])
             out_r.append(radii[i + 1 : i + 2])
         return np.vstack(out_c), np.concatenate(out_r), np.concatenate(out_j)
+
+
+def _prune_corridor(
+    centres: np.ndarray, radii: np.ndarray, joins: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Drop corridor balls that their neighbours make redundant: ball i goes when the last
+    kept ball and ball i+1 already intersect (both joins of i are ball joins). The corridor
+    stays valid (each optimised segment lies in one of two consecutive balls, which are
+    convex) and the program gets shorter; the ends and segment joins are kept."""
+    keep = [0]
+    out_j: list[int] = []
+    i = 1
+    n = len(radii)
+    while i < n:
+        last = keep[-1]
+        if (
+            i < n - 1
+            and joins[i - 1] == _BALL
+            and joins[i] == _BALL
+            and np.linalg.norm(centres[i + 1] - centres[last]) < radii[last] + radii[i + 1] - OVERLAP_TOL
+        ):
+            i += 1  # ball i is redundant
+            continue
+        keep.append(i)
+        out_j.append(int(joins[i - 1]) if keep[-2] == i - 1 else _BALL)
+        i += 1
+    return centres[keep], radii[keep], np.asarray(out_j, dtype=np.int8)
 
 
 class _CostlyField:
