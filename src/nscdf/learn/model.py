@@ -21,13 +21,14 @@ from __future__ import annotations
 import json
 import logging
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file, save
 from torch import nn
+
+from nscdf.io import atomic_write_bytes
 
 __all__ = [
     "OBSTACLE_HIDDEN",
@@ -132,21 +133,6 @@ def card_path(path: str | os.PathLike) -> Path:
     return Path(path).with_suffix(".json")
 
 
-def _atomic_write_bytes(data: bytes, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def save_model(path: str | os.PathLike, model: SCDFNet, card: dict | None = None) -> Path:
     """Save weights as safetensors and a JSON card beside them (both atomically).
 
@@ -166,23 +152,14 @@ def save_model(path: str | os.PathLike, model: SCDFNet, card: dict | None = None
         raise ValueError(f"model path must end with .safetensors, got {path}")
     arch = model.architecture()
     tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        save_file(tensors, tmp, metadata={_ARCH_KEY: json.dumps(arch, sort_keys=True)})
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write_bytes(path, save(tensors, metadata={_ARCH_KEY: json.dumps(arch, sort_keys=True)}))
     full = {"margin": 0.0, **(card or {})}
     full["architecture"] = arch
     full["normalisation"] = {"mean": model.in_mean.cpu().tolist(),
                              "std": model.in_std.cpu().tolist()}
     full["weights"] = path.name
     cpath = card_path(path)
-    _atomic_write_bytes((json.dumps(full, indent=2, sort_keys=True) + "\n").encode(), cpath)
+    atomic_write_bytes(cpath, (json.dumps(full, indent=2, sort_keys=True) + "\n").encode())
     logger.info("saved model %s (card %s)", path, cpath.name)
     return cpath
 
@@ -226,5 +203,5 @@ def update_card(path: str | os.PathLike, **entries: object) -> dict:
     cpath = card_path(path)
     card = json.loads(cpath.read_text())
     card.update(entries)
-    _atomic_write_bytes((json.dumps(card, indent=2, sort_keys=True) + "\n").encode(), cpath)
+    atomic_write_bytes(cpath, (json.dumps(card, indent=2, sort_keys=True) + "\n").encode())
     return card
