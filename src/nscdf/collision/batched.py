@@ -287,6 +287,24 @@ class BatchedChecker:
             return (a.ravel() for a in np.meshgrid(np.arange(B), np.arange(N), indexing="ij"))
         return np.nonzero(d2 <= bound)
 
+    def _link_pairs(self, ps: _Poses, oc, oc2, orad, B: int, N: int, cull: bool):
+        """Yield ``(link, flat pair indices)`` for every moving robot link: the
+        (configuration, obstacle) pairs whose bounding spheres meet (all without ``cull``)."""
+        for name in self._robot:
+            if name in self._fixed:
+                continue
+            L = self._links[name]
+            if cull:
+                # |c - p|^2 <= (rho + r)^2  <=>  c.p + ((rho + r)^2 - |p|^2) / 2 >= |c|^2 / 2
+                cw = ps.link_point(L)
+                k = 0.5 * ((L.radius + orad) ** 2 + 1e-9 - oc2)
+                M = np.concatenate([cw, np.ones((B, 1))], axis=1) @ np.concatenate([oc, k[:, None]], axis=1).T
+                flat = np.flatnonzero(M >= 0.5 * (cw * cw).sum(1)[:, None])
+            else:
+                flat = np.arange(B * N)
+            if len(flat):
+                yield L, flat
+
     def _sphere_chunk(self, q, G, cull: bool, fixed_sep) -> np.ndarray:
         """Sphere obstacles: each surviving sphere centre is moved into the link frame once,
         where the link's primitives are constant, so a primitive test needs no gather."""
@@ -296,19 +314,7 @@ class BatchedChecker:
         oc, orad = G[:, :3], G[:, 3]
         ox, oy, oz = (np.ascontiguousarray(oc[:, j]) for j in range(3))
         oc2 = (oc * oc).sum(1)
-        for name in self._robot:
-            if name in self._fixed:
-                continue
-            L = self._links[name]
-            if cull:
-                cw = ps.link_point(L)
-                k = 0.5 * ((L.radius + orad) ** 2 + 1e-9 - oc2)
-                M = np.concatenate([cw, np.ones((B, 1))], axis=1) @ np.concatenate([oc, k[:, None]], axis=1).T
-                flat = np.flatnonzero(M >= 0.5 * (cw * cw).sum(1)[:, None])
-            else:
-                flat = np.arange(B * N)
-            if len(flat) == 0:
-                continue
+        for L, flat in self._link_pairs(ps, oc, oc2, orad, B, N, cull):
             bi = flat // N
             ni = flat - bi * N
             # sphere centres in the link frame, l = R^T (p - t), on contiguous 1-D columns
@@ -355,19 +361,7 @@ class BatchedChecker:
         ocol = [np.ascontiguousarray(oc[:, j]) for j in range(3)]
         hcol = [np.ascontiguousarray(h[:, j]) for j in range(3)]
         oc2 = (oc * oc).sum(1)
-        for name in self._robot:
-            if name in self._fixed:
-                continue
-            L = self._links[name]
-            if cull:
-                cw = ps.link_point(L)
-                k = 0.5 * ((L.radius + orad) ** 2 + 1e-9 - oc2)
-                M = np.concatenate([cw, np.ones((B, 1))], axis=1) @ np.concatenate([oc, k[:, None]], axis=1).T
-                flat = np.flatnonzero(M >= 0.5 * (cw * cw).sum(1)[:, None])
-            else:
-                flat = np.arange(B * N)
-            if len(flat) == 0:
-                continue
+        for L, flat in self._link_pairs(ps, oc, oc2, orad, B, N, cull):
             bi = flat // N
             ni = flat - bi * N
             b = [np.take(col, ni) for col in ocol]

@@ -117,6 +117,17 @@ def _seed_ompl(seed: int) -> None:
         ou.setLogLevel(previous)
 
 
+def _ompl_result(name: str, space, pdef, dim: int, t0: float, phases: dict, checks0: int,
+                 fail_message: str) -> PlanResult:
+    """PlanResult of a solved OMPL problem definition (OMPL's path as is), or a failure."""
+    checks = space.n_checks - checks0
+    if not pdef.hasExactSolution():
+        return failure(name, dim, _ms(t0), fail_message, phases_ms=phases, n_collision_checks=checks)
+    path = _path_from_ompl(space, pdef)
+    return PlanResult(success=True, path=path, length=path_length(path), time_ms=_ms(t0),
+                      phases_ms=phases, planner=name, n_collision_checks=checks)
+
+
 def densify(path: np.ndarray, resolution: float) -> np.ndarray:
     """States along a (K, D) polyline at most ``resolution`` apart, waypoints included.
 
@@ -556,25 +567,8 @@ class PRMBaseline(_Baseline):
         status = self._planner.solve(float(seconds))
         phases["solve"] = _ms(t1)
         name = "prm_ompl"
-        if not pdef.hasExactSolution():
-            return failure(
-                name,
-                self.dim,
-                _ms(t0),
-                f"OMPL PRM: {status.asString()}",
-                phases_ms=phases,
-                n_collision_checks=self._space.n_checks - checks0,
-            )
-        path = _path_from_ompl(self._space, pdef)
-        return PlanResult(
-            success=True,
-            path=path,
-            length=path_length(path),
-            time_ms=_ms(t0),
-            phases_ms=phases,
-            planner=name,
-            n_collision_checks=self._space.n_checks - checks0,
-        )
+        return _ompl_result(name, self._space, pdef, self.dim, t0, phases, checks0,
+                            f"OMPL PRM: {status.asString()}")
 
     @property
     def ompl_milestone_count(self) -> int:
@@ -638,22 +632,7 @@ class PRMStarBaseline(_Baseline):
         status = planner.solve(time_limit)  # C++ timed condition; never a Python callable
         phases["solve"] = _ms(t2)
         self.last_milestone_count = int(planner.milestoneCount())
-        if not pdef.hasExactSolution():
-            return failure(
-                self.planner_name,
-                self.dim,
-                _ms(t0),
-                f"OMPL PRM* found no exact solution in {time_limit} s ({status.asString()})",
-                phases_ms=phases,
-                n_collision_checks=self._space.n_checks - checks0,
-            )
-        path = _path_from_ompl(self._space, pdef)
-        return PlanResult(
-            success=True,
-            path=path,
-            length=path_length(path),
-            time_ms=_ms(t0),
-            phases_ms=phases,
-            planner=self.planner_name,
-            n_collision_checks=self._space.n_checks - checks0,
+        return _ompl_result(
+            self.planner_name, self._space, pdef, self.dim, t0, phases, checks0,
+            f"OMPL PRM* found no exact solution in {time_limit} s ({status.asString()})",
         )
