@@ -156,6 +156,24 @@ def test_field_protocol_min_and_paths_agree() -> None:
     np.testing.assert_allclose(big.components(q)[0], vals, atol=1e-5)
 
 
+def test_bf16_large_batch_path_is_close_to_fp32_and_small_batches_stay_exact() -> None:
+    obs, slf = _nets()
+    q = np.random.default_rng(5).uniform(-1, 1, size=(3000, 3)).astype(np.float32)
+    ref = NeuralSCDF(obs, OBSTACLES, slf, torch_threshold=1)
+    bf = NeuralSCDF(obs, OBSTACLES, slf, torch_threshold=1000, large_batch_precision="bf16")
+    v_ref, g_ref = ref.value_and_grad(q)
+    v_bf, g_bf = bf.value_and_grad(q)
+    scale = np.abs(v_ref).max()
+    dev = np.abs(v_bf - v_ref)
+    assert dev.max() <= 0.02 * scale  # bf16: 8-bit mantissa, fp32 accumulation
+    assert dev.max() > 0.0  # it really ran in reduced precision
+    assert np.median(np.abs(g_bf - g_ref)) <= 0.02 * np.abs(g_ref).max()
+    # below torch_threshold the numpy float32 path is used: identical to the reference
+    np.testing.assert_allclose(bf(q[:10]), ref.value_and_grad(q[:10])[0], atol=1e-6)
+    with pytest.raises(ValueError, match="large_batch_precision"):
+        NeuralSCDF(obs, OBSTACLES, slf, large_batch_precision="fp8")
+
+
 def test_gradient_matches_finite_differences_and_autograd() -> None:
     obs, slf = _nets(1)
     field = NeuralSCDF(obs, OBSTACLES, slf, dtype=np.float64)

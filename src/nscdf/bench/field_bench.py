@@ -8,6 +8,11 @@ exist, otherwise a freshly initialised, untrained network of the paper's archite
 (four linear layers, 128 hidden units for obstacles, 32 for self-collision): the cost is
 identical, only the values are meaningless; the output says which was used. Targets:
 batch-1 value+gradient <= 30 us, 10^5 values <= 50 ms.
+
+The 10^5 values are timed twice: with the default float32 path and with the opt-in
+bfloat16 hidden products (``NeuralSCDF(large_batch_precision="bf16")``); for the latter the
+deviation from float32 on the same configurations is reported (max and 99.9th percentile
+of the absolute difference), so the speed is never quoted without its price.
 """
 
 from __future__ import annotations
@@ -84,12 +89,15 @@ def bench_field(
     trained = all(p.is_file() for p in model_paths(system_id, models_dir).values())
     if trained:
         field = load_world_field(system_id, world, models_dir, torch_threads=threads)
+        field_bf16 = load_world_field(system_id, world, models_dir, torch_threads=threads,
+                                      large_batch_precision="bf16")
         source = f"learned models from {models_dir}"
     else:
         torch.manual_seed(seed)
         obs = SCDFNet(s.dof, s.geom_dim, OBSTACLE_HIDDEN).eval()
         slf = SCDFNet(s.dof, 0, SELF_HIDDEN).eval()
         field = NeuralSCDF(obs, G, slf, torch_threads=threads)
+        field_bf16 = NeuralSCDF(obs, G, slf, torch_threads=threads, large_batch_precision="bf16")
         source = (f"untrained network of the paper's architecture (no models in {models_dir}); "
                   "same cost as a trained one")
 
@@ -107,6 +115,9 @@ def bench_field(
     field(big)  # warm-up
     t_big = _latencies(field, [big] * repeats_1e5)
     t_big_vg = _latencies(field.value_and_grad, [big] * max(1, repeats_1e5 // 2))
+    dev = np.abs(field_bf16(big).astype(np.float64) - field(big))  # also the bf16 warm-up
+    t_big_bf16 = _latencies(field_bf16, [big] * repeats_1e5)
+    bf16_ms = float(np.median(t_big_bf16) * 1e3)
 
     load = round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None
     vg1 = _stats_us(t_vg1)
@@ -126,9 +137,14 @@ def bench_field(
         "values_1e5": {"median_ms": big_ms, "min_ms": float(t_big.min() * 1e3),
                        "values_per_s": float(1e5 / np.median(t_big)), "calls": int(t_big.size)},
         "value_grad_1e5": {"median_ms": float(np.median(t_big_vg) * 1e3), "calls": int(t_big_vg.size)},
+        "values_1e5_bf16": {"median_ms": bf16_ms, "speedup_vs_fp32": big_ms / bf16_ms,
+                            "max_abs_deviation": float(dev.max()),
+                            "p999_abs_deviation": float(np.quantile(dev, 0.999)),
+                            "calls": int(t_big_bf16.size)},
         "targets": TARGETS,
         "meets_targets": {"batch1_value_grad": vg1["median_us"] <= TARGETS["batch1_value_grad_us"],
-                          "values_1e5": big_ms <= TARGETS["values_1e5_ms"]},
+                          "values_1e5": big_ms <= TARGETS["values_1e5_ms"],
+                          "values_1e5_bf16": bf16_ms <= TARGETS["values_1e5_ms"]},
         "torch_threads": threads or torch.get_num_threads(),
         "cpu_count": os.cpu_count(),
         "load_average_1min": load,
@@ -173,6 +189,10 @@ def run(args: argparse.Namespace) -> int:
           f"   ({b256['per_config_us']:.2f} us per configuration)")
     print(f"  10^5 values          median {big['median_ms']:8.2f} ms  ({big['values_per_s'] / 1e6:.1f} M/s)"
           f"   target <= {t['values_1e5_ms']:.0f} ms: {ok(r['meets_targets']['values_1e5'])}")
+    bf = r["values_1e5_bf16"]
+    print(f"  10^5 values bf16     median {bf['median_ms']:8.2f} ms  ({bf['speedup_vs_fp32']:.1f}x fp32)"
+          f"   target: {ok(r['meets_targets']['values_1e5_bf16'])}; |bf16 - fp32| max "
+          f"{bf['max_abs_deviation']:.2g}, 99.9% {bf['p999_abs_deviation']:.2g}")
     print(f"  10^5 value+grad      median {r['value_grad_1e5']['median_ms']:8.2f} ms")
     print(f"  torch threads {r['torch_threads']}, {r['cpu_count']} cores, {r['machine']}, "
           f"load average {r['load_average_1min']} (other processes distort the timings)")

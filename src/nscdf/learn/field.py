@@ -155,7 +155,13 @@ class _NumpyNet:
 
 @dataclass
 class _TorchNet:
-    """The same algebra as :class:`_NumpyNet` on torch float32 tensors."""
+    """The same algebra as :class:`_NumpyNet` on torch tensors.
+
+    ``hidden_dtype`` is the dtype of the two hidden ``H x H`` products (the bulk of the
+    work): float32, or bfloat16 (fp32 accumulation inside oneDNN; several times faster on
+    CPUs with AMX or AVX512-BF16). The first layer, the output layer and the gradient
+    back-propagation through the first layer stay float32.
+    """
 
     a_q: torch.Tensor
     c: torch.Tensor
@@ -165,25 +171,33 @@ class _TorchNet:
     b3: torch.Tensor
     w4: torch.Tensor
     b4: float
+    hidden_dtype: torch.dtype = torch.float32
 
     @classmethod
-    def from_numpy(cls, n: _NumpyNet) -> _TorchNet:
-        f = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))
-        return cls(f(n.a_q), f(n.c), f(n.w2), f(n.b2), f(n.w3), f(n.b3), f(n.w4), n.b4)
+    def from_numpy(cls, n: _NumpyNet, hidden_dtype: torch.dtype = torch.float32) -> _TorchNet:
+        f = lambda a, dt=torch.float32: torch.from_numpy(
+            np.ascontiguousarray(a, dtype=np.float32)).to(dt)
+        h = hidden_dtype
+        return cls(f(n.a_q), f(n.c), f(n.w2, h), f(n.b2, h), f(n.w3, h), f(n.b3, h), f(n.w4),
+                   n.b4, h)
 
     def forward(self, q: torch.Tensor, grad: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """(B, D) -> values (B, K) and, if ``grad``, gradients (B, K, D)."""
+        """(B, D) float32 -> values (B, K) and, if ``grad``, gradients (B, K, D), float32."""
         bsz, k = q.shape[0], self.c.shape[0]
+        h = self.hidden_dtype
         z1 = ((q @ self.a_q.T)[:, None, :] + self.c).reshape(bsz * k, -1)
-        z2 = torch.addmm(self.b2, torch.relu(z1), self.w2.T)
+        z2 = torch.addmm(self.b2, torch.relu(z1).to(h), self.w2.T)
         z3 = torch.addmm(self.b3, torch.relu(z2), self.w3.T)
-        val = (torch.relu(z3) @ self.w4 + self.b4).reshape(bsz, k)
+        val = (torch.relu(z3).float() @ self.w4 + self.b4).reshape(bsz, k)
         if not grad:
             return val, None
-        g = (z3 > 0) * self.w4
+        g = ((z3 > 0) * self.w4).to(h)
         g = (g @ self.w3) * (z2 > 0)
-        g = (g @ self.w2) * (z1 > 0)
+        g = (g @ self.w2).float() * (z1 > 0)
         return val, (g @ self.a_q).reshape(bsz, k, -1)
+
+
+_PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16}
 
 
 class NeuralSCDF:
@@ -199,6 +213,11 @@ class NeuralSCDF:
         torch_threshold: batches at least this large use the torch path.
         torch_threads: intra-op threads for the torch path (None: torch's setting).
         chunk: rows per torch chunk (bounds memory).
+        large_batch_precision: ``"fp32"`` (default) or ``"bf16"``: dtype of the hidden
+            products on the torch path (batches of at least ``torch_threshold``). bf16 is
+            an opt-in throughput mode (values differ from fp32 by about 1e-2 relative;
+            ``nscdf bench field`` reports the deviation); small batches, which planners
+            use, are always exact float32/float64 numpy.
 
     Attributes:
         dim: configuration dimension D.
@@ -216,11 +235,16 @@ class NeuralSCDF:
         torch_threshold: int = 1000,
         torch_threads: int | None = None,
         chunk: int = 16384,
+        large_batch_precision: str = "fp32",
     ) -> None:
         if obstacle_model is None and self_model is None:
             raise ValueError("need at least one of obstacle_model and self_model")
         if not (math.isfinite(margin) and margin >= 0.0):
             raise ValueError(f"margin must be finite and >= 0, got {margin}")
+        if large_batch_precision not in _PRECISIONS:
+            raise ValueError(f"unknown large_batch_precision {large_batch_precision!r}; "
+                             f"choose one of {sorted(_PRECISIONS)}")
+        self.large_batch_precision = large_batch_precision
         self.margin = float(margin)
         self.dtype = np.dtype(dtype)
         self.torch_threshold = int(torch_threshold)
@@ -255,7 +279,8 @@ class NeuralSCDF:
             raise ValueError("the field has no components (no obstacles and no self model)")
         self.n_obstacles = k
         self.n_components = k + (self_model is not None)
-        self._torch_nets = [_TorchNet.from_numpy(n) for n in self._nets]
+        self._torch_nets = [_TorchNet.from_numpy(n, _PRECISIONS[large_batch_precision])
+                            for n in self._nets]
 
     # ------------------------------------------------------------------ evaluation
 
