@@ -112,6 +112,16 @@ def test_sphere_tracing_never_crosses_obstacle(dim):
     # single-segment API agrees with the batch
     for i in range(20):
         assert segment_free(field, a[i], b[i], lower, upper)[0] == free[i]
+    # ending in a ball proven free (radius = field at b): stops at its surface, proves the
+    # same segments (the rest lies inside the ball) with fewer evaluations, and still
+    # never crosses an obstacle
+    r_b = np.maximum(field(b), 0.0)
+    free_b, n_b = segments_free(field, a, b, lower, upper, end_radius=r_b)
+    assert n_b < n_evals and free_b.sum() >= free.sum()
+    for ai, bi in zip(a[free_b], b[free_b]):
+        assert field(densify(np.stack([ai, bi]), 2e-3)).min() > 0.0
+    with pytest.raises(ValueError, match="end_radius"):
+        segments_free(field, a, b, lower, upper, end_radius=r_b[:3])
 
 
 def test_tracing_respects_joint_limits():

@@ -190,7 +190,7 @@ class PBRMPlanner:
         need = [i for i, nodes in enumerate((s_nodes, g_nodes)) if nodes.size == 0]
         if need and m:
             k = min(self.k_neighbors, m)
-            tried, targets = [], []
+            tried, targets, target_r = [], [], []
             for i in need:
                 # hybrid ends aim at the nearest ball surfaces, traced ends at centres
                 key = dist[i] - self._radii if hybrid[i] else dist[i]
@@ -201,8 +201,10 @@ class PBRMPlanner:
                 if hybrid[i]:
                     u = (ends[i] - c) / np.maximum(dist[i][near], 1e-12)[:, None]
                     targets.append(c + (HYBRID_ENTRY * r)[:, None] * u)
+                    target_r.append(np.zeros(len(near)))
                 else:
                     targets.append(c)
+                    target_r.append(r)  # tracing may stop at the ball's surface
             a = np.concatenate(
                 [np.repeat(ends[i : i + 1], len(t), axis=0) for i, t in zip(need, tried)]
             )
@@ -218,6 +220,7 @@ class PBRMPlanner:
                     self.upper,
                     eps=self.trace_eps,
                     max_steps=self.trace_max_steps,
+                    end_radius=np.concatenate(target_r)[by_field],
                 )
                 free[by_field] = f
                 n_checks += n

@@ -364,6 +364,7 @@ def build_roadmap(
                 margin,
                 trace_eps,
                 trace_max_steps,
+                end_radius=radii[cand[s:e, 1]],  # the end ball is already proven free
             )
             trace_evals += n
         poly_edges = cand[free]

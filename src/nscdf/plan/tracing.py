@@ -117,6 +117,7 @@ def segments_free(
     margin: float | None = None,
     eps: float = 1e-4,
     max_steps: int = 2000,
+    end_radius: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int]:
     """Prove many straight segments free at once by sphere tracing (batched).
 
@@ -133,6 +134,9 @@ def segments_free(
         margin: safety margin; ``field.margin`` if None.
         eps: a segment fails once ``field - margin`` at the traced point is below ``eps``.
         max_steps: segments not finished after this many steps fail (conservative).
+        end_radius: optional (S,) radii of balls centred at ``b`` already proven free (a
+            roadmap ball): tracing stops once it reaches that ball, since the rest of the
+            segment lies inside it.
 
     Returns:
         ``(free, n_evals)``: (S,) bool, True where the segment is proven free, and the
@@ -149,6 +153,13 @@ def segments_free(
     delta = b - a
     length = np.linalg.norm(delta, axis=1)
     direction = delta / np.where(length > 0, length, 1.0)[:, None]
+    if end_radius is None:
+        goal_t = length
+    else:
+        end_radius = np.asarray(end_radius, dtype=float).reshape(-1)
+        if end_radius.shape != (n,):
+            raise ValueError(f"end_radius must have shape ({n},), got {end_radius.shape}")
+        goal_t = np.maximum(length - np.maximum(end_radius, 0.0), 0.0)
     t = np.zeros(n)
     in_box = (
         np.all(a >= lower, axis=1)
@@ -166,7 +177,7 @@ def segments_free(
         r = np.asarray(field(p), dtype=float) - m
         n_evals += len(active)
         blocked = r < eps
-        reached = ~blocked & (length[active] - t[active] <= r)
+        reached = ~blocked & (goal_t[active] - t[active] <= r)
         free[active[reached]] = True
         keep = ~(blocked | reached)
         active = active[keep]
