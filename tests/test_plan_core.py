@@ -157,11 +157,27 @@ def test_roadmap_balls_and_edges_are_free(world3, tmp_path):
     assert (k == EDGE_BALL).sum() > 0 and (k == EDGE_POLYTOPE).sum() > 0
     for i, j in e[k == EDGE_POLYTOPE][:200]:
         assert field(densify(rm.centres[[i, j]], 5e-3)).min() > 0.0
+    # stored ball chains: only polytope edges have one; each ball is free (field > 0
+    # inside it), consecutive balls overlap, the chain starts inside edge[0]'s ball's
+    # reach and ends overlapping edge[1]'s ball
+    counts = np.diff(rm.chain_ptr)
+    assert counts[k == EDGE_BALL].sum() == 0 and counts[k == EDGE_POLYTOPE].sum() > 0
+    assert rm.stats["n_chain_balls"] == len(rm.chain_radii) == rm.chain_ptr[-1]
+    for e_i in np.flatnonzero(counts)[:100]:
+        c, r = rm.edge_chain(e_i)
+        i, j = e[e_i]
+        cc = np.vstack([rm.centres[i], c, rm.centres[j]])
+        rr = np.concatenate([[rm.radii[i]], r, [rm.radii[j]]])
+        assert np.all(np.linalg.norm(np.diff(cc, axis=0), axis=1) < rr[:-1] + rr[1:])
+        np.testing.assert_array_less(0.0, r)
+        assert np.all(r <= field(c) - field.margin + 1e-12)
     # save / load round trip answers identically
     path = tmp_path / "roadmap.npz"
     rm.save(path)
     rm2 = Roadmap.load(path)
     np.testing.assert_array_equal(rm2.edges, rm.edges)
+    np.testing.assert_array_equal(rm2.chain_ptr, rm.chain_ptr)
+    np.testing.assert_array_equal(rm2.chain_centres, rm.chain_centres)
     assert rm2.stats == rm.stats
     p1 = PBRMPlanner(field, lower, upper, rm, star=True)
     p2 = PBRMPlanner(field, lower, upper, rm2, star=True)
@@ -169,6 +185,68 @@ def test_roadmap_balls_and_edges_are_free(world3, tmp_path):
         r1, r2 = p1.plan(s, g), p2.plan(s, g)
         assert r1.success == r2.success
         np.testing.assert_array_equal(r1.path, r2.path)
+
+
+def test_pbrm_star_uses_stored_chains_and_old_roadmaps_still_work(world3):
+    field, lower, upper, rm = world3
+    bare = Roadmap(rm.centres, rm.radii, rm.edges, rm.edge_kinds, rm.lower, rm.upper,
+                   rm.margin, dict(rm.stats))  # as saved before chains existed
+    class Counting:  # the same field, counting evaluated configurations
+        def __init__(self):
+            self.dim, self.margin, self.n = field.dim, field.margin, 0
+
+        def __call__(self, q):
+            self.n += len(q)
+            return field(q)
+
+        def value_and_grad(self, q):
+            self.n += len(q)
+            return field.value_and_grad(q)
+
+    fa, fb = Counting(), Counting()
+    with_chains = PBRMPlanner(fa, lower, upper, rm, star=True)
+    without = PBRMPlanner(fb, lower, upper, bare, star=True)
+    used = 0
+    for s, g in free_queries(field, lower, upper, 20, np.random.default_rng(7)):
+        na, nb = fa.n, fb.n
+        a, b = with_chains.plan(s, g), without.plan(s, g)
+        used += fa.n - na < fb.n - nb
+        assert a.success == b.success
+        if not a.success:
+            continue
+        # both paths are free and no longer than the centre path of PBRM
+        ref = PBRMPlanner(field, lower, upper, rm).plan(s, g).length
+        for res in (a, b):
+            assert field(densify(res.path, 2e-3)).min() > 0.0 and res.length <= ref + 1e-9
+    assert used > 0  # stored chains replaced some online tracing
+
+
+def test_checked_fallback_connects_an_end_the_field_cannot_link():
+    # the start lies inside the margin (no certified ball); the checker refuses the
+    # nearest ball surface, so only the fallback over more surfaces can connect it
+    field = SphereWorldField(np.array([[0.0, 0.0]]), np.array([0.3]), margin=0.25)
+    exact = SphereWorldField(np.array([[0.0, 0.0]]), np.array([0.3]))
+    lower, upper = BOX
+    rm = build_roadmap(field, lower, upper, n_balls=80, rng=0)
+    start, goal = np.array([0.0, 0.45]), np.array([0.0, -0.8])
+    assert effective_radius(field, start[None], lower, upper)[0] <= 0 < exact(start[None])[0]
+    refused = []
+
+    def checker(a, b):  # exact geometry, but the first segment ever asked for is refused
+        out = np.array([exact(densify(np.stack([x, y]), 1e-3)).min() > 0 for x, y in zip(a, b)])
+        if not refused:
+            refused.append(b[0].copy())
+            out[0] = False
+        return out
+
+    r = PBRMPlanner(field, lower, upper, rm, segment_checker=checker, k_neighbors=1,
+                    k_fallback=1).plan(start, goal)
+    assert not r.success and "start" in r.message
+    refused.clear()
+    r = PBRMPlanner(field, lower, upper, rm, segment_checker=checker, k_neighbors=1,
+                    k_fallback=20).plan(start, goal)
+    assert r.success and exact(densify(r.path, 1e-3)).min() > 0.0
+    assert not np.allclose(r.path[1], refused[0])  # it entered the roadmap elsewhere
 
 
 def test_roadmap_saturation_is_reported(caplog):

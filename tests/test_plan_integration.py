@@ -140,6 +140,8 @@ def test_invalid_inputs(sc3, sc3_pbrm, sc3_queries):
         sc3_pbrm.plan(np.array([9.0, 0.0, 0.5]), b)
     with pytest.raises(ValueError, match="unknown planner"):
         make_planner("rrt", sc3, SC3_WORLD)
+    with pytest.raises(ValueError, match="unknown hybrid_checker 'bullet'"):
+        make_planner("pbrm", sc3, SC3_WORLD, hybrid_checker="bullet")
     assert set(PLANNERS) == {"pbrm", "pbrm_star", "prm", "prm_star"}
 
 

@@ -84,6 +84,9 @@ class PlannerSettings:
         roadmap_kwargs: extra keyword arguments of :func:`build_roadmap`.
         hybrid: PBRM/PBRM* connect a start or goal that the field cannot certify (inside
             the safety margin) to the roadmap with exact-checked segments (paper Sec. 5).
+        hybrid_checker: the checker (a key of :data:`CHECKERS`) of those segments and of
+            the hybrid edges joining roadmap components; ``"fastest"`` (default) agrees
+            with python-fcl (tested) and every returned path is re-checked by python-fcl.
     """
 
     n_balls: int = 250
@@ -95,6 +98,7 @@ class PlannerSettings:
     seed: int | None = 0
     roadmap_kwargs: dict = dc_field(default_factory=dict)
     hybrid: bool = True
+    hybrid_checker: str = "fastest"
 
 
 def _fcl_validity(system: System, world: World) -> Callable[[np.ndarray], np.ndarray]:
@@ -124,6 +128,7 @@ class _PBRMBackend:
     def __init__(self, p: Planner, star: bool) -> None:
         self.p, self.star = p, star
         self.impl: PBRMPlanner | None = None
+        self._valid = None  # hybrid checker, created on first use
 
     def build(self) -> dict:
         p = self.p
@@ -161,25 +166,35 @@ class _PBRMBackend:
     def plan(self, start: np.ndarray, goal: np.ndarray) -> PlanResult:
         return self.impl.plan(start, goal)
 
-    def _segments_free_all(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Every segment checked with the exact checker at the planner's resolution."""
+    def _segments_valid(self, a: np.ndarray, b: np.ndarray, first_only: bool) -> np.ndarray:
+        """(S,) True where the straight segment ``a[k] -> b[k]``, densified at the
+        planner's resolution, is free for the hybrid checker. With ``first_only`` the
+        segments are checked in order, nearest first, and only the first free one is
+        reported (a query end needs one checked connection)."""
         p = self.p
-        return np.array([
-            not p.exact.in_collision(densify(np.stack([x, y]), p.settings.resolution), p.world).any()
-            for x, y in zip(a, b)
-        ])
+        if self._valid is None:
+            self._valid = CHECKERS[p.settings.hybrid_checker](p.system, p.world)
+        out = np.zeros(len(a), dtype=bool)
+        if first_only:
+            for k in range(len(a)):
+                out[k] = bool(self._valid(densify(np.stack([a[k], b[k]]), p.settings.resolution)).all())
+                if out[k]:
+                    break
+            return out
+        pts = [densify(np.stack([x, y]), p.settings.resolution) for x, y in zip(a, b)]
+        if not pts:
+            return out
+        ok = self._valid(np.vstack(pts))
+        ends = np.cumsum([len(q) for q in pts])
+        return np.logical_and.reduceat(ok, np.concatenate([[0], ends[:-1]]))
+
+    def _segments_free_all(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Hybrid roadmap edges: every segment checked (see :meth:`_segments_valid`)."""
+        return self._segments_valid(a, b, first_only=False)
 
     def _segments_free(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Hybrid connection (paper Sec. 5): segments proven free by the exact checker,
-        densified at the planner's resolution."""
-        p = self.p
-        out = np.zeros(len(a), dtype=bool)
-        for k in range(len(a)):
-            pts = densify(np.stack([a[k], b[k]]), p.settings.resolution)
-            out[k] = not p.exact.in_collision(pts, p.world).any()
-            if out[k]:
-                break  # one checked connection is enough; nearest centres come first
-        return out
+        """Hybrid connection of a query end (paper Sec. 5), nearest centre first."""
+        return self._segments_valid(a, b, first_only=True)
 
 
 class _PRMBackend:
@@ -278,8 +293,10 @@ class Planner:
             raise ValueError(f"unknown planner setting(s) {sorted(unknown)}")
         for k, v in overrides.items():
             setattr(settings, k, v)
-        if settings.checker not in CHECKERS:
-            raise ValueError(f"unknown checker {settings.checker!r}; valid: {', '.join(CHECKERS)}")
+        for what in ("checker", "hybrid_checker"):
+            if getattr(settings, what) not in CHECKERS:
+                raise ValueError(f"unknown {what} {getattr(settings, what)!r}; valid: "
+                                 f"{', '.join(CHECKERS)}")
         if not (settings.resolution > 0 and settings.resolution <= DEFAULT_RESOLUTION):
             raise ValueError(
                 f"resolution must be in (0, {DEFAULT_RESOLUTION}] (no coarser than the OMPL "

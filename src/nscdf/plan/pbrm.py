@@ -78,7 +78,10 @@ class PBRMPlanner:
             that the field cannot certify (effective radius <= 0, e.g. inside the safety
             margin) is connected to its nearest roadmap centres by checked segments: the
             paper's hybrid planning (Sec. 5, "Hybrid path planning"). Without it, such a
-            query raises ValueError.
+            query raises ValueError. It is also the fallback when the field proves no
+            link of an end: checked segments to the ``k_fallback`` nearest ball surfaces.
+        cover_segments: PBRM* covers traced segment joins by ball chains.
+        k_fallback: ball surfaces tried by checked segments before a query end fails.
     """
 
     def __init__(
@@ -95,6 +98,7 @@ class PBRMPlanner:
         trace_max_steps: int = 2000,
         segment_checker=None,
         cover_segments: bool = True,
+        k_fallback: int = 50,
     ) -> None:
         self.field = field
         self.cover_segments = bool(cover_segments)
@@ -112,6 +116,7 @@ class PBRMPlanner:
             raise ValueError(f"unknown search {search!r}; choose 'apsp' or 'astar'")
         self.roadmap = roadmap
         self.k_neighbors = int(k_neighbors)
+        self.k_fallback = int(k_fallback)
         self.star = bool(star)
         self.trace_eps = float(trace_eps)
         self.trace_max_steps = int(trace_max_steps)
@@ -120,6 +125,12 @@ class PBRMPlanner:
         self.corridor = CorridorSolver(corridor_backend)
         self._centres = roadmap.centres
         self._radii = roadmap.radii
+        # stored ball chains of polytope edges: (u, v) -> edge index
+        self._edge_index: dict[tuple[int, int], int] = {}
+        if roadmap.chain_ptr is not None:
+            has = np.flatnonzero(np.diff(roadmap.chain_ptr) > 0)
+            e = roadmap.edges.reshape(-1, 2)
+            self._edge_index = {(int(e[k, 0]), int(e[k, 1])): int(k) for k in has}
 
     @property
     def name(self) -> str:
@@ -160,6 +171,33 @@ class PBRMPlanner:
     def _links(self, q: np.ndarray, r: float, dist: np.ndarray) -> np.ndarray:
         """Roadmap vertices whose ball intersects ``B(q, r)``."""
         return np.flatnonzero(dist < r + self._radii - OVERLAP_TOL)
+
+    def _checked_link(
+        self, q: np.ndarray, dist: np.ndarray, skip: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray | None, int]:
+        """Connect ``q`` by conventionally checked segments to the ball surfaces nearest to
+        it (up to ``k_fallback``; for a hybrid end the first ``k_neighbors`` were tried
+        already, pass ``skip=None``; for a traced end ``skip`` are the centres tried).
+
+        Returns:
+            ``(node (1,) or empty, entry waypoint or None, segments checked)``.
+        """
+        m = len(self._radii)
+        key = dist - self._radii
+        order = np.argsort(key)[: min(self.k_fallback, m)]
+        if skip is None:  # hybrid end: its first k_neighbors surfaces already failed
+            order = order[min(self.k_neighbors, m):]
+        if order.size == 0:
+            return np.zeros(0, dtype=np.int64), None, 0
+        c, r = self._centres[order], self._radii[order]
+        u = (q - c) / np.maximum(dist[order], 1e-12)[:, None]
+        wpts = c + (HYBRID_ENTRY * r)[:, None] * u
+        ok = self.segment_checker(np.repeat(q[None], len(order), axis=0), wpts)
+        hit = np.flatnonzero(ok)
+        if hit.size == 0:
+            return np.zeros(0, dtype=np.int64), None, len(order)
+        j = int(hit[0])
+        return order[j : j + 1], wpts[j], j + 1
 
     def _plan(self, start: np.ndarray, goal: np.ndarray, star: bool) -> PlanResult:
         name = "pbrm_star" if star else "pbrm"
@@ -235,6 +273,15 @@ class PBRMPlanner:
                     nodes = nodes[:1]
                     waypoints[i] = b[off + int(np.flatnonzero(ok)[0])]
                 off += len(t)
+                if nodes.size == 0 and self.segment_checker is not None:
+                    # the field could not prove a link (traced end blocked inside the
+                    # margin, or hybrid end without a free nearest segment): checked
+                    # segments to more ball surfaces, nearest first
+                    skip = None if hybrid[i] else t
+                    nodes, wpt, n = self._checked_link(ends[i], dist[i], skip)
+                    n_checks += n
+                    if nodes.size:
+                        waypoints[i], hybrid[i] = wpt, True
                 if i == 0:
                     s_nodes, s_kind = nodes, _SEGMENT
                 else:
@@ -274,6 +321,7 @@ class PBRMPlanner:
         nodes = np.asarray(nodes, dtype=np.int64)
         centres = np.vstack([start, self._centres[nodes], goal])
         radii = np.concatenate([[r_s], self._radii[nodes], [r_g]])
+        node_ids = np.concatenate([[-1], nodes, [-1]])  # roadmap vertex of each corridor ball
         entry = [None, None]
         if nodes.size:  # hybrid waypoints: a small ball inside the entered roadmap ball
             for i, wpt in enumerate(waypoints):
@@ -288,30 +336,35 @@ class PBRMPlanner:
             inner = np.linalg.norm(np.diff(centres[1:-1], axis=0), axis=1)
             joins[1:-1] = np.where(inner < radii[1:-2] + radii[2:-1] - OVERLAP_TOL, _BALL, _SEGMENT)
         if entry[0] is not None or entry[1] is not None:
-            c_list, r_list, j_list = [centres[:1]], [radii[:1]], []
+            c_list, r_list, j_list, n_list = [centres[:1]], [radii[:1]], [], [[-1]]
             if entry[0] is not None:
                 c_list.append(entry[0][0][None])
                 r_list.append([entry[0][1]])
                 j_list.append([_SEGMENT])
+                n_list.append([-1])
                 joins[0] = _BALL  # waypoint ball lies inside the first roadmap ball
             c_list.append(centres[1:-1])
             r_list.append(radii[1:-1])
+            n_list.append(node_ids[1:-1])
             j_list.append(joins[:-1] if entry[1] is not None else joins)
             if entry[1] is not None:
                 c_list.append(entry[1][0][None])
                 r_list.append([entry[1][1]])
+                n_list.append([-1])
                 j_list.append([_BALL, _SEGMENT])
             c_list.append(centres[-1:])
             r_list.append(radii[-1:])
+            n_list.append([-1])
             centres = np.vstack(c_list)
             radii = np.concatenate([np.asarray(x, dtype=float) for x in r_list])
             joins = np.concatenate([np.asarray(x, dtype=np.int8) for x in j_list])
+            node_ids = np.concatenate([np.asarray(x, dtype=np.int64) for x in n_list])
         path = centres
         length = path_length(path)
 
         # ---- optimize (PBRM*)
         if star:
-            opt = self._optimise(centres, radii, joins, length)
+            opt = self._optimise(centres, radii, joins, length, node_ids)
             if opt is not None:
                 path, length, centres, radii = opt  # the corridor the path was optimised in
         t3 = time.perf_counter()
@@ -329,7 +382,12 @@ class PBRMPlanner:
         )
 
     def _optimise(
-        self, centres: np.ndarray, radii: np.ndarray, joins: np.ndarray, ref_length: float
+        self,
+        centres: np.ndarray,
+        radii: np.ndarray,
+        joins: np.ndarray,
+        ref_length: float,
+        node_ids: np.ndarray | None = None,
     ) -> tuple[np.ndarray, float, np.ndarray, np.ndarray] | None:
         """Corridor program (Appendix E) on each run of intersecting balls, after traced
         segments are covered by ball chains (:meth:`_cover_segments`).
@@ -339,7 +397,7 @@ class PBRMPlanner:
             in, if every run solved and verified and the result is not longer than
             ``ref_length``; otherwise None (caller keeps the centre path).
         """
-        centres, radii, joins = self._cover_segments(centres, radii, joins)
+        centres, radii, joins = self._cover_segments(centres, radii, joins, node_ids)
         centres, radii, joins = _prune_corridor(centres, radii, joins)
         n = len(radii)
         cuts = np.flatnonzero(joins == _SEGMENT)  # segment between ball i and i+1
@@ -371,31 +429,69 @@ class PBRMPlanner:
         return path, length, centres, radii
 
     def _cover_segments(
-        self, centres: np.ndarray, radii: np.ndarray, joins: np.ndarray
+        self,
+        centres: np.ndarray,
+        radii: np.ndarray,
+        joins: np.ndarray,
+        node_ids: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Replace traced segment joins by chains of overlapping field balls
-        (:func:`trace_chains`), so the corridor program can shorten across them; joins
-        with a non-certified end (hybrid connection, radius 0) or that cannot be covered
-        stay segments."""
+        """Replace segment joins by chains of overlapping field balls, so the corridor
+        program can shorten across them: polytope edges of the roadmap use the chain stored
+        with it (no tracing online), other traced joins are covered now
+        (:func:`trace_chains`); joins with a non-certified end (hybrid connection, radius
+        0) or that cannot be covered stay segments.
+
+        Args:
+            centres, radii, joins: the corridor (``joins[i]`` joins balls i and i+1).
+            node_ids: (n,) roadmap vertex of each corridor ball, -1 for others.
+        """
         seg = np.flatnonzero((joins == _SEGMENT) & (radii[:-1] > 0) & (radii[1:] > 0))
         if seg.size == 0 or not self.cover_segments:
             return centres, radii, joins
-        chains = trace_chains(self.field, centres[seg], centres[seg + 1])
+        chains: dict[int, tuple[np.ndarray, np.ndarray] | None] = {}
+        todo = []
+        for i in seg.tolist():
+            stored = self._stored_chain(node_ids, i) if node_ids is not None else None
+            if stored is not None:
+                chains[i] = stored
+            else:
+                todo.append(i)
+        if todo:
+            idx = np.asarray(todo)
+            # a chain may stop where it overlaps the (free) ball it leads to
+            traced = trace_chains(self.field, centres[idx], centres[idx + 1],
+                                  end_radius=radii[idx + 1], start_radius=radii[idx])
+            for i, ch in zip(todo, traced, strict=True):
+                chains[i] = None if ch is None else (ch[0][1:], ch[1][1:])  # [0]: ball i
         out_c, out_r, out_j = [centres[:1]], [radii[:1]], []
         for i in range(len(joins)):
-            k = np.searchsorted(seg, i)
-            chain = chains[k] if k < len(seg) and seg[k] == i else None
-            if chain is not None and len(chain[1]) > 1:
-                c, r = chain[0][1:], chain[1][1:]  # chain[0] is ball i itself
-                out_c.append(c)
-                out_r.append(r)
-                out_j.append(np.full(len(r), _BALL, dtype=np.int8))
-                out_j.append(np.array([_BALL], dtype=np.int8))  # last chain ball contains i+1
+            chain = chains.get(i)
+            if chain is not None and len(chain[1]):
+                out_c.append(chain[0])
+                out_r.append(chain[1])
+                out_j.append(np.full(len(chain[1]) + 1, _BALL, dtype=np.int8))  # last overlaps i+1
+            elif i in chains and chain is not None:  # ball i already overlaps ball i+1
+                out_j.append(np.array([_BALL], dtype=np.int8))
             else:
-                out_j.append(joins[i : i + 1] if chain is None else np.array([_BALL], dtype=np.int8))
+                out_j.append(joins[i : i + 1])
             out_c.append(centres[i + 1 : i + 2])
             out_r.append(radii[i + 1 : i + 2])
         return np.vstack(out_c), np.concatenate(out_r), np.concatenate(out_j)
+
+    def _stored_chain(self, node_ids: np.ndarray, i: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The roadmap's stored chain from corridor ball i to i+1 (both roadmap vertices
+        joined by a polytope edge), oriented from i to i+1; None if there is none."""
+        u, v = int(node_ids[i]), int(node_ids[i + 1])
+        if u < 0 or v < 0:
+            return None
+        e = self._edge_index.get((u, v))
+        if e is not None:
+            return self.roadmap.edge_chain(e)
+        e = self._edge_index.get((v, u))
+        if e is None:
+            return None
+        c, r = self.roadmap.edge_chain(e)
+        return c[::-1], r[::-1]
 
 
 def _prune_corridor(

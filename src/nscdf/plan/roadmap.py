@@ -10,7 +10,10 @@ joint-limit box). Construction follows "Vertices distribution" and "Edge creatio
 3. ball edges between every pair of intersecting balls;
 4. polytope edges: around each centre, one approximate separating half-space per field
    component; every not-yet-connected centre inside that polytope whose straight segment
-   is proven free by sphere tracing gets an edge.
+   is proven free by sphere tracing gets an edge;
+5. each polytope edge is covered once, offline, by a chain of overlapping free balls
+   (:func:`~nscdf.plan.tracing.trace_chains`), stored with the roadmap, so PBRM* queries
+   get their corridor across polytope edges without tracing.
 
 Example:
     >>> import numpy as np
@@ -33,7 +36,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from nscdf.plan.field import DistanceField
-from nscdf.plan.tracing import effective_radius, effective_radius_and_grad, segments_free
+from nscdf.plan.tracing import effective_radius, effective_radius_and_grad, segments_free, trace_chains
 
 __all__ = ["EDGE_BALL", "EDGE_HYBRID", "EDGE_POLYTOPE", "Roadmap", "balls_overlap", "build_roadmap",
            "connect_components"]
@@ -80,6 +83,13 @@ class Roadmap:
         upper: (D,) joint upper limits.
         margin: field margin used for the radii.
         stats: build statistics and timings (seconds), JSON-serialisable.
+        chain_ptr: (E + 1,) int64 offsets into ``chain_centres``/``chain_radii``: the balls
+            ``chain_ptr[e]:chain_ptr[e + 1]`` cover edge ``e`` from ``edges[e, 0]`` toward
+            ``edges[e, 1]`` (the end balls excluded; consecutive balls overlap, the first
+            overlaps ball ``edges[e, 0]``, the last ball ``edges[e, 1]``). Empty for ball
+            and hybrid edges and where no chain was found. None: no chains stored.
+        chain_centres: (N, D) chain ball centres.
+        chain_radii: (N,) chain ball radii (field minus margin).
     """
 
     centres: np.ndarray
@@ -90,6 +100,39 @@ class Roadmap:
     upper: np.ndarray
     margin: float = 0.0
     stats: dict = field(default_factory=dict)
+    chain_ptr: np.ndarray | None = None
+    chain_centres: np.ndarray | None = None
+    chain_radii: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.chain_ptr is None:
+            return
+        self.chain_ptr = np.asarray(self.chain_ptr, dtype=np.int64).reshape(-1)
+        n_e = len(self.edges.reshape(-1, 2))
+        if self.chain_ptr.shape != (n_e + 1,) or self.chain_centres is None or self.chain_radii is None:
+            raise ValueError(f"chain_ptr must have shape ({n_e + 1},) with chain_centres and "
+                             f"chain_radii, got {self.chain_ptr.shape}")
+        n = int(self.chain_ptr[-1])
+        self.chain_centres = np.asarray(self.chain_centres, dtype=float).reshape(n, self.dim)
+        self.chain_radii = np.asarray(self.chain_radii, dtype=float).reshape(n)
+
+    def edge_chain(self, e: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Stored ball chain ``(centres (k, D), radii (k,))`` of edge ``e``, or None."""
+        if self.chain_ptr is None:
+            return None
+        a, b = int(self.chain_ptr[e]), int(self.chain_ptr[e + 1])
+        if a == b:
+            return None
+        return self.chain_centres[a:b], self.chain_radii[a:b]
+
+    def add_edges(self, edges: np.ndarray, kind: int) -> None:
+        """Append edges (no chains) of one kind, keeping the chain offsets aligned."""
+        edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+        self.edges = np.concatenate([self.edges.reshape(-1, 2).astype(np.int64), edges])
+        self.edge_kinds = np.concatenate([self.edge_kinds, np.full(len(edges), kind, np.int8)])
+        if self.chain_ptr is not None:
+            self.chain_ptr = np.concatenate(
+                [self.chain_ptr, np.full(len(edges), self.chain_ptr[-1], np.int64)])
 
     @property
     def n_balls(self) -> int:
@@ -113,6 +156,11 @@ class Roadmap:
             upper=self.upper,
             margin=np.array(self.margin, dtype=float),
             stats=np.array(json.dumps(self.stats)),
+            **({} if self.chain_ptr is None else {
+                "chain_ptr": self.chain_ptr.astype(np.int64),
+                "chain_centres": self.chain_centres,
+                "chain_radii": self.chain_radii,
+            }),
         )
 
     @classmethod
@@ -128,6 +176,11 @@ class Roadmap:
                 upper=data["upper"].astype(float),
                 margin=float(data["margin"]),
                 stats=json.loads(str(data["stats"])),
+                **({} if "chain_ptr" not in data.files else {
+                    "chain_ptr": data["chain_ptr"],
+                    "chain_centres": data["chain_centres"].astype(float),
+                    "chain_radii": data["chain_radii"].astype(float),
+                }),
             )
 
 
@@ -288,6 +341,7 @@ def build_roadmap(
     trace_eps: float = 1e-4,
     trace_max_steps: int = 2000,
     trace_batch: int = 4096,
+    edge_chains: bool = True,
 ) -> Roadmap:
     """Build a PBRM roadmap (paper Sec. 4.2, "Vertices distribution" and "Edge creation").
 
@@ -307,6 +361,7 @@ def build_roadmap(
         trace_eps: sphere-tracing failure radius for polytope edges.
         trace_max_steps: sphere-tracing step limit.
         trace_batch: segments traced per batched tracing call.
+        edge_chains: cover every polytope edge by a stored chain of free balls (step 5).
 
     Returns:
         The roadmap, with timings (seconds) and counts in ``stats``.
@@ -369,6 +424,26 @@ def build_roadmap(
             trace_evals += n
         poly_edges = cand[free]
     t4 = time.perf_counter()
+    chain_ptr = chain_c = chain_r = None
+    n_chain_fail = 0
+    if edge_chains:
+        counts = np.zeros(len(ball_edges) + len(poly_edges), dtype=np.int64)
+        parts_c, parts_r = [np.zeros((0, field.dim))], [np.zeros(0)]
+        for s in range(0, len(poly_edges), trace_batch):
+            pe = poly_edges[s : s + trace_batch]
+            chains = trace_chains(field, centres[pe[:, 0]], centres[pe[:, 1]], margin,
+                                  eps=trace_eps, end_radius=radii[pe[:, 1]],
+                                  start_radius=radii[pe[:, 0]])
+            for k, ch in enumerate(chains):
+                if ch is None:
+                    n_chain_fail += 1
+                    continue
+                parts_c.append(ch[0][1:])  # ch[0] is the start ball's own centre
+                parts_r.append(ch[1][1:])
+                counts[len(ball_edges) + s + k] = len(ch[1]) - 1
+        chain_ptr = np.concatenate([[0], np.cumsum(counts)])
+        chain_c, chain_r = np.vstack(parts_c), np.concatenate(parts_r)
+    t5 = time.perf_counter()
 
     edges = np.concatenate([ball_edges, poly_edges]).astype(np.int64).reshape(-1, 2)
     kinds = np.concatenate(
@@ -390,7 +465,10 @@ def build_roadmap(
         "time_grow_s": t2 - t1,
         "time_ball_edges_s": t3 - t2,
         "time_polytope_edges_s": t4 - t3,
-        "time_total_s": t4 - t0,
+        "time_edge_chains_s": t5 - t4,
+        "n_chain_balls": 0 if chain_r is None else len(chain_r),
+        "n_chain_failures": n_chain_fail,
+        "time_total_s": t5 - t0,
     }
     logger.info(
         "PBRM roadmap: %d balls, %d ball edges, %d polytope edges (%d candidates) in %.3f s",
@@ -398,9 +476,10 @@ def build_roadmap(
         len(ball_edges),
         len(poly_edges),
         n_candidates,
-        t4 - t0,
+        t5 - t0,
     )
-    return Roadmap(centres, radii, edges, kinds, lower.copy(), upper.copy(), margin, stats)
+    return Roadmap(centres, radii, edges, kinds, lower.copy(), upper.copy(), margin, stats,
+                   chain_ptr, chain_c, chain_r)
 
 
 def connect_components(roadmap: Roadmap, segments_free, k: int = 5) -> int:
@@ -449,8 +528,7 @@ def connect_components(roadmap: Roadmap, segments_free, k: int = 5) -> int:
                     break
         if not new_edges:
             break
-        roadmap.edges = np.concatenate([roadmap.edges.reshape(-1, 2), np.array(new_edges, dtype=roadmap.edges.dtype)])
-        roadmap.edge_kinds = np.concatenate([roadmap.edge_kinds, np.full(len(new_edges), EDGE_HYBRID, np.int8)])
+        roadmap.add_edges(np.array(new_edges), EDGE_HYBRID)
         added += len(new_edges)
     roadmap.stats["n_hybrid_edges"] = int(roadmap.stats.get("n_hybrid_edges", 0)) + added
     return added

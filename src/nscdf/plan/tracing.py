@@ -233,6 +233,8 @@ def trace_chains(
     step_fraction: float = 0.9,
     eps: float = 1e-4,
     max_balls: int = 64,
+    end_radius: np.ndarray | None = None,
+    start_radius: np.ndarray | None = None,
 ) -> list[tuple[np.ndarray, np.ndarray] | None]:
     """Cover straight segments with chains of overlapping free balls (sphere tracing).
 
@@ -250,10 +252,17 @@ def trace_chains(
         step_fraction: step as a fraction of the local radius, in (0, 1).
         eps: a chain fails where the radius drops below ``eps``.
         max_balls: a chain fails if it needs more balls (including the one at ``a``).
+        end_radius: optional (S,) radii of free balls centred at ``b`` (roadmap balls): a
+            chain may end once its last ball overlaps that ball by at least half of the
+            end radius (``|p - b| <= r + end_radius / 2``), instead of containing ``b``.
+        start_radius: optional (S,) radii of the balls already at ``a`` (e.g. a roadmap ball
+            limited by the joint box): the first ball's radius is capped by it, so the
+            second ball overlaps that ball.
 
     Returns:
         Per segment ``(centres (k, D), radii (k,))`` with ``centres[0] = a`` and ``b`` inside
-        the last ball, or None where the segment could not be covered.
+        the last ball (or, with ``end_radius``, the last ball overlapping the end ball), or
+        None where the segment could not be covered.
     """
     if not 0.0 < step_fraction < 1.0:
         raise ValueError(f"step_fraction must be in (0, 1), got {step_fraction}")
@@ -264,22 +273,33 @@ def trace_chains(
     delta = b - a
     length = np.linalg.norm(delta, axis=1)
     u = delta / np.where(length > 0, length, 1.0)[:, None]
+    if end_radius is None:
+        goal_t = length
+    else:
+        end_radius = np.asarray(end_radius, dtype=float).reshape(-1)
+        if end_radius.shape != (n,):
+            raise ValueError(f"end_radius must have shape ({n},), got {end_radius.shape}")
+        goal_t = length - 0.5 * np.maximum(end_radius, 0.0)
     t = np.zeros(n)
     pts: list[list[np.ndarray]] = [[] for _ in range(n)]
     rads: list[list[float]] = [[] for _ in range(n)]
     active = np.arange(n)
     ok = np.zeros(n, dtype=bool)
+    first = True
     for _ in range(max_balls):
         if active.size == 0:
             break
         p = a[active] + t[active, None] * u[active]
         r = np.asarray(field(p), dtype=float) - m
+        if first and start_radius is not None:
+            r = np.minimum(r, np.asarray(start_radius, dtype=float).reshape(-1)[active])
+        first = False
         good = r > eps
         for k, i in enumerate(active):
             if good[k]:
                 pts[i].append(p[k])
                 rads[i].append(float(r[k]))
-        reached = good & (t[active] + r > length[active])
+        reached = good & (t[active] + r > goal_t[active])
         ok[active[reached]] = True
         t[active] += step_fraction * np.where(good, r, 0.0)
         active = active[good & ~reached]
