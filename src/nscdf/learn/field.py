@@ -185,12 +185,18 @@ class _TorchNet:
         """(B, D) float32 -> values (B, K) and, if ``grad``, gradients (B, K, D), float32."""
         bsz, k = q.shape[0], self.c.shape[0]
         h = self.hidden_dtype
-        z1 = ((q @ self.a_q.T)[:, None, :] + self.c).reshape(bsz * k, -1)
+        if k == 1:
+            z1 = torch.addmm(self.c, q, self.a_q.T)  # (B, H), the offset as bias
+        else:
+            z1 = ((q @ self.a_q.T)[:, None, :] + self.c).reshape(bsz * k, -1)
+        if not grad:  # values only: in-place activations, no pre-activations kept
+            x = z1.relu_().to(h)
+            x = torch.addmm(self.b2, x, self.w2.T).relu_()
+            x = torch.addmm(self.b3, x, self.w3.T).relu_()
+            return (torch.mv(x.float(), self.w4) + self.b4).reshape(bsz, k), None
         z2 = torch.addmm(self.b2, torch.relu(z1).to(h), self.w2.T)
         z3 = torch.addmm(self.b3, torch.relu(z2), self.w3.T)
         val = (torch.relu(z3).float() @ self.w4 + self.b4).reshape(bsz, k)
-        if not grad:
-            return val, None
         g = ((z3 > 0) * self.w4).to(h)
         g = (g @ self.w3) * (z2 > 0)
         g = (g @ self.w2).float() * (z1 > 0)
@@ -212,7 +218,8 @@ class NeuralSCDF:
             the precision of the trained weights; fastest) or float64.
         torch_threshold: batches at least this large use the torch path.
         torch_threads: intra-op threads for the torch path (None: torch's setting).
-        chunk: rows per torch chunk (bounds memory).
+        chunk: rows per torch chunk (bounds memory; small chunks keep the activations in
+            cache); default 2048 for fp32, 8192 for bf16 (measured best on 2 cores).
         large_batch_precision: ``"fp32"`` (default) or ``"bf16"``: dtype of the hidden
             products on the torch path (batches of at least ``torch_threshold``). bf16 is
             an opt-in throughput mode (values differ from fp32 by about 1e-2 relative;
@@ -234,7 +241,7 @@ class NeuralSCDF:
         dtype: type = np.float32,
         torch_threshold: int = 1000,
         torch_threads: int | None = None,
-        chunk: int = 16384,
+        chunk: int | None = None,
         large_batch_precision: str = "fp32",
     ) -> None:
         if obstacle_model is None and self_model is None:
@@ -249,7 +256,7 @@ class NeuralSCDF:
         self.dtype = np.dtype(dtype)
         self.torch_threshold = int(torch_threshold)
         self.torch_threads = torch_threads
-        self.chunk = int(chunk)
+        self.chunk = int(chunk) if chunk else (2048 if large_batch_precision == "fp32" else 8192)
         dims = {m.dof for m in (obstacle_model, self_model) if m is not None}
         if len(dims) != 1:
             raise ValueError(f"obstacle and self models have different dof: {sorted(dims)}")
