@@ -173,11 +173,12 @@ class PBRMPlanner:
         return np.flatnonzero(dist < r + self._radii - OVERLAP_TOL)
 
     def _checked_link(
-        self, q: np.ndarray, dist: np.ndarray, skip: np.ndarray | None
+        self, q: np.ndarray, dist: np.ndarray, surfaces_tried: bool
     ) -> tuple[np.ndarray, np.ndarray | None, int]:
         """Connect ``q`` by conventionally checked segments to the ball surfaces nearest to
-        it (up to ``k_fallback``; for a hybrid end the first ``k_neighbors`` were tried
-        already, pass ``skip=None``; for a traced end ``skip`` are the centres tried).
+        it, up to ``k_fallback`` of them, nearest first (``surfaces_tried``: the nearest
+        ``k_neighbors`` surfaces were checked already, as for a hybrid end; a traced end
+        tried centres with the field, so its surfaces are all new).
 
         Returns:
             ``(node (1,) or empty, entry waypoint or None, segments checked)``.
@@ -185,7 +186,7 @@ class PBRMPlanner:
         m = len(self._radii)
         key = dist - self._radii
         order = np.argsort(key)[: min(self.k_fallback, m)]
-        if skip is None:  # hybrid end: its first k_neighbors surfaces already failed
+        if surfaces_tried:
             order = order[min(self.k_neighbors, m):]
         if order.size == 0:
             return np.zeros(0, dtype=np.int64), None, 0
@@ -277,8 +278,7 @@ class PBRMPlanner:
                     # the field could not prove a link (traced end blocked inside the
                     # margin, or hybrid end without a free nearest segment): checked
                     # segments to more ball surfaces, nearest first
-                    skip = None if hybrid[i] else t
-                    nodes, wpt, n = self._checked_link(ends[i], dist[i], skip)
+                    nodes, wpt, n = self._checked_link(ends[i], dist[i], surfaces_tried=hybrid[i])
                     n_checks += n
                     if nodes.size:
                         waypoints[i], hybrid[i] = wpt, True
