@@ -26,8 +26,8 @@ scales:
     generate:
       per_system:
         sc3: {n_obstacles: 2048, n_samples: 128, grid: 32}
-        sc4: {n_obstacles: 768, n_samples: 128, grid: 16}
-        mr: {n_obstacles: 64, n_samples: 2048, grid: 16}
+        sc4: {n_obstacles: 2048, n_samples: 128, grid: 16}
+        mr: {n_obstacles: 512, n_samples: 256, grid: 16}
         wd: {n_obstacles: 2048, n_samples: 128, grid: 32}
     train: {max_epochs: 150}
     benchmark: {n_worlds: 2, n_queries: 5}
