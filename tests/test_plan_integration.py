@@ -103,6 +103,14 @@ def test_make_queries_guard(sc3):
     empty = World("sc3", [])
     with pytest.raises(RuntimeError, match="found only"):
         make_queries(sc3, empty, 2, 0, max_attempts=1)
+    with pytest.raises(RuntimeError, match="found only 0"):
+        make_queries(sc3, empty, 2, 0, max_attempts=5, min_queries=1)  # all segments free
+
+
+def test_make_queries_accepts_fewer_when_allowed(sc3, caplog):
+    q = make_queries(sc3, SC3_WORLD, 40, np.random.default_rng(3), max_attempts=60, min_queries=1)
+    assert 1 <= len(q) < 40 and q.shape[1:] == (2, 3)
+    assert "only" in caplog.text
 
 
 # ------------------------------------------------------------------ planners

@@ -132,7 +132,8 @@ def run_plan_benchmark(
     field_name = None
     try:
         for wi, world in enumerate(worlds):
-            queries = make_queries(system, world, n_queries, rng, checker=exact, resolution=resolution)
+            queries = make_queries(system, world, n_queries, rng, checker=exact, resolution=resolution,
+                                   min_queries=1)  # a nearly empty world gives fewer
             for w in writers.values():
                 w.write_world(world, world_id=wi)
             fobj = None

@@ -28,11 +28,15 @@ Example:
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from nscdf.plan.ompl_adapters import DEFAULT_RESOLUTION, densify
 from nscdf.systems.registry import System
 from nscdf.world import Obstacle, World
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["SETTINGS", "make_queries", "make_worlds", "segment_in_collision"]
 
@@ -109,6 +113,7 @@ def make_queries(
     checker=None,
     resolution: float = DEFAULT_RESOLUTION,
     max_attempts: int | None = None,
+    min_queries: int | None = None,
 ) -> np.ndarray:
     """Collision-free start/goal pairs that a straight collision-free segment cannot connect.
 
@@ -126,12 +131,16 @@ def make_queries(
         checker: object with ``in_collision(q, world)``; default the exact checker.
         resolution: densification step of the straight-segment test (planned units).
         max_attempts: candidate pairs tried at most (default ``200 * n_queries``).
+        min_queries: accept this many pairs (default ``n_queries``) when ``max_attempts``
+            candidates gave fewer, with a warning; benchmarks pass 1, so one nearly empty
+            world does not end a long run.
 
     Returns:
-        (n_queries, 2, D) array: ``[:, 0]`` starts, ``[:, 1]`` goals.
+        (Q, 2, D) array, ``min_queries <= Q <= n_queries``: ``[:, 0]`` starts, ``[:, 1]``
+        goals.
 
     Raises:
-        RuntimeError: fewer than ``n_queries`` pairs after ``max_attempts`` candidates (the
+        RuntimeError: fewer than ``min_queries`` pairs after ``max_attempts`` candidates (the
             world is nearly empty, so almost every straight segment is free, or nearly full).
     """
     n_queries = int(n_queries)
@@ -161,7 +170,12 @@ def make_queries(
                 out.append(q[k])
                 if len(out) == n_queries:
                     break
-    if len(out) < n_queries:
+    min_queries = n_queries if min_queries is None else int(min_queries)
+    if len(out) < n_queries and len(out) >= max(min_queries, 1):
+        logger.warning("make_queries: only %d of %d query pairs for system %s after %d "
+                       "candidate pairs; nearly every straight segment is free in this world",
+                       len(out), n_queries, system.id, attempts)
+    elif len(out) < n_queries:
         raise RuntimeError(
             f"make_queries: found only {len(out)} of {n_queries} query pairs for system "
             f"{system.id} after {attempts} candidate pairs (max_attempts={max_attempts}): "
