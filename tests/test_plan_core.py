@@ -12,7 +12,14 @@ from nscdf.plan.analytic import BoxWorldField, SphereWorldField
 from nscdf.plan.corridor import CorridorSolver, project_into_lens
 from nscdf.plan.field import DistanceField
 from nscdf.plan.pbrm import PBRMPlanner
-from nscdf.plan.roadmap import EDGE_BALL, EDGE_POLYTOPE, Roadmap, build_roadmap
+from nscdf.plan.roadmap import (
+    EDGE_BALL,
+    EDGE_HYBRID,
+    EDGE_POLYTOPE,
+    Roadmap,
+    build_roadmap,
+    connect_components,
+)
 from nscdf.plan.tracing import effective_radius, segment_free, segments_free
 
 
@@ -247,6 +254,38 @@ def test_checked_fallback_connects_an_end_the_field_cannot_link():
                     k_fallback=20).plan(start, goal)
     assert r.success and exact(densify(r.path, 1e-3)).min() > 0.0
     assert not np.allclose(r.path[1], refused[0])  # it entered the roadmap elsewhere
+
+
+def test_connect_components_joins_with_checked_free_edges():
+    # the margin splits the roadmap (narrow passages between spheres); the exact geometry
+    # (margin 0) proves the joining segments
+    centres = np.array([[0.0, 0.5], [0.0, -0.5], [0.6, 0.0], [-0.6, 0.0]])
+    radii = np.full(4, 0.35)
+    field = SphereWorldField(centres, radii, margin=0.12)
+    exact = SphereWorldField(centres, radii)
+    lower, upper = BOX
+    rm = build_roadmap(field, lower, upper, n_balls=150, rng=1)
+
+    def n_components(r):
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+
+        e = r.edges.reshape(-1, 2)
+        adj = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(r.n_balls, r.n_balls))
+        return connected_components(adj, directed=False)[0]
+
+    def checker(a, b):
+        return np.array([exact(densify(np.stack([x, y]), 1e-3)).min() > 0 for x, y in zip(a, b)])
+
+    before = n_components(rm)
+    assert before > 1
+    added = connect_components(rm, checker)
+    assert added > 0 and n_components(rm) < before
+    assert rm.stats["n_hybrid_edges"] == added and len(rm.chain_ptr) == len(rm.edges) + 1
+    hybrid = rm.edges[rm.edge_kinds == EDGE_HYBRID]
+    assert len(hybrid) == added and np.all(hybrid[:, 0] < hybrid[:, 1])
+    for i, j in hybrid:  # the whole centre segment is free, not only the checked gap
+        assert exact(densify(rm.centres[[i, j]], 1e-3)).min() > 0.0
 
 
 def test_roadmap_saturation_is_reported(caplog):

@@ -482,15 +482,19 @@ def build_roadmap(
                    chain_ptr, chain_c, chain_r)
 
 
-def connect_components(roadmap: Roadmap, segments_free, k: int = 5) -> int:
+def connect_components(roadmap: Roadmap, segments_free, k: int = 20) -> int:
     """Join the roadmap's connected components with segments proven free by a
     conventional checker (hybrid planning, paper Sec. 5, applied offline).
 
     Where the field is conservative (inside its safety margin) balls stay apart and the
-    roadmap splits into components. For every component but the largest, up to ``k``
-    nearest centre pairs to the rest of the roadmap are tried, nearest first, with
-    ``segments_free(a (S, D), b (S, D)) -> (S,) bool``; the first free one becomes an
-    :data:`EDGE_HYBRID` edge. Repeats until no component can be joined.
+    roadmap splits into components. For every component but the largest, the ``k`` ball
+    pairs to the rest of the roadmap with the smallest gap between their surfaces
+    (``|c_a - c_b| - r_a - r_b``) are checked in one call of
+    ``segments_free(a (S, D), b (S, D)) -> (S,) bool``; the free one with the smallest gap
+    becomes an :data:`EDGE_HYBRID` edge ``(a, b)``. Only the part of the centre segment
+    between the balls is checked (from ``0.9 r_a`` past ``c_a`` to ``0.9 r_b`` before
+    ``c_b``): the rest lies inside the two free balls. Repeats until no component can be
+    joined.
 
     Returns:
         Number of edges added (``roadmap`` is updated in place; ``stats`` records it).
@@ -500,6 +504,7 @@ def connect_components(roadmap: Roadmap, segments_free, k: int = 5) -> int:
     from scipy.spatial import cKDTree
 
     m = len(roadmap.radii)
+    c_all, r_all = roadmap.centres, roadmap.radii
     added = 0
     tried: set[tuple[int, int]] = set()
     while m > 1:
@@ -515,20 +520,30 @@ def connect_components(roadmap: Roadmap, segments_free, k: int = 5) -> int:
                 continue
             inside = np.flatnonzero(label == c)
             outside = np.flatnonzero(label != c)
-            tree = cKDTree(roadmap.centres[outside])
-            d, j = tree.query(roadmap.centres[inside], k=min(k, len(outside)))
-            d, j = np.atleast_2d(d.reshape(len(inside), -1)), np.atleast_2d(j.reshape(len(inside), -1))
-            order = np.argsort(d, axis=None)[: 4 * k]
-            pairs = [(int(inside[a]), int(outside[j[a, b]])) for a, b in zip(*np.unravel_index(order, d.shape))]
+            tree = cKDTree(c_all[outside])
+            d, j = tree.query(c_all[inside], k=min(k, len(outside)))
+            d, j = d.reshape(len(inside), -1), j.reshape(len(inside), -1)
+            ia = np.repeat(inside, d.shape[1])
+            ib = outside[j.reshape(-1)]
+            gap = d.reshape(-1) - r_all[ia] - r_all[ib]
+            order = np.argsort(gap, kind="stable")
+            pairs = [(int(ia[o]), int(ib[o])) for o in order]
             pairs = [p for p in pairs if (min(p), max(p)) not in tried][:k]
+            if not pairs:
+                continue
             tried.update((min(p), max(p)) for p in pairs)
-            for a, b in pairs:
-                if segments_free(roadmap.centres[a][None], roadmap.centres[b][None])[0]:
-                    new_edges.append((a, b))
-                    break
+            pa, pb = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+            u = c_all[pb] - c_all[pa]
+            u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
+            a_pts = c_all[pa] + (0.9 * r_all[pa])[:, None] * u
+            b_pts = c_all[pb] - (0.9 * r_all[pb])[:, None] * u
+            free = np.asarray(segments_free(a_pts, b_pts), dtype=bool)
+            if free.any():
+                f = int(np.flatnonzero(free)[0])
+                new_edges.append((min(pairs[f]), max(pairs[f])))
         if not new_edges:
             break
-        roadmap.add_edges(np.array(new_edges), EDGE_HYBRID)
-        added += len(new_edges)
+        roadmap.add_edges(np.array(sorted(set(new_edges))), EDGE_HYBRID)
+        added += len(set(new_edges))
     roadmap.stats["n_hybrid_edges"] = int(roadmap.stats.get("n_hybrid_edges", 0)) + added
     return added
