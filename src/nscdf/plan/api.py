@@ -87,6 +87,10 @@ class PlannerSettings:
         hybrid_checker: the checker (a key of :data:`CHECKERS`) of those segments and of
             the hybrid edges joining roadmap components; ``"fastest"`` (default) agrees
             with python-fcl (tested) and every returned path is re-checked by python-fcl.
+        max_repairs: when python-fcl rejects a PBRM/PBRM* path (the learned field was wrong
+            somewhere), the balls and edges containing the colliding states are removed
+            from the planner's roadmap and the query is answered again, up to this many
+            times (0: return the rejected path as it is, with ``fcl_collision_free=False``).
     """
 
     n_balls: int = 250
@@ -99,6 +103,7 @@ class PlannerSettings:
     roadmap_kwargs: dict = dc_field(default_factory=dict)
     hybrid: bool = True
     hybrid_checker: str = "fastest"
+    max_repairs: int = 3
 
 
 def _fcl_validity(system: System, world: World) -> Callable[[np.ndarray], np.ndarray]:
@@ -380,6 +385,41 @@ class Planner:
             else None
         )
         self.last_verify_ms = (time.perf_counter() - t1) * 1e3
+        if res.success and not res.fcl_collision_free and self.name.startswith("pbrm"):
+            res = self._repair(start, goal, res)
+        return res
+
+    def _repair(self, start: np.ndarray, goal: np.ndarray, res: PlanResult) -> PlanResult:
+        """Lazy repair of a PBRM/PBRM* answer the exact checker rejected: the balls and
+        ball chains containing the colliding states are removed from the planner's roadmap
+        (:meth:`PBRMPlanner.invalidate`) and the query is answered again, at most
+        ``settings.max_repairs`` times. The time of the rejected attempts and of their
+        exact checks is added to the result (phase ``repair``)."""
+        spent = res.time_ms + self.last_verify_ms
+        for _ in range(self.settings.max_repairs):
+            pts = densify(res.path, self.settings.resolution)
+            bad = pts[self.exact.in_collision(pts, self.world)]
+            if self._backend.impl.invalidate(bad) == 0:
+                break  # the collision is on a query link, not in the roadmap
+            t0 = time.perf_counter()
+            try:
+                new = self._backend.plan(start, goal)
+            except ValueError as exc:
+                new = failure(self.name, self.system.dof, (time.perf_counter() - t0) * 1e3,
+                              f"not usable by {self.name} after roadmap repair: {exc}")
+            new.planner = self.name
+            t1 = time.perf_counter()
+            new.fcl_collision_free = (
+                verify_path(self.exact, self.world, new.path, self.settings.resolution)
+                if new.success else None
+            )
+            self.last_verify_ms = (time.perf_counter() - t1) * 1e3
+            new.phases_ms = {**new.phases_ms, "repair": spent}
+            new.time_ms += spent
+            res = new
+            if not res.success or res.fcl_collision_free:
+                break
+            spent = res.time_ms + self.last_verify_ms
         return res
 
 

@@ -37,6 +37,7 @@ from __future__ import annotations
 import itertools
 import logging
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -125,6 +126,8 @@ class PBRMPlanner:
         self.corridor = CorridorSolver(corridor_backend)
         self._centres = roadmap.centres
         self._radii = roadmap.radii
+        self._alive = np.ones(roadmap.n_balls, dtype=bool)  # False: invalidated ball
+        self._edge_alive = np.ones(len(roadmap.edges.reshape(-1, 2)), dtype=bool)
         # stored ball chains of polytope edges: (u, v) -> edge index
         self._edge_index: dict[tuple[int, int], int] = {}
         if roadmap.chain_ptr is not None:
@@ -170,7 +173,48 @@ class PBRMPlanner:
 
     def _links(self, q: np.ndarray, r: float, dist: np.ndarray) -> np.ndarray:
         """Roadmap vertices whose ball intersects ``B(q, r)``."""
-        return np.flatnonzero(dist < r + self._radii - OVERLAP_TOL)
+        return np.flatnonzero((dist < r + self._radii - OVERLAP_TOL) & self._alive)
+
+    def invalidate(self, points: np.ndarray) -> int:
+        """Lazy roadmap repair: drop what a conventional checker proved wrong.
+
+        Every roadmap ball containing one of ``points`` (configurations in collision) loses
+        its vertex and edges, and every polytope edge whose stored ball chain contains one
+        loses that edge; the search tables are rebuilt. The change persists for later
+        queries of this planner (the roadmap object itself is not modified).
+
+        Args:
+            points: (P, D) colliding configurations.
+
+        Returns:
+            Number of balls plus edges removed (0: none of the points lies in a ball or
+            chain of the roadmap).
+        """
+        pts = np.atleast_2d(np.asarray(points, dtype=float))
+        rm = self.roadmap
+        e = rm.edges.reshape(-1, 2)
+        if pts.size == 0 or pts.shape[1] != self.dim:
+            return 0
+        d = np.linalg.norm(self._centres[None, :, :] - pts[:, None, :], axis=2)
+        bad = np.flatnonzero(np.any(d < self._radii, axis=0) & self._alive)
+        drop = np.isin(e, bad).any(axis=1)
+        if rm.chain_ptr is not None and len(rm.chain_radii):
+            dc = np.linalg.norm(rm.chain_centres[None, :, :] - pts[:, None, :], axis=2)
+            hit = np.flatnonzero(np.any(dc < rm.chain_radii, axis=0))
+            drop[np.searchsorted(rm.chain_ptr, hit, side="right") - 1] = True
+        drop &= self._edge_alive
+        if bad.size == 0 and not drop.any():
+            return 0
+        self._alive[bad] = False
+        self._edge_alive &= ~drop
+        for k in np.flatnonzero(drop):
+            self._edge_index.pop((int(e[k, 0]), int(e[k, 1])), None)
+        self.graph = RoadmapGraph(replace(rm, edges=e[self._edge_alive],
+                                          edge_kinds=rm.edge_kinds[self._edge_alive],
+                                          chain_ptr=None, chain_centres=None, chain_radii=None))
+        self.search = self.search if self.graph.has_apsp else "astar"
+        logger.info("PBRM roadmap repair: %d balls and %d edges invalidated", bad.size, int(drop.sum()))
+        return int(bad.size + drop.sum())
 
     def _checked_link(
         self, q: np.ndarray, dist: np.ndarray, surfaces_tried: bool
@@ -184,8 +228,8 @@ class PBRMPlanner:
             ``(node (1,) or empty, entry waypoint or None, segments checked)``.
         """
         m = len(self._radii)
-        key = dist - self._radii
-        order = np.argsort(key)[: min(self.k_fallback, m)]
+        key = np.where(self._alive, dist - self._radii, np.inf)
+        order = np.argsort(key)[: min(self.k_fallback, int(self._alive.sum()))]
         if surfaces_tried:
             order = order[min(self.k_neighbors, m):]
         if order.size == 0:
@@ -232,9 +276,11 @@ class PBRMPlanner:
             tried, targets, target_r = [], [], []
             for i in need:
                 # hybrid ends aim at the nearest ball surfaces, traced ends at centres
-                key = dist[i] - self._radii if hybrid[i] else dist[i]
+                key = dist[i] - self._radii if hybrid[i] else dist[i].copy()
+                key[~self._alive] = np.inf
                 near = np.argpartition(key, k - 1)[:k] if k < m else np.arange(m)
                 near = near[np.argsort(key[near])]
+                near = near[np.isfinite(key[near])]  # invalidated balls
                 tried.append(near)
                 c, r = self._centres[near], self._radii[near]
                 if hybrid[i]:

@@ -36,7 +36,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from nscdf.plan.field import DistanceField
-from nscdf.plan.tracing import effective_radius, effective_radius_and_grad, segments_free, trace_chains
+from nscdf.plan.tracing import (
+    effective_radius,
+    effective_radius_and_grad,
+    segments_free,
+    trace_chains,
+)
 
 __all__ = ["EDGE_BALL", "EDGE_HYBRID", "EDGE_POLYTOPE", "Roadmap", "balls_overlap", "build_roadmap",
            "connect_components"]
