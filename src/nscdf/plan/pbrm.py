@@ -179,8 +179,9 @@ class PBRMPlanner:
         """Lazy roadmap repair: drop what a conventional checker proved wrong.
 
         Every roadmap ball containing one of ``points`` (configurations in collision) loses
-        its vertex and edges, and every polytope edge whose stored ball chain contains one
-        loses that edge; the search tables are rebuilt. The change persists for later
+        its vertex and edges; every edge whose stored ball chain contains one, or whose
+        straight centre segment passes through one (within 1e-9), loses that edge; the
+        search tables are rebuilt. The change persists for later
         queries of this planner (the roadmap object itself is not modified).
 
         Args:
@@ -202,6 +203,14 @@ class PBRMPlanner:
             dc = np.linalg.norm(rm.chain_centres[None, :, :] - pts[:, None, :], axis=2)
             hit = np.flatnonzero(np.any(dc < rm.chain_radii, axis=0))
             drop[np.searchsorted(rm.chain_ptr, hit, side="right") - 1] = True
+        # edges whose straight centre segment holds a colliding state (hybrid and traced
+        # polytope edges: PBRM paths run along them)
+        ca, cb = self._centres[e[:, 0]], self._centres[e[:, 1]]
+        v = cb - ca
+        t = np.einsum("ped,ed->pe", pts[:, None, :] - ca[None], v) / np.maximum(
+            np.einsum("ed,ed->e", v, v), 1e-300)
+        foot = ca[None] + np.clip(t, 0.0, 1.0)[..., None] * v[None]
+        drop |= np.any(np.linalg.norm(pts[:, None, :] - foot, axis=2) < 1e-9, axis=0)
         drop &= self._edge_alive
         if bad.size == 0 and not drop.any():
             return 0

@@ -496,9 +496,9 @@ def connect_components(roadmap: Roadmap, segments_free, k: int = 20) -> int:
     pairs to the rest of the roadmap with the smallest gap between their surfaces
     (``|c_a - c_b| - r_a - r_b``) are checked in one call of
     ``segments_free(a (S, D), b (S, D)) -> (S,) bool``; the free one with the smallest gap
-    becomes an :data:`EDGE_HYBRID` edge ``(a, b)``. Only the part of the centre segment
-    between the balls is checked (from ``0.9 r_a`` past ``c_a`` to ``0.9 r_b`` before
-    ``c_b``): the rest lies inside the two free balls. Repeats until no component can be
+    becomes an :data:`EDGE_HYBRID` edge ``(a, b)``. The whole centre segment is checked
+    (not only its part between the balls), so a PBRM path along the edge is sampled by the
+    final exact check exactly where the edge was checked. Repeats until no component can be
     joined.
 
     Returns:
@@ -538,11 +538,8 @@ def connect_components(roadmap: Roadmap, segments_free, k: int = 20) -> int:
                 continue
             tried.update((min(p), max(p)) for p in pairs)
             pa, pb = np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
-            u = c_all[pb] - c_all[pa]
-            u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12)
-            a_pts = c_all[pa] + (0.9 * r_all[pa])[:, None] * u
-            b_pts = c_all[pb] - (0.9 * r_all[pb])[:, None] * u
-            free = np.asarray(segments_free(a_pts, b_pts), dtype=bool)
+            # the whole centre segment, sampled as the path check will sample it
+            free = np.asarray(segments_free(c_all[pa], c_all[pb]), dtype=bool)
             if free.any():
                 f = int(np.flatnonzero(free)[0])
                 new_edges.append((min(pairs[f]), max(pairs[f])))
