@@ -393,15 +393,17 @@ class Planner:
         """Lazy repair of a PBRM/PBRM* answer the exact checker rejected: the balls and
         ball chains containing the colliding states are removed from the planner's roadmap
         (:meth:`PBRMPlanner.invalidate`) and the query is answered again, at most
-        ``settings.max_repairs`` times. The time of the rejected attempts and of their
-        exact checks is added to the result (phase ``repair``)."""
+        ``settings.max_repairs`` times. The time of the rejected attempts, of their exact
+        checks and of the repairs is added to the result (phase ``repair``)."""
         spent = res.time_ms + self.last_verify_ms
         for _ in range(self.settings.max_repairs):
+            t_fix = time.perf_counter()
             pts = densify(res.path, self.settings.resolution)
             bad = pts[self.exact.in_collision(pts, self.world)]
             if self._backend.impl.invalidate(bad) == 0:
-                break  # the collision is on a query link, not in the roadmap
+                break  # the collision is outside the roadmap (a query link or end ball)
             t0 = time.perf_counter()
+            spent += (t0 - t_fix) * 1e3  # locating the collision and repairing count too
             try:
                 new = self._backend.plan(start, goal)
             except ValueError as exc:
