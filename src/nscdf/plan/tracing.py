@@ -41,6 +41,17 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 
+def _stop_distance(length: np.ndarray, end_radius: np.ndarray | None, depth: float) -> np.ndarray:
+    """How far along each segment tracing must get: ``length``, or with free balls of
+    radius ``end_radius`` at the segment ends, ``length - depth * end_radius``."""
+    if end_radius is None:
+        return length
+    end_radius = np.asarray(end_radius, dtype=float).reshape(-1)
+    if end_radius.shape != length.shape:
+        raise ValueError(f"end_radius must have shape {length.shape}, got {end_radius.shape}")
+    return length - depth * np.maximum(end_radius, 0.0)
+
+
 def _margin(field: DistanceField, margin: float | None) -> float:
     return float(field.margin if margin is None else margin)
 
@@ -153,13 +164,7 @@ def segments_free(
     delta = b - a
     length = np.linalg.norm(delta, axis=1)
     direction = delta / np.where(length > 0, length, 1.0)[:, None]
-    if end_radius is None:
-        goal_t = length
-    else:
-        end_radius = np.asarray(end_radius, dtype=float).reshape(-1)
-        if end_radius.shape != (n,):
-            raise ValueError(f"end_radius must have shape ({n},), got {end_radius.shape}")
-        goal_t = np.maximum(length - np.maximum(end_radius, 0.0), 0.0)
+    goal_t = np.maximum(_stop_distance(length, end_radius, 1.0), 0.0)
     t = np.zeros(n)
     in_box = (
         np.all(a >= lower, axis=1)
@@ -273,13 +278,7 @@ def trace_chains(
     delta = b - a
     length = np.linalg.norm(delta, axis=1)
     u = delta / np.where(length > 0, length, 1.0)[:, None]
-    if end_radius is None:
-        goal_t = length
-    else:
-        end_radius = np.asarray(end_radius, dtype=float).reshape(-1)
-        if end_radius.shape != (n,):
-            raise ValueError(f"end_radius must have shape ({n},), got {end_radius.shape}")
-        goal_t = length - 0.5 * np.maximum(end_radius, 0.0)
+    goal_t = _stop_distance(length, end_radius, 0.5)
     t = np.zeros(n)
     pts: list[list[np.ndarray]] = [[] for _ in range(n)]
     rads: list[list[float]] = [[] for _ in range(n)]
