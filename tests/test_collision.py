@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from nscdf import Obstacle, World, systems
-from nscdf.collision import BatchedChecker, ExactChecker
+from nscdf.collision import BatchedChecker, CompiledChecker, ExactChecker
 from nscdf.collision.exact import CONTACT_TOLERANCE
 
 ALL = systems.names()
@@ -35,11 +35,12 @@ def _bisect_to_contact(s, fast, world, rng, n_pairs=1000, tol=1e-10):
     return np.concatenate([a, b])
 
 
+@pytest.mark.parametrize("cls", [BatchedChecker, CompiledChecker])
 @pytest.mark.parametrize("sid", ALL)
-def test_batched_equals_exact_on_random_and_near_contact_configurations(sid):
+def test_batched_equals_exact_on_random_and_near_contact_configurations(sid, cls):
     rng = np.random.default_rng(zlib.crc32(sid.encode()))
     s = systems.get(sid)
-    exact, fast = ExactChecker(s), BatchedChecker(s)
+    exact, fast, num = ExactChecker(s), cls(s), BatchedChecker(s)
     world = _world(s, rng)
     q = s.sample_uniform(N_RANDOM, rng)
     ve, vb = exact.in_collision(q, world), fast.in_collision(q, world)
@@ -57,7 +58,7 @@ def test_batched_equals_exact_on_random_and_near_contact_configurations(sid):
     qc = _bisect_to_contact(s, fast, world, rng)
     assert len(qc) >= 400
     vb, ve = fast.in_collision(qc, world), exact.in_collision(qc, world)
-    sep = np.minimum(fast.self_separation(qc), fast.obstacle_separation(qc, G, cull=False).min(axis=1))
+    sep = np.minimum(num.self_separation(qc), num.obstacle_separation(qc, G, cull=False).min(axis=1))
     half = len(qc) // 2
     kinematic = s.feasible(qc[:half]) != s.feasible(qc[half:])  # wd: the A5-limit boundary
     assert np.abs(sep[np.r_[~kinematic, ~kinematic]]).max() < 1e-8, "bisection must end at contact"
@@ -125,15 +126,20 @@ def test_collision_against_hand_computed_cases():
 
 def test_checkers_reject_bad_input():
     s = systems.get("sc3")
-    fast, exact = BatchedChecker(s), ExactChecker(s)
+    fast, exact, comp = BatchedChecker(s), ExactChecker(s), CompiledChecker(s)
     w = World("sc3", [])
-    for chk in (fast, exact):
+    for chk in (fast, exact, comp):
         with pytest.raises(ValueError, match="outside its limits"):
             chk.in_collision([[0.0, 0.0, 5.0]], w)
         with pytest.raises(ValueError, match="non-finite"):
             chk.in_collision([[0.0, np.nan, 0.0]], w)
-    with pytest.raises(ValueError, match=r"shape \(N, 4\)"):
-        fast.collide_obstacles(np.zeros((2, 3)), np.zeros((3, 3)))
+    for chk in (fast, comp):
+        with pytest.raises(ValueError, match=r"shape \(N, 4\)"):
+            chk.collide_obstacles(np.zeros((2, 3)), np.zeros((3, 3)))
+        with pytest.raises(ValueError, match="non-finite"):
+            chk.collide_obstacles(np.zeros((2, 3)), [[0.3, 0.0, 0.2, np.nan]])
+    with pytest.raises(ValueError, match="not 'sc3'"):
+        comp.in_collision(np.zeros((1, 3)), World("sc4", []))
 
 
 @pytest.mark.slow
@@ -144,4 +150,42 @@ def test_agreement_on_many_configurations_and_cluttered_worlds(sid):
     s = systems.get(sid)
     world = _world(s, rng, n=5)
     q = s.sample_uniform(200_000, rng)
-    np.testing.assert_array_equal(BatchedChecker(s).in_collision(q, world), ExactChecker(s).in_collision(q, world))
+    want = ExactChecker(s).in_collision(q, world)
+    np.testing.assert_array_equal(BatchedChecker(s).in_collision(q, world), want)
+    np.testing.assert_array_equal(CompiledChecker(s).in_collision(q, world), want)
+
+
+@pytest.mark.parametrize("sid", ALL)
+def test_compiled_equals_batched_exactly(sid):
+    """The compiled kernel evaluates the numpy checker's formulas: identical verdicts on
+    random configurations against many obstacles (mr: many offsets), on cluttered worlds,
+    and on both sides of contacts found by bisection with the numpy checker."""
+    rng = np.random.default_rng(zlib.crc32(f"compiled-{sid}".encode()))
+    s = systems.get(sid)
+    num, comp = BatchedChecker(s), CompiledChecker(s)
+    q = s.sample_uniform(N_RANDOM, rng)
+    G = s.sample_obstacles(64, rng)
+    vo = num.collide_obstacles(q[:5000], G)
+    assert 0.005 < vo.mean() < 0.5
+    np.testing.assert_array_equal(comp.collide_obstacles(q[:5000], G), vo)
+    np.testing.assert_array_equal(comp.collide_self(q), num.collide_self(q))
+    world = _world(s, rng, n=8)
+    np.testing.assert_array_equal(comp.in_collision(q, world), num.in_collision(q, world))
+    qc = _bisect_to_contact(s, num, world, rng, n_pairs=500)
+    np.testing.assert_array_equal(comp.in_collision(qc, world), num.in_collision(qc, world))
+    # small batches and the (D,) shape take the same kernel
+    np.testing.assert_array_equal(
+        np.concatenate([comp.in_collision(c, world) for c in np.array_split(qc[:700], 100)]),
+        num.in_collision(qc[:700], world),
+    )
+    assert comp.in_collision(qc[0], world).shape == (1,)
+    # an obstacle over the robot's fixed base collides at every configuration
+    if s.family != "offset":
+        m = s.model
+        i = next(i for i, p in enumerate(m.primitives) if p.link in num._fixed)
+        poses = m.primitive_poses(m.link_transforms(s.to_urdf(q[:1])))
+        g = np.zeros(s.geom_dim)
+        g[:3] = poses[0, i, :3, 3]  # the centre of a primitive of a link that never moves
+        g[3:] = 0.02
+        np.testing.assert_array_equal(comp.collide_obstacles(q[:50], g), np.ones((50, 1), bool))
+        assert comp.in_collision(q[:50], World(s.id, [Obstacle(s.family, g)])).all()

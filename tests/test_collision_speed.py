@@ -1,9 +1,10 @@
-"""Correctness of the speed-ups of the exact checker and of the fastest (dispatching) one.
+"""Correctness of the speed-ups of the exact checker and of the fastest (compiled) one.
 
 No timing assertions: the optimised :class:`ExactChecker` (batched FK, quaternions, bounding
 sphere broad phase, cached obstacles, scalar path for small batches) and
 :class:`FastestChecker` must give the batched checker's verdicts on random configurations
-(away from contact, where ``tests/test_collision.py`` shows both agree exactly).
+(away from contact, where ``tests/test_collision.py`` shows both agree exactly), for every
+batch size and with its caches of worlds and fixed-link verdicts.
 """
 
 from __future__ import annotations
@@ -15,9 +16,10 @@ import numpy as np
 import pytest
 
 from nscdf import Obstacle, World, systems
-from nscdf.collision import BatchedChecker, ExactChecker, FastestChecker
+from nscdf.collision import BatchedChecker, CompiledChecker, ExactChecker, FastestChecker
 from nscdf.collision import exact as exact_mod
 from nscdf.collision.exact import rotation_to_quaternion
+from nscdf.collision.hybrid import measure_batch_sizes
 
 ALL = systems.names()
 N_RANDOM = 5000
@@ -151,12 +153,13 @@ def test_optimised_exact_equals_batched_on_random_configurations(sid):
 
 @pytest.mark.parametrize("sid", ALL)
 def test_fastest_checker_equals_batched_for_all_batch_sizes(sid):
+    """FastestChecker (the compiled kernel) at batch sizes 1, 7 and beyond its thread chunk."""
     rng = np.random.default_rng(_seed(sid, "fastest"))
     s = systems.get(sid)
-    fast, fastest = BatchedChecker(s), FastestChecker(s)
-    assert 1 < fastest.crossover <= 5000
+    fast, fastest = BatchedChecker(s), FastestChecker(s, n_threads=2)
+    assert isinstance(fastest, CompiledChecker)
     world = _world(s, rng)
-    q = s.sample_uniform(N_RANDOM, rng)
+    q = s.sample_uniform(N_RANDOM, rng)  # > one thread chunk: split over the pool
     vb = fast.in_collision(q, world)
     np.testing.assert_array_equal(fastest.in_collision(q, world), vb)
     np.testing.assert_array_equal(
@@ -168,19 +171,23 @@ def test_fastest_checker_equals_batched_for_all_batch_sizes(sid):
     np.testing.assert_array_equal(
         np.concatenate([fastest.in_collision(c, world) for c in chunks]), vb[:2100]
     )
-    # the FCL side on the big batch as well (crossover above it)
-    forced = FastestChecker(s, crossover=10**9)
-    np.testing.assert_array_equal(forced.in_collision(q, world), vb)
     G = world.geometry(s.family)
-    for chk in (fastest, forced):
-        np.testing.assert_array_equal(chk.collide_self(q[:7]), fast.collide_self(q[:7]))
-        np.testing.assert_array_equal(
-            chk.collide_obstacles(q[:7], G), fast.collide_obstacles(q[:7], G)
-        )
-        np.testing.assert_array_equal(chk.collide_self(q), fast.collide_self(q))
-        np.testing.assert_array_equal(chk.collide_obstacles(q, G), fast.collide_obstacles(q, G))
-    with pytest.raises(ValueError, match="crossover"):
-        FastestChecker(s, crossover=0)
+    np.testing.assert_array_equal(fastest.collide_self(q[:7]), fast.collide_self(q[:7]))
+    np.testing.assert_array_equal(fastest.collide_obstacles(q[:7], G), fast.collide_obstacles(q[:7], G))
+    np.testing.assert_array_equal(fastest.collide_self(q), fast.collide_self(q))
+    np.testing.assert_array_equal(fastest.collide_obstacles(q, G), fast.collide_obstacles(q, G))
+    one = CompiledChecker(s, n_threads=1)  # the same answers without the thread pool
+    np.testing.assert_array_equal(one.in_collision(q, world), vb)
+
+
+def test_measure_batch_sizes_reports_every_checker_and_size():
+    s = systems.get("sc3")
+    world = _world(s, np.random.default_rng(3))
+    table = measure_batch_sizes(s, world, sizes=(1, 8), seconds=0.005)
+    assert sorted(table) == [1, 8]
+    for row in table.values():
+        assert set(row) == {"exact", "batched", "compiled"}
+        assert all(np.isfinite(v) and v > 0 for v in row.values())
 
 
 @pytest.mark.parametrize("sid", ["sc3", "mr", "wd"])
@@ -192,20 +199,22 @@ def test_obstacle_cache_does_not_leak_across_worlds(sid):
     worlds = [_world(s, rng) for _ in range(2)]
     want = [fast.in_collision(q, w) for w in worlds]
     assert (want[0] != want[1]).any(), "the two worlds must give different verdicts"
-    chk = ExactChecker(s)  # one checker, both worlds interleaved, big and small batches
-    for _ in range(2):
-        for w, v in zip(worlds, want):
-            np.testing.assert_array_equal(chk.in_collision(q, w), v)
-            np.testing.assert_array_equal(
-                np.array([chk.in_collision(x, w)[0] for x in q[:200]]), v[:200]
-            )
-    # obstacles passed directly: each G gets its own objects
     Ga, Gb = s.sample_obstacles(3, rng), s.sample_obstacles(3, rng)
-    for G in (Ga, Gb, Ga):
-        np.testing.assert_array_equal(chk.collide_obstacles(q, G), fast.collide_obstacles(q, G))
-    # a world equal to a cached one (same obstacles, new object) gives the same verdicts
-    again = World(sid, [Obstacle(o.family, o.g) for o in worlds[0].obstacles])
-    np.testing.assert_array_equal(chk.in_collision(q, again), want[0])
+    # one checker, both worlds interleaved, big and small batches (the compiled checker
+    # caches validated worlds and, per obstacle set, the verdicts of the fixed links)
+    for chk in (ExactChecker(s), CompiledChecker(s)):
+        for _ in range(2):
+            for w, v in zip(worlds, want):
+                np.testing.assert_array_equal(chk.in_collision(q, w), v)
+                np.testing.assert_array_equal(
+                    np.array([chk.in_collision(x, w)[0] for x in q[:200]]), v[:200]
+                )
+        # obstacles passed directly: each G gets its own objects
+        for G in (Ga, Gb, Ga):
+            np.testing.assert_array_equal(chk.collide_obstacles(q, G), fast.collide_obstacles(q, G))
+        # a world equal to a cached one (same obstacles, new object) gives the same verdicts
+        again = World(sid, [Obstacle(o.family, o.g) for o in worlds[0].obstacles])
+        np.testing.assert_array_equal(chk.in_collision(q, again), want[0])
 
 
 def test_optimised_exact_still_validates_input():

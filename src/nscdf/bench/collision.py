@@ -1,9 +1,11 @@
-"""Benchmark the exact (python-fcl) and batched (numpy) collision checkers of one system.
+"""Benchmark the exact (python-fcl), batched (numpy) and compiled (numba) collision checkers.
 
 Throughput is counted in configuration x obstacle checks per second (self-collision is
 reported separately, in configurations per second); agreement is the fraction of identical
-verdicts on the same random configurations and obstacles. Both run in the same process on
-the same inputs, so the speed-up is a ratio measured in one run.
+verdicts on the same random configurations and obstacles. All run in the same process on
+the same inputs, so the speed-ups are ratios measured in one run. The JSON also holds the
+small-batch table (``in_collision`` time per configuration at batch sizes 1..4096, one
+thread, 3 obstacles) that decides which checker is the fastest.
 """
 
 from __future__ import annotations
@@ -15,7 +17,9 @@ import time
 
 import numpy as np
 
-from nscdf.collision import BatchedChecker, ExactChecker
+from nscdf import Obstacle, World
+from nscdf.collision import BatchedChecker, CompiledChecker, ExactChecker
+from nscdf.collision.hybrid import measure_batch_sizes
 from nscdf.systems import get
 
 
@@ -37,17 +41,21 @@ def bench_collision(
     n_obs = 1 if s.family == "offset" and obstacles < 1 else obstacles
     G = s.sample_obstacles(n_obs, rng)
     q = s.sample_uniform(samples, rng)
-    batched, exact = BatchedChecker(s), ExactChecker(s)
-    batched.collide_obstacles(q[:64], G)  # warm-up
+    batched, compiled, exact = BatchedChecker(s), CompiledChecker(s), ExactChecker(s)
 
-    best = np.inf
-    for _ in range(repeats):
-        t = time.perf_counter()
-        vb = batched.collide_obstacles(q, G)
-        best = min(best, time.perf_counter() - t)
-    t = time.perf_counter()
-    sb = batched.collide_self(q)
-    t_self_b = time.perf_counter() - t
+    def best_of(f) -> tuple[float, np.ndarray]:
+        f(q[:64])  # warm-up (and the compiled kernel's first-call compilation)
+        best, out = np.inf, None
+        for _ in range(repeats):
+            t = time.perf_counter()
+            out = f(q)
+            best = min(best, time.perf_counter() - t)
+        return best, out
+
+    t_b, vb = best_of(lambda x: batched.collide_obstacles(x, G))
+    t_c, vc = best_of(lambda x: compiled.collide_obstacles(x, G))
+    t_self_b, sb = best_of(batched.collide_self)
+    t_self_c, sc = best_of(compiled.collide_self)
 
     ne = min(exact_samples, samples)
     t = time.perf_counter()
@@ -57,25 +65,36 @@ def bench_collision(
     se = exact.collide_self(q[:ne])
     t_self_e = time.perf_counter() - t
 
-    rate_b = samples * n_obs / best
+    rate_b, rate_c = samples * n_obs / t_b, samples * n_obs / t_c
     rate_e = ne * n_obs / t_exact
+    k = 1 if s.family == "offset" else 3
+    world = World(system_id, [Obstacle(s.family, g) for g in G[:k]])
+    sizes = measure_batch_sizes(s, world, rng=np.random.default_rng(seed + 1))
     return {
         "system": system_id,
         "samples": samples,
         "obstacles": n_obs,
         "exact_samples": ne,
         "batched_checks_per_s": rate_b,
+        "compiled_checks_per_s": rate_c,
         "exact_checks_per_s": rate_e,
         "speedup": rate_b / rate_e,
+        "compiled_speedup": rate_c / rate_e,
         "batched_self_configs_per_s": samples / t_self_b,
+        "compiled_self_configs_per_s": samples / t_self_c,
         "exact_self_configs_per_s": ne / t_self_e,
         "self_speedup": (samples / t_self_b) / (ne / t_self_e),
+        "compiled_self_speedup": (samples / t_self_c) / (ne / t_self_e),
         "agreement_obstacles": float((vb[:ne] == ve).mean()),
         "mismatches_obstacles": int((vb[:ne] != ve).sum()),
+        "compiled_mismatches_obstacles": int((vc[:ne] != ve).sum()),
+        "compiled_vs_batched_mismatches": int((vc != vb).sum()) + int((sc != sb).sum()),
         "agreement_self": float((sb[:ne] == se).mean()),
         "mismatches_self": int((sb[:ne] != se).sum()),
+        "compiled_mismatches_self": int((sc[:ne] != se).sum()),
         "fraction_colliding": float(ve.mean()),
         "fraction_self_colliding": float(se.mean()),
+        "batch_size_us_per_config": {str(n): row for n, row in sizes.items()},
         "threads": batched.n_threads,
         "machine": platform.machine(),
         "seed": seed,
@@ -98,11 +117,18 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(r, indent=2))
         return 0
-    print(f"system {r['system']}: {r['samples']} configurations x {r['obstacles']} obstacles")
-    print(f"  batched  {r['batched_checks_per_s'] / 1e6:10.2f} M checks/s")
-    print(f"  exact    {r['exact_checks_per_s'] / 1e6:10.4f} M checks/s   speed-up {r['speedup']:.0f}x")
-    print(f"  agreement {r['agreement_obstacles'] * 100:.4f} % ({r['mismatches_obstacles']} mismatches of {r['exact_samples'] * r['obstacles']})")
-    print(f"  self: batched {r['batched_self_configs_per_s'] / 1e6:.2f} M configs/s, exact "
-          f"{r['exact_self_configs_per_s'] / 1e3:.1f} k configs/s, speed-up {r['self_speedup']:.0f}x, "
-          f"agreement {r['agreement_self'] * 100:.4f} %")
+    print(f"system {r['system']}: {r['samples']} configurations x {r['obstacles']} obstacles, {r['threads']} threads")
+    print(f"  compiled {r['compiled_checks_per_s'] / 1e6:10.2f} M checks/s   speed-up {r['compiled_speedup']:.0f}x")
+    print(f"  batched  {r['batched_checks_per_s'] / 1e6:10.2f} M checks/s   speed-up {r['speedup']:.0f}x")
+    print(f"  exact    {r['exact_checks_per_s'] / 1e6:10.4f} M checks/s")
+    n = r["exact_samples"] * r["obstacles"]
+    print(f"  mismatches against exact: compiled {r['compiled_mismatches_obstacles']}, batched "
+          f"{r['mismatches_obstacles']} of {n}; compiled vs batched {r['compiled_vs_batched_mismatches']}")
+    print(f"  self: compiled {r['compiled_self_configs_per_s'] / 1e6:.2f} M configs/s ({r['compiled_self_speedup']:.0f}x), "
+          f"batched {r['batched_self_configs_per_s'] / 1e6:.2f} M ({r['self_speedup']:.0f}x), exact "
+          f"{r['exact_self_configs_per_s'] / 1e3:.1f} k configs/s; mismatches compiled "
+          f"{r['compiled_mismatches_self']}, batched {r['mismatches_self']}")
+    print("  in_collision, us per configuration (1 thread, small world): batch  exact  batched  compiled")
+    for size, row in r["batch_size_us_per_config"].items():
+        print(f"    {int(size):6d} {row['exact']:8.2f} {row['batched']:8.2f} {row['compiled']:8.2f}")
     return 0

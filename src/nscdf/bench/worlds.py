@@ -153,9 +153,9 @@ def make_queries(
 
         checker = ExactChecker(system)
     max_attempts = 200 * n_queries if max_attempts is None else int(max_attempts)
-    from nscdf.collision import BatchedChecker
+    from nscdf.collision import CompiledChecker
 
-    fast = BatchedChecker(system)
+    fast = CompiledChecker(system)
     out: list[np.ndarray] = []
     attempts = 0
     while len(out) < n_queries and attempts < max_attempts:

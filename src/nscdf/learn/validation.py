@@ -14,8 +14,8 @@ Procedure (one system):
    one pass), which is exactly ``in_collision`` of every one-obstacle world, but checks
    self-collision once instead of ``n_obstacles`` times. The exact checker is
    single-threaded Python/FCL, so the grid is split into chunks over a pool of
-   ``n_workers`` processes. ``truth='batched'`` uses the vectorised
-   :class:`~nscdf.collision.BatchedChecker` instead (same geometry and, per the collision
+   ``n_workers`` processes. ``truth='batched'`` uses the compiled
+   :class:`~nscdf.collision.CompiledChecker` instead (same geometry and, per the collision
    tests, the same verdicts except within ~1e-5 m of contact; orders of magnitude faster);
 5. predictions: the learned field of that world (:func:`load_world_field`, min over the
    obstacle network and the self network), "in collision" where ``field < 0`` (without
@@ -149,9 +149,9 @@ def exact_truth(system_id: str, q: np.ndarray, G: np.ndarray, n_workers: int | N
 
 
 def _batched_truth(system_id: str, q: np.ndarray, G: np.ndarray) -> np.ndarray:
-    from nscdf.collision.batched import BatchedChecker
+    from nscdf.collision.compiled import CompiledChecker
 
-    chk = BatchedChecker(get(system_id))
+    chk = CompiledChecker(get(system_id))
     return (chk.collide_obstacles(q, G) | chk.collide_self(q)[:, None]).T.copy()
 
 

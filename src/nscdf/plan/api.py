@@ -15,9 +15,12 @@ prm_star      none                                                              
 PBRM/PBRM* use a distance field (``DistanceField`` protocol): the learned field, or by
 default the certified :class:`~nscdf.plan.clearance_field.ClearanceField`. The OMPL
 baselines use a validity checker, selectable by name (:data:`CHECKERS`) and reported in
-:attr:`Planner.label`: ``"fcl"``, the exact python-fcl checker, or ``"batched"``, the
-project's fastest exact-equivalent checker (:class:`~nscdf.collision.BatchedChecker`, the same
-URDF primitives with closed-form tests; verdicts equal FCL's except within 1e-5 m of contact).
+:attr:`Planner.label`: ``"fcl"``, the exact python-fcl checker; ``"batched"``, the numpy
+checker (:class:`~nscdf.collision.BatchedChecker`, the same URDF primitives with closed-form
+tests); ``"compiled"``, the same tests in one fused numba kernel
+(:class:`~nscdf.collision.CompiledChecker`); ``"fastest"``, the project's fastest
+exact-equivalent checker (:class:`~nscdf.collision.FastestChecker`, today the compiled one).
+The verdicts of all but FCL are identical; they equal FCL's except within 1e-5 m of contact.
 
 Verification. Every returned path is re-checked by the exact python-fcl checker on the path
 densified at ``resolution`` planned units (Euclidean), by default
@@ -54,7 +57,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nscdf.collision import BatchedChecker, ExactChecker, FastestChecker
+from nscdf.collision import BatchedChecker, CompiledChecker, ExactChecker, FastestChecker
 from nscdf.plan.field import DistanceField
 from nscdf.plan.ompl_adapters import DEFAULT_RESOLUTION, PRMBaseline, PRMStarBaseline, densify
 from nscdf.plan.pbrm import PBRMPlanner
@@ -120,7 +123,8 @@ def _batched_validity(system: System, world: World) -> Callable[[np.ndarray], np
 CHECKERS: dict[str, Callable[[System, World], Callable[[np.ndarray], np.ndarray]]] = {
     "fcl": _fcl_validity,
     "batched": _batched_validity,
-    # FCL below the system's crossover batch size, numpy above (nscdf.collision.hybrid)
+    "compiled": lambda system, world: CompiledChecker(system, n_threads=1).validity(world),
+    # the fastest at every batch size (nscdf.collision.hybrid): today the compiled one
     "fastest": lambda system, world: FastestChecker(system, n_threads=1).validity(world),
 }
 

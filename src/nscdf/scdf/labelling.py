@@ -4,8 +4,8 @@
 to the callables of :mod:`nscdf.scdf.dataset`: ``label_grid(g)``, ``label_points(q, g)``,
 ``sample_obstacles(n, rng)``, plus ``many(G)`` that labels the grid for a whole shard of
 obstacles in one batched call (forward kinematics of the grid is then shared by all of
-them). Verdicts come from :class:`nscdf.collision.BatchedChecker`, which the tests prove
-equal to the exact python-fcl checker. The object is picklable (it rebuilds its checker
+them). Verdicts come from :class:`nscdf.collision.CompiledChecker`, which the tests prove
+equal to the numpy checker and to the exact python-fcl checker. The object is picklable (it rebuilds its checker
 lazily), so it works in the dataset's process pool.
 
 Example:
@@ -58,9 +58,9 @@ class SystemLabeller:
     @property
     def checker(self):
         if self._checker is None:
-            from nscdf.collision import BatchedChecker
+            from nscdf.collision import CompiledChecker
 
-            self._checker = BatchedChecker(get(self.system_id), n_threads=self.threads)
+            self._checker = CompiledChecker(get(self.system_id), n_threads=self.threads)
         return self._checker
 
     @property

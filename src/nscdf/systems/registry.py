@@ -91,11 +91,23 @@ class System:
         return load_robot(self.urdf_path, self.srdf_path)
 
     @cached_property
+    def _limits_tol(self) -> tuple[np.ndarray, np.ndarray]:
+        """Limits widened by the tolerance of :meth:`check_q` (1e-9)."""
+        return np.asarray(self.lower, dtype=float) - 1e-9, np.asarray(self.upper, dtype=float) + 1e-9
+
+    @cached_property
     def batched_checker(self):
         """The system's :class:`nscdf.collision.BatchedChecker` (built once, for the samplers)."""
         from nscdf.collision.batched import BatchedChecker
 
         return BatchedChecker(self)
+
+    @cached_property
+    def compiled_checker(self):
+        """The system's :class:`nscdf.collision.CompiledChecker` (built once, for the samplers)."""
+        from nscdf.collision.compiled import CompiledChecker
+
+        return CompiledChecker(self)
 
     # ------------------------------------------------------------------ inputs
     def check_q(self, q, name: str = "q") -> np.ndarray:
@@ -115,11 +127,13 @@ class System:
                 f"{name}: system {self.id} expects shape (B, {self.dof}) or ({self.dof},) "
                 f"for joints {self.joint_names}, got {np.shape(q)}"
             )
+        lo, hi = self._limits_tol
+        if ((arr >= lo) & (arr <= hi)).all():  # one pass: NaN fails both comparisons
+            return arr
         if not np.all(np.isfinite(arr)):
             b = int(np.argwhere(~np.isfinite(arr))[0, 0])
             raise ValueError(f"{name}: configuration {b} has non-finite entries: {arr[b]}")
-        tol = 1e-9
-        bad = (arr < self.lower - tol) | (arr > self.upper + tol)
+        bad = (arr < lo) | (arr > hi)
         if bad.any():
             b, j = (int(v) for v in np.argwhere(bad)[0])
             raise ValueError(
@@ -240,13 +254,13 @@ class System:
         self, n: int, world: World, rng: np.random.Generator, max_batches: int = 1000
     ) -> np.ndarray:
         """(n, D) configurations uniform in the limits and collision-free in ``world``
-        (obstacles and self-collision, by the batched checker).
+        (obstacles and self-collision, by the compiled checker).
 
         Raises:
             RuntimeError: if fewer than n free configurations were found in ``max_batches``
                 batches (the world is (almost) fully blocked).
         """
-        checker = self.batched_checker
+        checker = self.compiled_checker
         self.check_world(world)
         out = []
         have = 0

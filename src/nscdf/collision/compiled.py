@@ -1,0 +1,627 @@
+"""The compiled collision checker: one fused numba kernel per call.
+
+:class:`CompiledChecker` answers the verdict queries of :class:`~nscdf.collision.ExactChecker`
+(``in_collision``, ``collide_obstacles``, ``collide_self``) from the same URDF primitives and
+SRDF pairs as the other two checkers, with the closed-form tests of
+:mod:`nscdf.collision.primitives` written out as scalar code. Per configuration the kernel
+runs forward kinematics once and shares it between the self-collision pairs and every
+obstacle, computes a primitive's world pose only when its link's bounding sphere meets
+something, and stops a (configuration, obstacle) test at the first touching primitive pair
+(``in_collision`` stops at the first hit of the configuration). There is no per-call array
+work beyond input validation, so it is fast for one configuration (a few microseconds) and
+for millions (cache-sized chunks on ``n_threads`` threads; the kernel releases the GIL).
+
+Compared with :class:`~nscdf.collision.BatchedChecker` (numpy), which runs about 1,500 array
+operations per call whatever the batch size, this removes the per-call overhead (1-3 ms) and
+the temporary arrays of the culled pairs. The verdicts are the same formulas, so the tests
+hold it to the same standard: identical to the numpy checker and to python-fcl away from
+contact (``tests/test_collision.py``).
+
+The kernel is compiled on first use and cached on disk by numba (``cache=True``), so only
+the first process that uses it pays the compilation (a few seconds).
+
+Example:
+    >>> import numpy as np
+    >>> from nscdf import World, systems
+    >>> from nscdf.collision import CompiledChecker
+    >>> s = systems.get("sc3"); chk = CompiledChecker(s)
+    >>> w = World("sc3", [{"family": "sphere", "g": [0.35, 0.0, 0.4, 0.05]}])
+    >>> bool(chk.in_collision([[0.0, 0.0, 0.0]], w)[0])
+    True
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+from numba import njit
+
+from nscdf.collision.batched import _pool
+from nscdf.collision.primitives import VERTICAL_TOL
+from nscdf.systems.registry import System
+from nscdf.world import World
+
+__all__ = ["CompiledChecker"]
+
+_SPHERE, _CYL, _BOX = 0, 1, 2
+_KIND = {"sphere": _SPHERE, "cylinder": _CYL, "box": _BOX}
+_FAMILY = {"sphere": 0, "box": 1, "offset": 2}
+_JOINT = {"fixed": 0, "revolute": 1, "continuous": 1, "prismatic": 2}
+#: kernel modes: any hit per configuration (obstacles and self), per obstacle, self only
+_IN_COLLISION, _PER_OBSTACLE, _SELF = 0, 1, 2
+_EPS_CULL = 1e-9  # bounding-sphere slack, as in the numpy checker
+#: configurations per kernel call when a batch is split over threads
+_CHUNK = 2048
+
+
+# ------------------------------------------------------------------ scalar geometry
+# The tests take scalars only. Passing arrays (or row views) into a helper with branches
+# leaves numba's reference counting in the hot loop and made every test 10-15x slower
+# (measured 35-50 ns against 3-5 ns per primitive pair).
+_JIT = {"cache": True, "nogil": True}
+
+
+@njit(**_JIT)
+def _combine(radial, axial):
+    """Distance to a disc x interval from the two separations (as primitives.combine)."""
+    a = max(radial, 0.0)
+    b = max(axial, 0.0)
+    return math.sqrt(a * a + b * b) + min(max(radial, axial), 0.0)
+
+
+@njit(**_JIT)
+def _box_point(vx, vy, vz, r00, r01, r02, r10, r11, r12, r20, r21, r22, h0, h1, h2):
+    """Signed distance of the offset v from an oriented box's centre to the box."""
+    u0 = abs(vx * r00 + vy * r10 + vz * r20) - h0
+    u1 = abs(vx * r01 + vy * r11 + vz * r21) - h1
+    u2 = abs(vx * r02 + vy * r12 + vz * r22) - h2
+    a0, a1, a2 = max(u0, 0.0), max(u1, 0.0), max(u2, 0.0)
+    return math.sqrt(a0 * a0 + a1 * a1 + a2 * a2) + min(max(u0, max(u1, u2)), 0.0)
+
+
+@njit(**_JIT)
+def _prim_vs_sphere(k, cx, cy, cz, r00, r01, r02, r10, r11, r12, r20, r21, r22, s0, s1, s2, x, y, z, r):
+    """Primitive (kind k, world centre c, rotation r, size s) against a sphere (x, y, z, r)."""
+    vx, vy, vz = x - cx, y - cy, z - cz
+    if k == _SPHERE:
+        return math.sqrt(vx * vx + vy * vy + vz * vz) - s0 - r
+    if k == _CYL:  # any orientation: radial and axial parts about the cylinder's z axis
+        along = vx * r02 + vy * r12 + vz * r22
+        radial = math.sqrt(max(vx * vx + vy * vy + vz * vz - along * along, 0.0))
+        return _combine(radial - s0, abs(along) - s1) - r
+    return _box_point(vx, vy, vz, r00, r01, r02, r10, r11, r12, r20, r21, r22, s0, s1, s2) - r
+
+
+@njit(**_JIT)
+def _edge(best, proj, reach, rij):
+    """One edge-edge axis of the SAT: the larger of ``best`` and the axis' separation."""
+    norm2 = 1.0 - rij * rij
+    if norm2 <= 1e-12:  # parallel edges: the axis is degenerate
+        return best
+    return max(best, (abs(proj) - reach) / math.sqrt(norm2))
+
+
+@njit(**_JIT)
+def _obb_aabb(t0, t1, t2, r00, r01, r02, r10, r11, r12, r20, r21, r22, ha0, ha1, ha2, hb0, hb1, hb2):
+    """SAT of an oriented box (rotation r, half extents ha) against an axis-aligned box
+    (half extents hb), ``t`` the offset from the oriented box to the aligned one
+    (primitives.sep_obb_aabb: the 9 edge axes only when the 6 face axes do not separate)."""
+    best = abs(t0) - hb0 - (ha0 * abs(r00) + ha1 * abs(r01) + ha2 * abs(r02))
+    best = max(best, abs(t1) - hb1 - (ha0 * abs(r10) + ha1 * abs(r11) + ha2 * abs(r12)))
+    best = max(best, abs(t2) - hb2 - (ha0 * abs(r20) + ha1 * abs(r21) + ha2 * abs(r22)))
+    best = max(best, abs(t0 * r00 + t1 * r10 + t2 * r20) - ha0 - (hb0 * abs(r00) + hb1 * abs(r10) + hb2 * abs(r20)))
+    best = max(best, abs(t0 * r01 + t1 * r11 + t2 * r21) - ha1 - (hb0 * abs(r01) + hb1 * abs(r11) + hb2 * abs(r21)))
+    best = max(best, abs(t0 * r02 + t1 * r12 + t2 * r22) - ha2 - (hb0 * abs(r02) + hb1 * abs(r12) + hb2 * abs(r22)))
+    if best > 0.0:
+        return best
+    best = _edge(best, t2 * r10 - t1 * r20, hb1 * abs(r20) + hb2 * abs(r10) + ha1 * abs(r02) + ha2 * abs(r01), r00)
+    best = _edge(best, t2 * r11 - t1 * r21, hb1 * abs(r21) + hb2 * abs(r11) + ha2 * abs(r00) + ha0 * abs(r02), r01)
+    best = _edge(best, t2 * r12 - t1 * r22, hb1 * abs(r22) + hb2 * abs(r12) + ha0 * abs(r01) + ha1 * abs(r00), r02)
+    best = _edge(best, t0 * r20 - t2 * r00, hb2 * abs(r00) + hb0 * abs(r20) + ha1 * abs(r12) + ha2 * abs(r11), r10)
+    best = _edge(best, t0 * r21 - t2 * r01, hb2 * abs(r01) + hb0 * abs(r21) + ha2 * abs(r10) + ha0 * abs(r12), r11)
+    best = _edge(best, t0 * r22 - t2 * r02, hb2 * abs(r02) + hb0 * abs(r22) + ha0 * abs(r11) + ha1 * abs(r10), r12)
+    best = _edge(best, t1 * r00 - t0 * r10, hb0 * abs(r10) + hb1 * abs(r00) + ha1 * abs(r22) + ha2 * abs(r21), r20)
+    best = _edge(best, t1 * r01 - t0 * r11, hb0 * abs(r11) + hb1 * abs(r01) + ha2 * abs(r20) + ha0 * abs(r22), r21)
+    best = _edge(best, t1 * r02 - t0 * r12, hb0 * abs(r12) + hb1 * abs(r02) + ha0 * abs(r21) + ha1 * abs(r20), r22)
+    return best
+
+
+@njit(**_JIT)
+def _vcyl_zbox(cx, cy, cz, cr, chh, bx, by, bz, r00, r10, r01, r11, hx, hy, hz):
+    """Vertical cylinder (centre c) against a box with a vertical z axis whose first two
+    axes are (r00, r10) and (r01, r11) in the plane (primitives.sep_vcyl_zbox)."""
+    dx, dy, dz = cx - bx, cy - by, cz - bz
+    lx = dx * r00 + dy * r10
+    ly = dx * r01 + dy * r11
+    qx, qy = abs(lx) - hx, abs(ly) - hy
+    a, b = max(qx, 0.0), max(qy, 0.0)
+    d2 = math.sqrt(a * a + b * b) + min(max(qx, qy), 0.0)
+    return _combine(d2 - cr, abs(dz) - chh - hz)
+
+
+@njit(**_JIT)
+def _prim_vs_aabb(k, cx, cy, cz, r00, r01, r02, r10, r11, r12, r20, r21, r22, s0, s1, s2, bx, by, bz, hx, hy, hz):
+    """Primitive against an axis-aligned box (centre b, half extents h); NaN for a
+    cylinder that is not vertical."""
+    if k == _SPHERE:
+        return _box_point(cx - bx, cy - by, cz - bz, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, hx, hy, hz) - s0
+    if k == _BOX:
+        return _obb_aabb(bx - cx, by - cy, bz - cz, r00, r01, r02, r10, r11, r12, r20, r21, r22, s0, s1, s2, hx, hy, hz)
+    if abs(r22) < 1.0 - VERTICAL_TOL:
+        return np.nan
+    return _vcyl_zbox(cx, cy, cz, s0, s1, bx, by, bz, 1.0, 0.0, 0.0, 1.0, hx, hy, hz)
+
+
+@njit(**_JIT)
+def _pair(
+    ka, ax, ay, az, a00, a01, a02, a10, a11, a12, a20, a21, a22, sa0, sa1, sa2,
+    kb, bx, by, bz, b00, b01, b02, b10, b11, b12, b20, b21, b22, sb0, sb1, sb2,
+):
+    """Separation of two primitives a and b (primitives.pair_sep); NaN for a cylinder pair
+    (cylinder-cylinder, cylinder-box) whose axes are not vertical."""
+    if ka == _SPHERE:
+        return _prim_vs_sphere(kb, bx, by, bz, b00, b01, b02, b10, b11, b12, b20, b21, b22, sb0, sb1, sb2, ax, ay, az, sa0)
+    if kb == _SPHERE:
+        return _prim_vs_sphere(ka, ax, ay, az, a00, a01, a02, a10, a11, a12, a20, a21, a22, sa0, sa1, sa2, bx, by, bz, sb0)
+    if ka == _CYL or kb == _CYL:
+        if abs(a22) < 1.0 - VERTICAL_TOL or abs(b22) < 1.0 - VERTICAL_TOL:
+            return np.nan
+        if ka == _CYL and kb == _CYL:
+            dx, dy = ax - bx, ay - by
+            return _combine(math.sqrt(dx * dx + dy * dy) - sa0 - sb0, abs(az - bz) - sa1 - sb1)
+        if ka == _CYL:
+            return _vcyl_zbox(ax, ay, az, sa0, sa1, bx, by, bz, b00, b10, b01, b11, sb0, sb1, sb2)
+        return _vcyl_zbox(bx, by, bz, sb0, sb1, ax, ay, az, a00, a10, a01, a11, sa0, sa1, sa2)
+    # box-box: box b in box a's frame (t = A^T (b - a), C = A^T B), then oriented vs aligned
+    dx, dy, dz = bx - ax, by - ay, bz - az
+    t0 = a00 * dx + a10 * dy + a20 * dz
+    t1 = a01 * dx + a11 * dy + a21 * dz
+    t2 = a02 * dx + a12 * dy + a22 * dz
+    c00, c01, c02 = a00 * b00 + a10 * b10 + a20 * b20, a00 * b01 + a10 * b11 + a20 * b21, a00 * b02 + a10 * b12 + a20 * b22
+    c10, c11, c12 = a01 * b00 + a11 * b10 + a21 * b20, a01 * b01 + a11 * b11 + a21 * b21, a01 * b02 + a11 * b12 + a21 * b22
+    c20, c21, c22 = a02 * b00 + a12 * b10 + a22 * b20, a02 * b01 + a12 * b11 + a22 * b21, a02 * b02 + a12 * b12 + a22 * b22
+    return _obb_aabb(-t0, -t1, -t2, c00, c01, c02, c10, c11, c12, c20, c21, c22, sb0, sb1, sb2, sa0, sa1, sa2)
+
+
+# --------------------------------------------------------------------- kinematics
+@njit(**_JIT)
+def _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, tmp):
+    """Link frames for URDF joint values ``jv`` (J,) (root frame preset to the identity)."""
+    for k in range(jpar.shape[0]):
+        p, ch = jpar[k], jchild[k]
+        for a in range(3):
+            Lt[ch, a] = Lt[p, a] + LR[p, a, 0] * jT[k, 0] + LR[p, a, 1] * jT[k, 1] + LR[p, a, 2] * jT[k, 2]
+            for c in range(3):
+                tmp[a, c] = LR[p, a, 0] * jR[k, 0, c] + LR[p, a, 1] * jR[k, 1, c] + LR[p, a, 2] * jR[k, 2, c]
+        ty = jtype[k]
+        if ty == 2:  # prismatic: translate along the rotated axis
+            x = jv[jq[k]]
+            for a in range(3):
+                Lt[ch, a] += x * (tmp[a, 0] * jax[k, 0] + tmp[a, 1] * jax[k, 1] + tmp[a, 2] * jax[k, 2])
+        if ty != 1:
+            for a in range(3):
+                for c in range(3):
+                    LR[ch, a, c] = tmp[a, c]
+            continue
+        # revolute: R_joint @ Rodrigues(axis, x)
+        x = jv[jq[k]]
+        ux, uy, uz = jax[k, 0], jax[k, 1], jax[k, 2]
+        cs, sn = math.cos(x), math.sin(x)
+        C = 1.0 - cs
+        A00, A01, A02 = cs + ux * ux * C, ux * uy * C - uz * sn, ux * uz * C + uy * sn
+        A10, A11, A12 = uy * ux * C + uz * sn, cs + uy * uy * C, uy * uz * C - ux * sn
+        A20, A21, A22 = uz * ux * C - uy * sn, uz * uy * C + ux * sn, cs + uz * uz * C
+        for a in range(3):
+            t0, t1, t2 = tmp[a, 0], tmp[a, 1], tmp[a, 2]
+            LR[ch, a, 0] = t0 * A00 + t1 * A10 + t2 * A20
+            LR[ch, a, 1] = t0 * A01 + t1 * A11 + t2 * A21
+            LR[ch, a, 2] = t0 * A02 + t1 * A12 + t2 * A22
+
+
+@njit(**_JIT)
+def _pose(i, pl, pR, pT, LR, Lt, W):
+    """World pose row of primitive i: centre (3) then rotation (9, row-major)."""
+    lk = pl[i]
+    for a in range(3):
+        W[i, a] = LR[lk, a, 0] * pT[i, 0] + LR[lk, a, 1] * pT[i, 1] + LR[lk, a, 2] * pT[i, 2] + Lt[lk, a]
+        for c in range(3):
+            W[i, 3 + 3 * a + c] = LR[lk, a, 0] * pR[i, 0, c] + LR[lk, a, 1] * pR[i, 1, c] + LR[lk, a, 2] * pR[i, 2, c]
+
+
+# ------------------------------------------------------------------------- kernel
+@njit(**_JIT)
+def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err):
+    """Verdicts of configurations ``q`` (B, D); ``out`` (B, 1) or (B, N). The URDF joint
+    values are the affine map ``Aq q + cq`` of the planned coordinates.
+
+    ``robot`` are the links tested against the obstacles (sphere and box families);
+    ``fixed_hit`` (N,) marks obstacles already known to touch a link that never moves."""
+    (jpar, jchild, jtype, jR, jT, jax, jq, root, lc, lrad, lps, lpe,
+     K, pl, pR, pT, S, pbound, _, other, sa, sb, Aq, cq) = M
+    B = q.shape[0]
+    J, D = Aq.shape
+    jv = np.zeros(J)
+    N = G.shape[0]
+    L = lc.shape[0]
+    P = K.shape[0]
+    LR = np.zeros((L, 3, 3))
+    Lt = np.zeros((L, 3))
+    for a in range(3):
+        LR[root, a, a] = 1.0
+    cw = np.zeros((L, 3))
+    W = np.zeros((P, 12))
+    have = np.zeros(P, dtype=np.bool_)
+    tmp = np.zeros((3, 3))
+    # obstacle columns: centre, bounding radius, half extents (boxes)
+    hits = np.zeros(N, dtype=np.bool_)
+    gx, gy, gz, gr = np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N)
+    ghx, ghy, ghz = np.zeros(N), np.zeros(N), np.zeros(N)
+    for n in range(N):
+        if family == 0:
+            gx[n], gy[n], gz[n], gr[n] = G[n, 0], G[n, 1], G[n, 2], G[n, 3]
+        elif family == 1:
+            gx[n], gy[n], gz[n] = G[n, 0], G[n, 1], G[n, 2]
+            ghx[n], ghy[n], ghz[n] = 0.5 * G[n, 3], 0.5 * G[n, 4], 0.5 * G[n, 5]
+            gr[n] = math.sqrt(ghx[n] * ghx[n] + ghy[n] * ghy[n] + ghz[n] * ghz[n])
+    for b in range(B):
+        for j in range(J):
+            v = cq[j]
+            for d in range(D):
+                v += Aq[j, d] * q[b, d]
+            jv[j] = v
+        _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, tmp)
+        for lk in range(L):
+            for a in range(3):
+                cw[lk, a] = LR[lk, a, 0] * lc[lk, 0] + LR[lk, a, 1] * lc[lk, 1] + LR[lk, a, 2] * lc[lk, 2] + Lt[lk, a]
+        for i in range(P):
+            have[i] = False
+        hit_any = False
+        if mode != _PER_OBSTACLE:
+            hit = not feasible[b]
+            for m in range(sa.shape[0]):
+                if hit:
+                    break
+                la, lb = sa[m], sb[m]
+                dx, dy, dz = cw[la, 0] - cw[lb, 0], cw[la, 1] - cw[lb, 1], cw[la, 2] - cw[lb, 2]
+                rr = lrad[la] + lrad[lb]
+                if dx * dx + dy * dy + dz * dz > rr * rr + _EPS_CULL:
+                    continue
+                for i in range(lps[la], lpe[la]):
+                    if not have[i]:
+                        _pose(i, pl, pR, pT, LR, Lt, W)
+                        have[i] = True
+                    for j in range(lps[lb], lpe[lb]):
+                        if not have[j]:
+                            _pose(j, pl, pR, pT, LR, Lt, W)
+                            have[j] = True
+                        s = _pair(
+                            K[i], W[i, 0], W[i, 1], W[i, 2], W[i, 3], W[i, 4], W[i, 5], W[i, 6], W[i, 7],
+                            W[i, 8], W[i, 9], W[i, 10], W[i, 11], S[i, 0], S[i, 1], S[i, 2],
+                            K[j], W[j, 0], W[j, 1], W[j, 2], W[j, 3], W[j, 4], W[j, 5], W[j, 6], W[j, 7],
+                            W[j, 8], W[j, 9], W[j, 10], W[j, 11], S[j, 0], S[j, 1], S[j, 2],
+                        )
+                        if s <= 0.0:
+                            hit = True
+                            break
+                        if math.isnan(s):
+                            err[0] = 1
+                    if hit:
+                        break
+            out[b, 0] = hit
+            if mode == _SELF or hit:
+                continue
+        if family != 2:
+            # link-major: a link's bounding sphere against every obstacle still free (a
+            # tight loop over contiguous obstacle columns), primitives only where it meets
+            n_hit = 0
+            for n in range(N):
+                hits[n] = fixed_hit[n]
+                n_hit += fixed_hit[n]
+            for m in range(robot.shape[0]):
+                lk = robot[m]
+                lx, ly, lz, lr = cw[lk, 0], cw[lk, 1], cw[lk, 2], lrad[lk]
+                for n in range(N):
+                    if hits[n]:
+                        continue
+                    x, y, z, r = gx[n], gy[n], gz[n], gr[n]
+                    if family == 0:
+                        dx, dy, dz = lx - x, ly - y, lz - z
+                        rr = lr + r
+                        if dx * dx + dy * dy + dz * dz > rr * rr + _EPS_CULL:
+                            continue
+                    else:  # the link's bounding sphere against the box itself
+                        dx = max(abs(lx - x) - ghx[n], 0.0)
+                        dy = max(abs(ly - y) - ghy[n], 0.0)
+                        dz = max(abs(lz - z) - ghz[n], 0.0)
+                        if dx * dx + dy * dy + dz * dz > lr * lr + _EPS_CULL:
+                            continue
+                    hit = False
+                    for i in range(lps[lk], lpe[lk]):
+                        if not have[i]:
+                            _pose(i, pl, pR, pT, LR, Lt, W)
+                            have[i] = True
+                        if family == 0:
+                            s = _prim_vs_sphere(
+                                K[i], W[i, 0], W[i, 1], W[i, 2], W[i, 3], W[i, 4], W[i, 5], W[i, 6], W[i, 7],
+                                W[i, 8], W[i, 9], W[i, 10], W[i, 11], S[i, 0], S[i, 1], S[i, 2], x, y, z, r,
+                            )
+                        else:
+                            dx = max(abs(W[i, 0] - x) - ghx[n], 0.0)
+                            dy = max(abs(W[i, 1] - y) - ghy[n], 0.0)
+                            dz = max(abs(W[i, 2] - z) - ghz[n], 0.0)
+                            if dx * dx + dy * dy + dz * dz > pbound[i] * pbound[i] + _EPS_CULL:
+                                continue
+                            s = _prim_vs_aabb(
+                                K[i], W[i, 0], W[i, 1], W[i, 2], W[i, 3], W[i, 4], W[i, 5], W[i, 6], W[i, 7],
+                                W[i, 8], W[i, 9], W[i, 10], W[i, 11], S[i, 0], S[i, 1], S[i, 2],
+                                x, y, z, ghx[n], ghy[n], ghz[n],
+                            )
+                            if math.isnan(s):
+                                err[0] = 1
+                        if s <= 0.0:
+                            hit = True
+                            break
+                    if hit:
+                        hits[n] = True
+                        n_hit += 1
+                        if mode == _IN_COLLISION:
+                            break
+                if mode == _IN_COLLISION and n_hit:
+                    break
+            if mode == _PER_OBSTACLE:
+                for n in range(N):
+                    out[b, n] = hits[n]
+            else:
+                out[b, 0] = n_hit > 0
+            continue
+        for n in range(N):  # system mr: the other robot, shifted by p along x
+            hit = False
+            p = G[n, 0]
+            for m in range(robot.shape[0]):
+                la = robot[m]
+                for m2 in range(other.shape[0]):
+                    lb = other[m2]
+                    dx, dy, dz = cw[la, 0] - cw[lb, 0] - p, cw[la, 1] - cw[lb, 1], cw[la, 2] - cw[lb, 2]
+                    rr = lrad[la] + lrad[lb]
+                    if dx * dx + dy * dy + dz * dz > rr * rr + _EPS_CULL:
+                        continue
+                    for i in range(lps[la], lpe[la]):
+                        if not have[i]:
+                            _pose(i, pl, pR, pT, LR, Lt, W)
+                            have[i] = True
+                        for j in range(lps[lb], lpe[lb]):
+                            if not have[j]:
+                                _pose(j, pl, pR, pT, LR, Lt, W)
+                                have[j] = True
+                            bx, by, bz = W[j, 0] + p, W[j, 1], W[j, 2]
+                            dx, dy, dz = W[i, 0] - bx, W[i, 1] - by, W[i, 2] - bz
+                            rr = pbound[i] + pbound[j]
+                            if dx * dx + dy * dy + dz * dz > rr * rr + _EPS_CULL:
+                                continue
+                            s = _pair(
+                                K[i], W[i, 0], W[i, 1], W[i, 2], W[i, 3], W[i, 4], W[i, 5], W[i, 6], W[i, 7],
+                                W[i, 8], W[i, 9], W[i, 10], W[i, 11], S[i, 0], S[i, 1], S[i, 2],
+                                K[j], bx, by, bz, W[j, 3], W[j, 4], W[j, 5], W[j, 6], W[j, 7],
+                                W[j, 8], W[j, 9], W[j, 10], W[j, 11], S[j, 0], S[j, 1], S[j, 2],
+                            )
+                            if s <= 0.0:
+                                hit = True
+                                break
+                            if math.isnan(s):
+                                err[0] = 1
+                        if hit:
+                            break
+                    if hit:
+                        break
+                if hit:
+                    break
+            if mode == _PER_OBSTACLE:
+                out[b, n] = hit
+            elif hit:
+                hit_any = True
+                break
+        if mode == _IN_COLLISION:
+            out[b, 0] = hit_any
+
+
+# -------------------------------------------------------------------------- class
+class CompiledChecker:
+    """Fused, compiled verdicts of one system (same geometry and pairs as the other checkers).
+
+    Methods take ``q`` of shape (B, D) or (D,) in planned coordinates, validated like the
+    exact checker's. Batches larger than a chunk run on ``n_threads`` threads (default:
+    all cores, at most 8); ``n_threads=1`` keeps every call on the calling thread.
+    """
+
+    def __init__(self, system: System, n_threads: int | None = None) -> None:
+        self.system = system
+        self.n_threads = n_threads or min(os.cpu_count() or 1, 8)
+        m = system.model
+        order = m._order  # joints in topological order
+        jpar = np.array([m.link_index[j.parent] for j in order], dtype=np.int64)
+        jchild = np.array([m.link_index[j.child] for j in order], dtype=np.int64)
+        try:
+            jtype = np.array([_JOINT[j.type] for j in order], dtype=np.int64)
+        except KeyError as exc:
+            raise NotImplementedError(f"{system.id}: joint type {exc.args[0]!r} is not supported") from None
+        jR = np.array([j.origin[:3, :3] for j in order], dtype=float).reshape(-1, 3, 3)
+        jT = np.array([j.origin[:3, 3] for j in order], dtype=float).reshape(-1, 3)
+        jax = np.array([j.axis for j in order], dtype=float).reshape(-1, 3)
+        jq = np.array([m.joint_index.get(j.name, -1) for j in order], dtype=np.int64)
+        # primitives grouped by link, so a link's primitives are a contiguous range
+        L = len(m.links)
+        prims = sorted(range(len(m.primitives)), key=lambda i: m.link_index[m.primitives[i].link])
+        lps, lpe = np.zeros(L, dtype=np.int64), np.zeros(L, dtype=np.int64)
+        lc, lrad = np.zeros((L, 3)), np.zeros(L)
+        pk, pl = [], []
+        pR, pT, psz, pbound = [], [], [], []
+        for pos, i in enumerate(prims):
+            pr = m.primitives[i]
+            lk = m.link_index[pr.link]
+            if pos == 0 or pl[-1] != lk:
+                lps[lk] = pos
+            lpe[lk] = pos + 1
+            pk.append(_KIND[pr.kind])
+            pl.append(lk)
+            pR.append(pr.origin[:3, :3])
+            pT.append(pr.origin[:3, 3])
+            if pr.kind == "sphere":
+                psz.append([pr.size[0], 0.0, 0.0])
+            elif pr.kind == "cylinder":
+                psz.append([pr.size[0], pr.size[1] / 2.0, 0.0])
+            else:
+                psz.append([s / 2.0 for s in pr.size])
+            pbound.append(pr.bounding_radius)
+        pT_arr = np.array(pT, dtype=float).reshape(-1, 3)
+        pbound_arr = np.array(pbound, dtype=float)
+        for lk in range(L):
+            if lpe[lk] > lps[lk]:  # bounding sphere of the link's primitives (link frame)
+                c = pT_arr[lps[lk] : lpe[lk]]
+                centre = (c.min(0) + c.max(0)) / 2
+                lc[lk] = centre
+                lrad[lk] = max(np.linalg.norm(c - centre, axis=1) + pbound_arr[lps[lk] : lpe[lk]])
+        have = set(m.collision_links())
+        if system.family == "offset":
+            robot = [m.link_index[n] for n in m.groups["robot_a"] if n in have]
+            other = [m.link_index[n] for n in m.groups["robot_b"] if n in have]
+        else:
+            robot = [m.link_index[n] for n in m.collision_links()]
+            other = []
+        pairs = m.self_collision_pairs()
+        i64 = np.int64
+        self._model = (
+            jpar, jchild, jtype, jR, jT, jax, jq, i64(m.link_index[m.root]), lc, lrad, lps, lpe,
+            np.array(pk, dtype=i64), np.array(pl, dtype=i64), np.array(pR, dtype=float).reshape(-1, 3, 3),
+            pT_arr, np.array(psz, dtype=float).reshape(-1, 3), pbound_arr,
+            np.array(robot, dtype=i64), np.array(other, dtype=i64),
+            np.array([m.link_index[a] for a, _ in pairs], dtype=i64),
+            np.array([m.link_index[b] for _, b in pairs], dtype=i64),
+            *self._affine_urdf_map(system),
+        )
+        self._family = _FAMILY[system.family]
+        self._empty_G = np.zeros((0, system.geom_dim))
+        # links rigidly attached to the root: their verdict per obstacle is the same at every
+        # configuration, so it is computed once per obstacle set (and cached)
+        fixed = {m.root}
+        changed = True
+        while changed:
+            changed = False
+            for j in m.joints:
+                if j.type == "fixed" and j.parent in fixed and j.child not in fixed:
+                    fixed.add(j.child)
+                    changed = True
+        fixed_idx = {m.link_index[n] for n in fixed}
+        if system.family == "offset":  # robot b's base moves with the offset: no shortcut
+            self._fixed_links = np.zeros(0, dtype=i64)
+            self._moving_links = self._model[18]
+        else:
+            self._fixed_links = np.array([k for k in robot if k in fixed_idx], dtype=i64)
+            self._moving_links = np.array([k for k in robot if k not in fixed_idx], dtype=i64)
+        self._q_any = self._kernel_input(((system.lower + system.upper) / 2)[None])
+        self._fixed_cache: dict[bytes, np.ndarray] = {}
+        self._worlds: dict[World, np.ndarray] = {}  # validated worlds (immutable, hashable)
+
+    def _affine_urdf_map(self, system: System) -> tuple[np.ndarray, np.ndarray]:
+        """``(A, c)`` with ``to_urdf(q) = q A^T + c`` (every system maps planned to URDF
+        joints affinely: copies, constants, wd's A5 = pi/2 - A2 - A3), verified on random
+        configurations; ``None`` entries if the map is not affine (then ``_run`` maps in numpy)."""
+        D = system.dof
+        c = system.to_urdf(np.zeros((1, D)), 0.0)[0]
+        A = (system.to_urdf(np.eye(D), 0.0) - c).T
+        q = system.sample_uniform(64, np.random.default_rng(0))
+        self._affine = bool(np.allclose(q @ A.T + c, system.to_urdf(q, 0.0), rtol=0, atol=1e-12))
+        if not self._affine:
+            J = len(c)
+            return np.eye(J), np.zeros(J)
+        return np.ascontiguousarray(A), np.ascontiguousarray(c)
+
+    # ---------------------------------------------------------------- plumbing
+    def _check_G(self, G) -> np.ndarray:
+        G = np.asarray(G, dtype=float)
+        if G.ndim == 1:
+            G = G[None]
+        if G.ndim != 2 or G.shape[1] != self.system.geom_dim:
+            raise ValueError(
+                f"obstacle vectors for family {self.system.family!r} must have shape "
+                f"(N, {self.system.geom_dim}), got {np.shape(G)}"
+            )
+        if not np.all(np.isfinite(G)):
+            raise ValueError("obstacle vectors contain non-finite values")
+        return np.ascontiguousarray(G)
+
+    def _fixed_hit(self, G: np.ndarray, err: np.ndarray) -> np.ndarray:
+        """(N,) obstacles touching a link that never moves (cached per obstacle set)."""
+        if len(self._fixed_links) == 0 or len(G) == 0:
+            return np.zeros(len(G), dtype=np.bool_)
+        key = G.tobytes()
+        hit = self._fixed_cache.get(key)
+        if hit is None:
+            out = np.zeros((1, len(G)), dtype=np.bool_)
+            no = np.zeros(len(G), dtype=np.bool_)
+            _kernel(self._q_any, np.ones(1, dtype=np.bool_), G, self._family, _PER_OBSTACLE,
+                    self._model, self._fixed_links, no, out, err)
+            hit = out[0]
+            if len(self._fixed_cache) >= 64:
+                self._fixed_cache.clear()
+            self._fixed_cache[key] = hit
+        return hit
+
+    def _kernel_input(self, q: np.ndarray) -> np.ndarray:
+        if self._affine:
+            return np.ascontiguousarray(q, dtype=float)
+        return np.ascontiguousarray(self.system.to_urdf(q, 0.0), dtype=float)
+
+    def _run(self, q: np.ndarray, G: np.ndarray, mode: int) -> np.ndarray:
+        s = self.system
+        jv = self._kernel_input(q)
+        feasible = np.ones(len(q), dtype=np.bool_) if s._feasible is None else s.feasible(q)
+        B = len(q)
+        out = np.zeros((B, len(G) if mode == _PER_OBSTACLE else 1), dtype=np.bool_)
+        err = np.zeros(1, dtype=np.int64)
+        fam, M, links = self._family, self._model, self._moving_links
+        fixed = self._fixed_hit(G, err) if mode != _SELF else np.zeros(0, dtype=np.bool_)
+        if B <= _CHUNK or self.n_threads == 1:
+            _kernel(jv, feasible, G, fam, mode, M, links, fixed, out, err)
+        else:
+            step = max(256, min(_CHUNK, -(-B // (4 * self.n_threads))))
+
+            def run(a: int) -> None:
+                _kernel(jv[a : a + step], feasible[a : a + step], G, fam, mode, M, links, fixed, out[a : a + step], err)
+
+            list(_pool(self.n_threads).map(run, range(0, B, step)))
+        if err[0]:
+            raise NotImplementedError(
+                f"{s.id}: the compiled checker supports cylinder-cylinder and cylinder-box "
+                "pairs only with the cylinder axis (and one box axis) along world z"
+            )
+        return out
+
+    # ---------------------------------------------------------------- queries
+    def in_collision(self, q, world: World) -> np.ndarray:
+        """(B, D) -> (B,): obstacle hit, self-collision or kinematic infeasibility."""
+        G = self._worlds.get(world) if isinstance(world, World) else None
+        if G is None:
+            self.system.check_world(world)
+            G = world.geometry(self.system.family)
+            G = self._check_G(G) if len(G) else self._empty_G
+            if len(self._worlds) >= 64:
+                self._worlds.clear()
+            self._worlds[world] = G
+        return self._run(self.system.check_q(q), G, _IN_COLLISION)[:, 0]
+
+    def collide_self(self, q) -> np.ndarray:
+        """(B, D) -> (B,) self-collision or kinematic infeasibility."""
+        q = self.system.check_q(q)
+        return self._run(q, self._empty_G, _SELF)[:, 0]
+
+    def collide_obstacles(self, q, G) -> np.ndarray:
+        """(B, D) x (N, G) -> (B, N) verdicts, one obstacle at a time (no self-collision)."""
+        q = self.system.check_q(q)
+        return self._run(q, self._check_G(G), _PER_OBSTACLE)
+
+    def validity(self, world: World):
+        """A validity function ``q (B, D) -> (B,) collision-free`` in ``world``."""
+        self.system.check_world(world)
+        return lambda q: ~self.in_collision(q, world)
