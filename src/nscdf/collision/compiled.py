@@ -41,6 +41,7 @@ from numba import njit
 from nscdf.collision.batched import _pool
 from nscdf.collision.primitives import VERTICAL_TOL
 from nscdf.systems.registry import System
+from nscdf.systems.urdf import _axis_angle
 from nscdf.world import World
 
 __all__ = ["CompiledChecker"]
@@ -107,10 +108,19 @@ def _edge(best, proj, reach, rij):
 def _obb_aabb(t0, t1, t2, r00, r01, r02, r10, r11, r12, r20, r21, r22, ha0, ha1, ha2, hb0, hb1, hb2):
     """SAT of an oriented box (rotation r, half extents ha) against an axis-aligned box
     (half extents hb), ``t`` the offset from the oriented box to the aligned one
-    (primitives.sep_obb_aabb: the 9 edge axes only when the 6 face axes do not separate)."""
+    (primitives.sep_obb_aabb: the 9 edge axes only when the 6 face axes do not separate).
+    Positive exactly when the boxes are apart."""
+    # a separating face axis ends the test (the verdict needs only the sign; the value
+    # returned for separated boxes is then a positive lower bound, not the largest one)
     best = abs(t0) - hb0 - (ha0 * abs(r00) + ha1 * abs(r01) + ha2 * abs(r02))
+    if best > 0.0:
+        return best
     best = max(best, abs(t1) - hb1 - (ha0 * abs(r10) + ha1 * abs(r11) + ha2 * abs(r12)))
+    if best > 0.0:
+        return best
     best = max(best, abs(t2) - hb2 - (ha0 * abs(r20) + ha1 * abs(r21) + ha2 * abs(r22)))
+    if best > 0.0:
+        return best
     best = max(best, abs(t0 * r00 + t1 * r10 + t2 * r20) - ha0 - (hb0 * abs(r00) + hb1 * abs(r10) + hb2 * abs(r20)))
     best = max(best, abs(t0 * r01 + t1 * r11 + t2 * r21) - ha1 - (hb0 * abs(r01) + hb1 * abs(r11) + hb2 * abs(r21)))
     best = max(best, abs(t0 * r02 + t1 * r12 + t2 * r22) - ha2 - (hb0 * abs(r02) + hb1 * abs(r12) + hb2 * abs(r22)))
@@ -256,6 +266,8 @@ def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err):
     tmp = np.zeros((3, 3))
     # obstacle columns: centre, bounding radius, half extents (boxes)
     hits = np.zeros(N, dtype=np.bool_)
+    near = np.zeros(N)
+    cand = np.zeros(N, dtype=np.int64)
     gx, gy, gz, gr = np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N)
     ghx, ghy, ghz = np.zeros(N), np.zeros(N), np.zeros(N)
     for n in range(N):
@@ -273,6 +285,8 @@ def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err):
             jv[j] = v
         _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, tmp)
         for lk in range(L):
+            if lpe[lk] == lps[lk]:
+                continue
             for a in range(3):
                 cw[lk, a] = LR[lk, a, 0] * lc[lk, 0] + LR[lk, a, 1] * lc[lk, 1] + LR[lk, a, 2] * lc[lk, 2] + Lt[lk, a]
         for i in range(P):
@@ -322,52 +336,70 @@ def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err):
             for m in range(robot.shape[0]):
                 lk = robot[m]
                 lx, ly, lz, lr = cw[lk, 0], cw[lk, 1], cw[lk, 2], lrad[lk]
+                # pass 1, branch-free over contiguous columns (SIMD): how far each
+                # obstacle is inside the link's bounding sphere (>= 0: they meet)
+                if family == 0:
+                    for n in range(N):
+                        dx, dy, dz = lx - gx[n], ly - gy[n], lz - gz[n]
+                        rr = lr + gr[n]
+                        near[n] = rr * rr + _EPS_CULL - (dx * dx + dy * dy + dz * dz)
+                else:  # the link's bounding sphere against the box itself
+                    lim = lr * lr + _EPS_CULL
+                    for n in range(N):
+                        dx = max(abs(lx - gx[n]) - ghx[n], 0.0)
+                        dy = max(abs(ly - gy[n]) - ghy[n], 0.0)
+                        dz = max(abs(lz - gz[n]) - ghz[n], 0.0)
+                        near[n] = lim - (dx * dx + dy * dy + dz * dz)
+                # compact the obstacles that meet the link and are not decided yet
+                nc = 0
                 for n in range(N):
-                    if hits[n]:
-                        continue
-                    x, y, z, r = gx[n], gy[n], gz[n], gr[n]
-                    if family == 0:
-                        dx, dy, dz = lx - x, ly - y, lz - z
-                        rr = lr + r
-                        if dx * dx + dy * dy + dz * dz > rr * rr + _EPS_CULL:
-                            continue
-                    else:  # the link's bounding sphere against the box itself
-                        dx = max(abs(lx - x) - ghx[n], 0.0)
-                        dy = max(abs(ly - y) - ghy[n], 0.0)
-                        dz = max(abs(lz - z) - ghz[n], 0.0)
-                        if dx * dx + dy * dy + dz * dz > lr * lr + _EPS_CULL:
-                            continue
-                    hit = False
-                    for i in range(lps[lk], lpe[lk]):
-                        if not have[i]:
-                            _pose(i, pl, pR, pT, LR, Lt, W)
-                            have[i] = True
+                    cand[nc] = n
+                    nc += (near[n] >= 0.0) & (not hits[n])
+                # pass 2, primitive-major: one primitive's pose in registers against the
+                # candidate obstacles, a touching primitive decides the obstacle
+                for i in range(lps[lk], lpe[lk]):
+                    if nc == 0:
+                        break
+                    if not have[i]:
+                        _pose(i, pl, pR, pT, LR, Lt, W)
+                        have[i] = True
+                    ki, bi = K[i], pbound[i]
+                    cx, cy, cz = W[i, 0], W[i, 1], W[i, 2]
+                    r00, r01, r02, r10, r11, r12 = W[i, 3], W[i, 4], W[i, 5], W[i, 6], W[i, 7], W[i, 8]
+                    r20, r21, r22 = W[i, 9], W[i, 10], W[i, 11]
+                    s0, s1, s2 = S[i, 0], S[i, 1], S[i, 2]
+                    keep = 0
+                    for c in range(nc):
+                        n = cand[c]
+                        x, y, z = gx[n], gy[n], gz[n]
                         if family == 0:
-                            s = _prim_vs_sphere(
-                                K[i], W[i, 0], W[i, 1], W[i, 2], W[i, 3], W[i, 4], W[i, 5], W[i, 6], W[i, 7],
-                                W[i, 8], W[i, 9], W[i, 10], W[i, 11], S[i, 0], S[i, 1], S[i, 2], x, y, z, r,
-                            )
+                            r = gr[n]
+                            dx, dy, dz = cx - x, cy - y, cz - z
+                            rr = bi + r
+                            if dx * dx + dy * dy + dz * dz > rr * rr + _EPS_CULL:
+                                s = 1.0
+                            else:
+                                s = _prim_vs_sphere(ki, cx, cy, cz, r00, r01, r02, r10, r11, r12, r20, r21, r22, s0, s1, s2, x, y, z, r)
                         else:
-                            dx = max(abs(W[i, 0] - x) - ghx[n], 0.0)
-                            dy = max(abs(W[i, 1] - y) - ghy[n], 0.0)
-                            dz = max(abs(W[i, 2] - z) - ghz[n], 0.0)
-                            if dx * dx + dy * dy + dz * dz > pbound[i] * pbound[i] + _EPS_CULL:
-                                continue
-                            s = _prim_vs_aabb(
-                                K[i], W[i, 0], W[i, 1], W[i, 2], W[i, 3], W[i, 4], W[i, 5], W[i, 6], W[i, 7],
-                                W[i, 8], W[i, 9], W[i, 10], W[i, 11], S[i, 0], S[i, 1], S[i, 2],
-                                x, y, z, ghx[n], ghy[n], ghz[n],
-                            )
-                            if math.isnan(s):
-                                err[0] = 1
+                            hx, hy, hz = ghx[n], ghy[n], ghz[n]
+                            dx = max(abs(cx - x) - hx, 0.0)
+                            dy = max(abs(cy - y) - hy, 0.0)
+                            dz = max(abs(cz - z) - hz, 0.0)
+                            if dx * dx + dy * dy + dz * dz > bi * bi + _EPS_CULL:
+                                s = 1.0
+                            else:
+                                s = _prim_vs_aabb(ki, cx, cy, cz, r00, r01, r02, r10, r11, r12, r20, r21, r22, s0, s1, s2, x, y, z, hx, hy, hz)
+                                if math.isnan(s):
+                                    err[0] = 1
                         if s <= 0.0:
-                            hit = True
-                            break
-                    if hit:
-                        hits[n] = True
-                        n_hit += 1
-                        if mode == _IN_COLLISION:
-                            break
+                            hits[n] = True
+                            n_hit += 1
+                        else:
+                            cand[keep] = n
+                            keep += 1
+                    nc = keep
+                    if mode == _IN_COLLISION and n_hit:
+                        break
                 if mode == _IN_COLLISION and n_hit:
                     break
             if mode == _PER_OBSTACLE:
@@ -450,6 +482,17 @@ class CompiledChecker:
         jT = np.array([j.origin[:3, 3] for j in order], dtype=float).reshape(-1, 3)
         jax = np.array([j.axis for j in order], dtype=float).reshape(-1, 3)
         jq = np.array([m.joint_index.get(j.name, -1) for j in order], dtype=np.int64)
+        Aq, cq = self._affine_urdf_map(system)
+        for k in range(len(order)):  # joints held constant by the system (sc3's a_j3, wd's
+            # A4 and A6, mr's base offset, set to 0 here): folded into the fixed origin
+            if jtype[k] == 0 or np.any(Aq[jq[k]]):
+                continue
+            x = cq[jq[k]]
+            if jtype[k] == 1:
+                jR[k] = jR[k] @ _axis_angle(jax[k], np.array([x]))[0]
+            else:
+                jT[k] = jT[k] + x * (jR[k] @ jax[k])
+            jtype[k] = 0
         # primitives grouped by link, so a link's primitives are a contiguous range
         L = len(m.links)
         prims = sorted(range(len(m.primitives)), key=lambda i: m.link_index[m.primitives[i].link])
@@ -498,7 +541,7 @@ class CompiledChecker:
             np.array(robot, dtype=i64), np.array(other, dtype=i64),
             np.array([m.link_index[a] for a, _ in pairs], dtype=i64),
             np.array([m.link_index[b] for _, b in pairs], dtype=i64),
-            *self._affine_urdf_map(system),
+            Aq, cq,
         )
         self._family = _FAMILY[system.family]
         self._empty_G = np.zeros((0, system.geom_dim))
