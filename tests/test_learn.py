@@ -156,6 +156,29 @@ def test_field_protocol_min_and_paths_agree() -> None:
     np.testing.assert_allclose(big.components(q)[0], vals, atol=1e-5)
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_compiled_small_batch_path_equals_numpy_path(dtype) -> None:
+    """The numba small-batch kernels evaluate the numpy path's algebra: same values, same
+    minimising component's gradient, for batch 1, small batches and an obstacle-free field."""
+    obs, slf = _nets()
+    q = np.random.default_rng(7).uniform(-1, 1, size=(300, 3))
+    tol = 1e-5 if dtype == np.float32 else 1e-12
+    for obstacles, o in ((OBSTACLES, obs), (None, None)):
+        nb = NeuralSCDF(o, obstacles, slf, dtype=dtype)
+        ref = NeuralSCDF(o, obstacles, slf, dtype=dtype, small_batch="numpy")
+        for rows in (q[:1], q[:2], q[:37], q):
+            v, g = nb.value_and_grad(rows)
+            vr, gr = ref.value_and_grad(rows)
+            assert v.dtype == dtype and g.dtype == dtype and g.shape == rows.shape
+            np.testing.assert_allclose(v, vr, atol=tol)
+            np.testing.assert_allclose(g, gr, atol=tol)
+            np.testing.assert_allclose(nb(rows), ref(rows), atol=tol)
+    # a non-contiguous view is accepted
+    np.testing.assert_allclose(nb(q[::3]), ref(q[::3]), atol=tol)
+    with pytest.raises(ValueError, match="small_batch"):
+        NeuralSCDF(obs, OBSTACLES, slf, small_batch="fortran")
+
+
 def test_bf16_large_batch_path_is_close_to_fp32_and_small_batches_stay_exact() -> None:
     obs, slf = _nets()
     q = np.random.default_rng(5).uniform(-1, 1, size=(3000, 3)).astype(np.float32)

@@ -12,7 +12,11 @@ Evaluation has two paths, both without autograd:
   the input normalisation folded into the first layer, and the per-obstacle part of the
   first layer (``W1_g g_k + b1``) precomputed, so a forward pass is three matmuls per
   network; the input gradient is a hand-written ReLU backprop
-  (``dpsi/dq = A_q^T (m1 * W2^T (m2 * W3^T (m3 * w4))))`` with ``m_i`` the ReLU masks);
+  (``dpsi/dq = A_q^T (m1 * W2^T (m2 * W3^T (m3 * w4))))`` with ``m_i`` the ReLU masks),
+  computed only for each configuration's minimising component. The algebra runs in one
+  compiled numba call per network (BLAS products, no numpy temporaries), which is what a
+  planner's one- and two-configuration queries need; ``small_batch="numpy"`` keeps the
+  same algebra in plain numpy (the reference the tests compare with);
 * large batches: the same algebra in torch (float32, chunked, ``inference_mode``), with
   an optional intra-op thread count applied only during the call.
 
@@ -34,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from numba import njit
 
 from nscdf.learn.model import SCDFNet
 
@@ -204,6 +209,71 @@ class _TorchNet:
 
 
 _PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16}
+_SMALL_BATCH = ("numba", "numpy")
+
+
+@njit(cache=True, nogil=True)
+def _nb_values(q, a_qt, c, w2t, b2, w3t, b3, w4, b4, out, col0):
+    """Values of every (configuration, component) of one network into ``out[:, col0:col0+K]``
+    (the algebra of :meth:`_NumpyNet.forward`)."""
+    B, K, H = q.shape[0], c.shape[0], c.shape[1]
+    qa = np.dot(q, a_qt)
+    z = np.empty((B * K, H), dtype=c.dtype)
+    for b in range(B):
+        for k in range(K):
+            for h in range(H):
+                x = qa[b, h] + c[k, h]
+                z[b * K + k, h] = x if x > 0 else 0
+    z = np.dot(z, w2t)
+    for r in range(B * K):
+        for h in range(H):
+            x = z[r, h] + b2[h]
+            z[r, h] = x if x > 0 else 0
+    z = np.dot(z, w3t)
+    for r in range(B * K):
+        for h in range(H):
+            x = z[r, h] + b3[h]
+            z[r, h] = x if x > 0 else 0
+    v = np.dot(z, w4)
+    for b in range(B):
+        for k in range(K):
+            out[b, col0 + k] = v[b * K + k] + b4
+
+
+@njit(cache=True, nogil=True)
+def _nb_grads(q, rows, comp, a_q, a_qt, c, w2, w2t, b2, w3, w3t, b3, w4, grad):
+    """Input gradient of component ``comp[i]`` at configuration ``rows[i]`` into
+    ``grad[rows[i]]`` (forward again for those rows only, then the ReLU backprop)."""
+    R, H, D = rows.shape[0], c.shape[1], q.shape[1]
+    qs = np.empty((R, D), dtype=q.dtype)
+    for i in range(R):
+        qs[i] = q[rows[i]]
+    z1 = np.dot(qs, a_qt)
+    for i in range(R):
+        for h in range(H):
+            z1[i, h] += c[comp[i], h]
+    z2 = np.dot(np.maximum(z1, 0), w2t)
+    for i in range(R):
+        for h in range(H):
+            z2[i, h] += b2[h]
+    z3 = np.dot(np.maximum(z2, 0), w3t)
+    g = np.empty((R, H), dtype=q.dtype)
+    for i in range(R):
+        for h in range(H):
+            g[i, h] = w4[h] if z3[i, h] + b3[h] > 0 else 0
+    g = np.dot(g, w3)
+    for i in range(R):
+        for h in range(H):
+            if z2[i, h] <= 0:
+                g[i, h] = 0
+    g = np.dot(g, w2)
+    for i in range(R):
+        for h in range(H):
+            if z1[i, h] <= 0:
+                g[i, h] = 0
+    gq = np.dot(g, a_q)
+    for i in range(R):
+        grad[rows[i]] = gq[i]
 
 
 class NeuralSCDF:
@@ -224,7 +294,9 @@ class NeuralSCDF:
             products on the torch path (batches of at least ``torch_threshold``). bf16 is
             an opt-in throughput mode (values differ from fp32 by about 1e-2 relative;
             ``nscdf bench field`` reports the deviation); small batches, which planners
-            use, are always exact float32/float64 numpy.
+            use, are always exact float32/float64.
+        small_batch: ``"numba"`` (default: one compiled call per network) or ``"numpy"``
+            (the same algebra op by op) for batches below ``torch_threshold``.
 
     Attributes:
         dim: configuration dimension D.
@@ -243,6 +315,7 @@ class NeuralSCDF:
         torch_threads: int | None = None,
         chunk: int | None = None,
         large_batch_precision: str = "fp32",
+        small_batch: str = "numba",
     ) -> None:
         if obstacle_model is None and self_model is None:
             raise ValueError("need at least one of obstacle_model and self_model")
@@ -251,7 +324,10 @@ class NeuralSCDF:
         if large_batch_precision not in _PRECISIONS:
             raise ValueError(f"unknown large_batch_precision {large_batch_precision!r}; "
                              f"choose one of {sorted(_PRECISIONS)}")
+        if small_batch not in _SMALL_BATCH:
+            raise ValueError(f"unknown small_batch {small_batch!r}; choose one of {list(_SMALL_BATCH)}")
         self.large_batch_precision = large_batch_precision
+        self.small_batch = small_batch
         self.margin = float(margin)
         self.dtype = np.dtype(dtype)
         self.torch_threshold = int(torch_threshold)
@@ -292,7 +368,7 @@ class NeuralSCDF:
     # ------------------------------------------------------------------ evaluation
 
     def _check(self, q: np.ndarray) -> np.ndarray:
-        q = np.asarray(q, dtype=self.dtype)
+        q = np.ascontiguousarray(q, dtype=self.dtype)
         if q.ndim != 2 or q.shape[1] != self.dim:
             raise ValueError(f"q must have shape (B, {self.dim}), got {q.shape}")
         if not np.isfinite(q).all():
@@ -332,6 +408,30 @@ class NeuralSCDF:
         if q.shape[0] >= self.torch_threshold:
             return self._torch_components(q, grad)
         return self._numpy_components(q, grad)
+
+    def _numba_values(self, q: np.ndarray) -> np.ndarray:
+        """(B, D) -> (B, M) component values, one compiled call per network."""
+        out = np.empty((q.shape[0], self.n_components), dtype=self.dtype)
+        col = 0
+        for n in self._nets:
+            _nb_values(q, n.a_qt, n.c, n.w2t, n.b2, n.w3t, n.b3, n.w4, n.b4, out, col)
+            col += n.c.shape[0]
+        return out
+
+    def _value_and_grad_numba(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Values of all components, gradients of each row's minimiser only."""
+        vals = self._numba_values(q)
+        win = vals.argmin(axis=1)
+        grad = np.empty(q.shape, dtype=self.dtype)
+        start = 0
+        for n in self._nets:
+            k = n.c.shape[0]
+            sel = np.flatnonzero((win >= start) & (win < start + k))
+            if sel.size:
+                _nb_grads(q, sel, win[sel] - start, n.a_q, n.a_qt, n.c, n.w2, n.w2t, n.b2,
+                          n.w3, n.w3t, n.b3, n.w4, grad)
+            start += k
+        return vals[np.arange(q.shape[0]), win], grad
 
     def _value_and_grad_single(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Fast path for one configuration: forward every network, backprop only the
@@ -376,6 +476,8 @@ class NeuralSCDF:
     def __call__(self, q: np.ndarray) -> np.ndarray:
         """(B, D) -> (B,) combined signed distance (min over components)."""
         q = self._check(q)
+        if q.shape[0] < self.torch_threshold and self.small_batch == "numba":
+            return self._numba_values(q).min(axis=1)
         if q.shape[0] == 1:
             return np.array([min(net.forward_single(q[0])[0].min() for net in self._nets)])
         vals, _ = self._components(q, grad=False)
@@ -391,6 +493,8 @@ class NeuralSCDF:
             ``(values (B,), gradients (B, D))``.
         """
         q = self._check(q)
+        if q.shape[0] < self.torch_threshold and self.small_batch == "numba":
+            return self._value_and_grad_numba(q)
         if q.shape[0] == 1:
             return self._value_and_grad_single(q[0])
         if q.shape[0] < self.torch_threshold:

@@ -163,6 +163,10 @@ class _ClarabelCorridor:
         settings = clarabel.DefaultSettings()
         settings.verbose = False
         settings.presolve_enable = False  # required for data updates
+        # 1e-6 (default 1e-8): three interior-point iterations fewer (about 20 % of a solve,
+        # measured at 20 balls), the length changes by ~1e-8; points the looser feasibility
+        # leaves outside a ball are projected into their lens by the post-check
+        settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-6
         self.settings = settings
         self.solver = None
         self._clarabel = clarabel
