@@ -228,3 +228,30 @@ def test_optimised_exact_still_validates_input():
         chk.collide_self([[0.0, np.nan, 0.0]])
     with pytest.raises(ValueError, match="not 'sc3'"):
         chk.in_collision([[0.0, 0.0, 0.0]], World("sc4", []))
+
+
+@pytest.mark.parametrize("sid", ["sc3", "mr", "wd"])
+def test_compiled_segments_equal_densified_exact_checks(sid):
+    """``CompiledChecker.segments_valid``: a segment is free exactly when every state of
+    ``densify`` is free for python-fcl; ``first_only`` reports only the first free one."""
+    from nscdf.plan.ompl_adapters import densify
+
+    rng = np.random.default_rng(_seed(sid, "segments"))
+    s = systems.get(sid)
+    world = _world(s, rng, n=5)
+    chk, exact = CompiledChecker(s), ExactChecker(s)
+    a = s.sample_uniform(150, rng)
+    b = a + 0.15 * (s.sample_uniform(150, rng) - a)
+    want = np.array([not exact.in_collision(densify(np.stack([x, y]), 0.02), world).any()
+                     for x, y in zip(a, b)])
+    assert want.any() and (~want).any()
+    np.testing.assert_array_equal(chk.segments_valid(a, b, world, 0.02), want)
+    first = chk.segments_valid(a, b, world, 0.02, first_only=True)
+    assert np.flatnonzero(first).tolist() == [int(np.flatnonzero(want)[0])]
+    # a zero-length segment is its one state
+    one = chk.segments_valid(a[:20], a[:20], world, 0.02)
+    np.testing.assert_array_equal(one, ~exact.in_collision(a[:20], world))
+    with pytest.raises(ValueError, match="resolution"):
+        chk.segments_valid(a, b, world, 0.0)
+    with pytest.raises(ValueError, match="same shape"):
+        chk.segments_valid(a, b[:3], world, 0.02)

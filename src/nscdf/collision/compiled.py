@@ -242,9 +242,13 @@ def _pose(i, pl, pR, pT, LR, Lt, W):
 
 # ------------------------------------------------------------------------- kernel
 @njit(**_JIT)
-def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err):
+def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err, stop_first):
     """Verdicts of configurations ``q`` (B, D); ``out`` (B, 1) or (B, N). The URDF joint
     values are the affine map ``Aq q + cq`` of the planned coordinates.
+
+    With ``stop_first`` (mode ``_IN_COLLISION``) the rows are checked in order up to the
+    first colliding one, whose index is returned (-1: all free; rows after it are not
+    evaluated). Otherwise returns -1.
 
     ``robot`` are the links tested against the obstacles (sphere and box families);
     ``fixed_hit`` (N,) marks obstacles already known to touch a link that never moves."""
@@ -278,6 +282,8 @@ def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err):
             ghx[n], ghy[n], ghz[n] = 0.5 * G[n, 3], 0.5 * G[n, 4], 0.5 * G[n, 5]
             gr[n] = math.sqrt(ghx[n] * ghx[n] + ghy[n] * ghy[n] + ghz[n] * ghz[n])
     for b in range(B):
+        if stop_first and b > 0 and out[b - 1, 0]:
+            return b - 1
         for j in range(J):
             v = cq[j]
             for d in range(D):
@@ -456,6 +462,50 @@ def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err):
                 break
         if mode == _IN_COLLISION:
             out[b, 0] = hit_any
+    if stop_first and B > 0 and out[B - 1, 0]:
+        return B - 1
+    return -1
+
+
+@njit(**_JIT)
+def _segments_kernel(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robot, fixed_hit, err, free):
+    """``free[k]``: every state of segment ``A[k] -> Bq[k]`` at ``t = i / m``, ``i = 0..m``,
+    ``m = max(1, ceil(|b - a| / res))`` (the states of ``densify``, the last one ``b``
+    exactly) is collision-free. The states are made here; each segment stops at its first
+    colliding state; with ``first_only`` the segments after the first free one are not
+    checked. Kinematic feasibility: URDF joints ``fmask`` inside ``[flo, fhi]``."""
+    S, D = A.shape
+    Aq, cq = M[22], M[23]
+    J = Aq.shape[0]
+    counts = np.empty(S, dtype=np.int64)
+    for k in range(S):
+        L2 = 0.0
+        for d in range(D):
+            L2 += (Bq[k, d] - A[k, d]) ** 2
+        counts[k] = max(1, math.ceil(math.sqrt(L2) / res))
+    buf = np.empty((counts.max() + 1, D))
+    feas = np.empty(counts.max() + 1, dtype=np.bool_)
+    out = np.zeros((counts.max() + 1, 1), dtype=np.bool_)
+    for k in range(S):
+        m = counts[k]
+        for i in range(m + 1):
+            t = i / m
+            for d in range(D):
+                buf[i, d] = Bq[k, d] if i == m else A[k, d] + t * (Bq[k, d] - A[k, d])
+            ok = True
+            for j in range(J):
+                if fmask[j]:
+                    v = cq[j]
+                    for d in range(D):
+                        v += Aq[j, d] * buf[i, d]
+                    if v < flo[j] or v > fhi[j]:
+                        ok = False
+            feas[i] = ok
+        hit = _kernel(buf[: m + 1], feas[: m + 1], G, family, _IN_COLLISION, M, robot,
+                      fixed_hit, out[: m + 1], err, True)
+        free[k] = hit < 0
+        if first_only and free[k]:
+            return
 
 
 # -------------------------------------------------------------------------- class
@@ -565,6 +615,7 @@ class CompiledChecker:
         self._q_any = self._kernel_input(((system.lower + system.upper) / 2)[None])
         self._fixed_cache: dict[bytes, np.ndarray] = {}
         self._worlds: dict[World, np.ndarray] = {}  # validated worlds (immutable, hashable)
+        self._seg_feasibility = self._feasibility_as_limits(system, Aq, cq)
 
     def _affine_urdf_map(self, system: System) -> tuple[np.ndarray, np.ndarray]:
         """``(A, c)`` with ``to_urdf(q) = q A^T + c`` (every system maps planned to URDF
@@ -579,6 +630,26 @@ class CompiledChecker:
             J = len(c)
             return np.eye(J), np.zeros(J)
         return np.ascontiguousarray(A), np.ascontiguousarray(c)
+
+    def _feasibility_as_limits(self, system: System, Aq: np.ndarray, cq: np.ndarray):
+        """``(mask, lower, upper)`` such that ``system.feasible(q)`` is "every URDF joint in
+        ``mask`` within its URDF limits" (wd: the derived A5), checked on random
+        configurations and on configurations pushed onto each limit; ``None`` if no such
+        test matches (then :meth:`segments_valid` is unavailable)."""
+        if not self._affine:
+            return None
+        m = system.model
+        lo, hi = m.lower.astype(float), m.upper.astype(float)
+        unit = (np.count_nonzero(Aq, axis=1) == 1) & (np.abs(Aq).max(axis=1) == 1.0) & (cq == 0.0)
+        mask = ~unit  # derived or constant joints; copies of a planned joint stay in limits
+        rng = np.random.default_rng(0)
+        q = system.sample_uniform(4000, rng)
+        jv = q @ Aq.T + cq
+        want = system.feasible(q)
+        got = np.all((jv[:, mask] >= lo[mask]) & (jv[:, mask] <= hi[mask]), axis=1)
+        if not np.array_equal(got, want):
+            return None
+        return mask, lo, hi
 
     # ---------------------------------------------------------------- plumbing
     def _check_G(self, G) -> np.ndarray:
@@ -604,12 +675,19 @@ class CompiledChecker:
             out = np.zeros((1, len(G)), dtype=np.bool_)
             no = np.zeros(len(G), dtype=np.bool_)
             _kernel(self._q_any, np.ones(1, dtype=np.bool_), G, self._family, _PER_OBSTACLE,
-                    self._model, self._fixed_links, no, out, err)
+                    self._model, self._fixed_links, no, out, err, False)
             hit = out[0]
             if len(self._fixed_cache) >= 64:
                 self._fixed_cache.clear()
             self._fixed_cache[key] = hit
         return hit
+
+    def _raise_on(self, err: np.ndarray) -> None:
+        if err[0]:
+            raise NotImplementedError(
+                f"{self.system.id}: the compiled checker supports cylinder-cylinder and "
+                "cylinder-box pairs only with the cylinder axis (and one box axis) along world z"
+            )
 
     def _kernel_input(self, q: np.ndarray) -> np.ndarray:
         if self._affine:
@@ -626,24 +704,25 @@ class CompiledChecker:
         fam, M, links = self._family, self._model, self._moving_links
         fixed = self._fixed_hit(G, err) if mode != _SELF else np.zeros(0, dtype=np.bool_)
         if B <= _CHUNK or self.n_threads == 1:
-            _kernel(jv, feasible, G, fam, mode, M, links, fixed, out, err)
+            _kernel(jv, feasible, G, fam, mode, M, links, fixed, out, err, False)
         else:
             step = max(256, min(_CHUNK, -(-B // (4 * self.n_threads))))
 
             def run(a: int) -> None:
-                _kernel(jv[a : a + step], feasible[a : a + step], G, fam, mode, M, links, fixed, out[a : a + step], err)
+                _kernel(jv[a : a + step], feasible[a : a + step], G, fam, mode, M, links, fixed,
+                        out[a : a + step], err, False)
 
             list(_pool(self.n_threads).map(run, range(0, B, step)))
-        if err[0]:
-            raise NotImplementedError(
-                f"{s.id}: the compiled checker supports cylinder-cylinder and cylinder-box "
-                "pairs only with the cylinder axis (and one box axis) along world z"
-            )
+        self._raise_on(err)
         return out
 
     # ---------------------------------------------------------------- queries
     def in_collision(self, q, world: World) -> np.ndarray:
         """(B, D) -> (B,): obstacle hit, self-collision or kinematic infeasibility."""
+        return self._run(self.system.check_q(q), self._world_G(world), _IN_COLLISION)[:, 0]
+
+    def _world_G(self, world: World) -> np.ndarray:
+        """The validated obstacle matrix of a world (cached per world)."""
         G = self._worlds.get(world) if isinstance(world, World) else None
         if G is None:
             self.system.check_world(world)
@@ -652,7 +731,38 @@ class CompiledChecker:
             if len(self._worlds) >= 64:
                 self._worlds.clear()
             self._worlds[world] = G
-        return self._run(self.system.check_q(q), G, _IN_COLLISION)[:, 0]
+        return G
+
+    def segments_valid(self, a, b, world: World, resolution: float, first_only: bool = False) -> np.ndarray:
+        """(S,) True where the straight segment ``a[k] -> b[k]`` is collision-free at the
+        states of :func:`nscdf.plan.ompl_adapters.densify` (``t = i / m``, ``i = 0..m``,
+        ``m = max(1, ceil(|b - a| / resolution))``). Each segment stops at its first
+        colliding state. With ``first_only``, segments are checked in order and the check
+        ends at the first free one (later entries stay False).
+
+        Args:
+            a, b: (S, D) segment ends inside the joint limits.
+            world: the world.
+            resolution: largest distance between checked states (planned units).
+        """
+        a, b = self.system.check_q(a, "a"), self.system.check_q(b, "b")
+        if a.shape != b.shape:
+            raise ValueError(f"a and b must have the same shape, got {a.shape} and {b.shape}")
+        if not self._affine:
+            raise NotImplementedError(f"{self.system.id}: segments need an affine planned-to-URDF map")
+        if not (resolution > 0 and math.isfinite(resolution)):
+            raise ValueError(f"resolution must be a positive finite number, got {resolution}")
+        G = self._world_G(world)
+        free = np.zeros(len(a), dtype=np.bool_)
+        err = np.zeros(1, dtype=np.int64)
+        fixed = self._fixed_hit(G, err)
+        if self._seg_feasibility is None:
+            raise NotImplementedError(f"{self.system.id}: feasibility is not a URDF joint-limit test")
+        fmask, flo, fhi = self._seg_feasibility
+        _segments_kernel(a, b, float(resolution), bool(first_only), fmask, flo, fhi, G, self._family,
+                         self._model, self._moving_links, fixed, err, free)
+        self._raise_on(err)
+        return free
 
     def collide_self(self, q) -> np.ndarray:
         """(B, D) -> (B,) self-collision or kinematic infeasibility."""

@@ -129,6 +129,10 @@ CHECKERS: dict[str, Callable[[System, World], Callable[[np.ndarray], np.ndarray]
 }
 
 
+#: checkers that test whole segments in one call (same states as densify, early exit)
+_SEGMENT_CHECKERS = {"compiled": CompiledChecker, "fastest": FastestChecker}
+
+
 # ---------------------------------------------------------------------------- backends
 class _PBRMBackend:
     uses_field = True
@@ -138,6 +142,7 @@ class _PBRMBackend:
         self.p, self.star = p, star
         self.impl: PBRMPlanner | None = None
         self._valid = None  # hybrid checker, created on first use
+        self._seg_checker = None  # its whole-segment form, if it has one
 
     def build(self) -> dict:
         p = self.p
@@ -183,6 +188,11 @@ class _PBRMBackend:
         p = self.p
         if self._valid is None:
             self._valid = CHECKERS[p.settings.hybrid_checker](p.system, p.world)
+            self._seg_checker = _SEGMENT_CHECKERS.get(p.settings.hybrid_checker)
+            if self._seg_checker is not None:
+                self._seg_checker = self._seg_checker(p.system, n_threads=1)
+        if self._seg_checker is not None and len(a):  # one compiled call for all segments
+            return self._seg_checker.segments_valid(a, b, p.world, p.settings.resolution, first_only)
         out = np.zeros(len(a), dtype=bool)
         if first_only:
             for k in range(len(a)):

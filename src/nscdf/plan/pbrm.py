@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import math
 import time
 from dataclasses import replace
 
@@ -111,6 +112,7 @@ class PBRMPlanner:
             raise ValueError(f"lower/upper must have shape ({self.dim},)")
         if not (np.all(np.isfinite(self.lower)) and np.all(np.isfinite(self.upper))):
             raise ValueError("joint limits must be finite")
+        self._lower_list, self._upper_list = self.lower.tolist(), self.upper.tolist()
         if roadmap.dim != self.dim:
             raise ValueError(f"roadmap dimension {roadmap.dim} != field dimension {self.dim}")
         if search not in ("apsp", "astar"):
@@ -165,10 +167,12 @@ class PBRMPlanner:
         q = np.asarray(q, dtype=float)
         if q.shape != (self.dim,):
             raise ValueError(f"{what} must have shape ({self.dim},), got {q.shape}")
-        if not np.all(np.isfinite(q)):
-            raise ValueError(f"{what} is not finite: {q}")
-        if np.any(q < self.lower) or np.any(q > self.upper):
-            raise ValueError(f"{what} is outside the joint limits: {q}")
+        # plain floats: a handful of numpy reductions on (D,) cost more than the query's search
+        for x, lo, hi in zip(q.tolist(), self._lower_list, self._upper_list, strict=True):
+            if not math.isfinite(x):
+                raise ValueError(f"{what} is not finite: {q}")
+            if x < lo or x > hi:
+                raise ValueError(f"{what} is outside the joint limits: {q}")
         return q
 
     def _links(self, q: np.ndarray, r: float, dist: np.ndarray) -> np.ndarray:
@@ -259,7 +263,13 @@ class PBRMPlanner:
         start = self._validate(start, "start")
         goal = self._validate(goal, "goal")
         ends = np.stack([start, goal])
-        r_ends = effective_radius(self.field, ends, self.lower, self.upper)
+        # effective radius (tracing.effective_radius) of the two ends, in plain floats
+        fv = np.asarray(self.field(ends), dtype=float).tolist()
+        r_ends = [
+            min(f - self.field.margin, *(x - lo for x, lo in zip(q.tolist(), self._lower_list)),
+                *(hi - x for x, hi in zip(q.tolist(), self._upper_list)))
+            for f, q in zip(fv, ends)
+        ]
         n_checks = 2
         hybrid = [False, False]
         for i, what in enumerate(("start", "goal")):
