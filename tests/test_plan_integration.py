@@ -246,3 +246,58 @@ def test_rejected_pbrm_paths_are_repaired(sc3):
     assert rejected_fixed < rejected_plain
     assert fixed._backend.impl._alive.sum() < rm.n_balls  # balls were invalidated
     assert plain._backend.impl._alive.all()  # the shared roadmap object is untouched
+
+
+class _Conservative:
+    """A valid but very conservative field: the clearance field with a large extra margin
+    (like a learned field whose calibrated margin hides the free space near obstacles)."""
+
+    def __init__(self, base, extra: float) -> None:
+        self.base, self.dim, self.margin = base, base.dim, base.margin + extra
+
+    def __call__(self, q):
+        return self.base(q)
+
+    def value_and_grad(self, q):
+        return self.base.value_and_grad(q)
+
+    def components(self, q):
+        return self.base.components(q)
+
+
+def test_hybrid_vertices_are_free_checked_and_connected(sc3):
+    world = World("sc3", [{"family": "sphere", "g": g} for g in
+                          ([0.30, 0.20, 0.30, 0.08], [0.35, -0.25, 0.25, 0.08], [-0.3, 0.1, 0.3, 0.08])])
+    field = _Conservative(ClearanceField(sc3, world), 0.02)  # the clearance field is <= 0.035
+    queries = make_queries(sc3, world, 15, np.random.default_rng(5))
+    exact = ExactChecker(sc3)
+    runs = {}
+    for nv in (0, 150):
+        pl = make_planner("pbrm_star", sc3, world, field=field, n_balls=80, seed=2, hybrid_vertices=nv)
+        rm = pl.roadmap
+        hv = np.flatnonzero(rm.radii == 0)
+        assert len(hv) == (rm.stats.get("n_hybrid_vertices", 0))
+        if nv:
+            assert 0 < len(hv) <= nv
+            balls = np.flatnonzero(rm.radii > 0)
+            # outside every ball, free, and every hybrid edge free along its centre segment
+            d = np.linalg.norm(rm.centres[hv][:, None] - rm.centres[balls][None], axis=2)
+            assert np.all(d >= rm.radii[balls][None])
+            assert not exact.in_collision(rm.centres[hv], world).any()
+            e = rm.edges.reshape(-1, 2)
+            touch = np.isin(e, hv).any(axis=1)
+            assert np.isin(hv, e[touch]).all()  # no isolated hybrid vertex
+            for a, b in e[touch][:40]:
+                assert verify_path(exact, world, rm.centres[[a, b]], 0.02)
+        ok = 0
+        for a, b in queries:
+            r = pl.plan(a, b)
+            if r.success:
+                assert r.fcl_collision_free
+                ok += 1
+        runs[nv] = ok
+    # hybrid vertices only add checked vertices and edges: nothing solvable is lost (the
+    # gain is measured by the benchmark: sc3 cluttered, learned field, 30 -> 35 of 50)
+    assert runs[150] >= runs[0] and runs[150] > 0
+    with pytest.raises(ValueError, match="hybrid_vertices"):
+        make_planner("pbrm", sc3, world, field=field, n_balls=10, hybrid_vertices=-1)

@@ -62,7 +62,7 @@ from nscdf.plan.field import DistanceField
 from nscdf.plan.ompl_adapters import DEFAULT_RESOLUTION, PRMBaseline, PRMStarBaseline, densify
 from nscdf.plan.pbrm import PBRMPlanner
 from nscdf.plan.result import PlanResult, failure
-from nscdf.plan.roadmap import Roadmap, build_roadmap, connect_components
+from nscdf.plan.roadmap import Roadmap, add_hybrid_vertices, build_roadmap, connect_components
 from nscdf.systems.registry import System
 from nscdf.world import World
 
@@ -90,6 +90,11 @@ class PlannerSettings:
         hybrid_checker: the checker (a key of :data:`CHECKERS`) of those segments and of
             the hybrid edges joining roadmap components; ``"fastest"`` (default) agrees
             with python-fcl (tested) and every returned path is re-checked by python-fcl.
+        hybrid_vertices: with ``hybrid``, up to this many free configurations outside every
+            ball (free for the hybrid checker) join the roadmap as radius-0 vertices with
+            checked edges to their ``k_neighbors`` nearest vertices
+            (:func:`~nscdf.plan.roadmap.add_hybrid_vertices`): they cover the free space
+            next to obstacles that the conservative field leaves without balls. 0: none.
         max_repairs: when python-fcl rejects a PBRM/PBRM* path (the learned field was wrong
             somewhere), the balls and edges containing the colliding states are removed
             from the planner's roadmap and the query is answered again, up to this many
@@ -106,6 +111,7 @@ class PlannerSettings:
     roadmap_kwargs: dict = dc_field(default_factory=dict)
     hybrid: bool = True
     hybrid_checker: str = "fastest"
+    hybrid_vertices: int = 200
     max_repairs: int = 3
 
 
@@ -152,8 +158,16 @@ class _PBRMBackend:
                 p.field, p.system.lower, p.system.upper, n_balls=p.settings.n_balls,
                 rng=p.settings.seed, **p.settings.roadmap_kwargs,
             )
-            if p.settings.hybrid:  # join components the conservative field left apart
+            if p.settings.hybrid:  # checked vertices where the field sees no free space, then
+                # join the components the conservative field left apart
                 t1 = time.perf_counter()
+                if p.settings.hybrid_vertices > 0:
+                    rng = np.random.default_rng(p.settings.seed)
+                    nv = add_hybrid_vertices(
+                        p.roadmap, lambda count: p.system.sample_free(count, p.world, rng),
+                        self._segments_free_all, n=p.settings.hybrid_vertices, k=p.settings.k_neighbors,
+                    )
+                    logger.info("PBRM roadmap: %d hybrid vertices", nv)
                 n = connect_components(p.roadmap, self._segments_free_all)
                 p.roadmap.stats["time_hybrid_s"] = time.perf_counter() - t1
                 p.roadmap.stats["time_total_s"] = p.roadmap.stats.get("time_total_s", 0.0) + (
@@ -316,6 +330,10 @@ class Planner:
             if getattr(settings, what) not in CHECKERS:
                 raise ValueError(f"unknown {what} {getattr(settings, what)!r}; valid: "
                                  f"{', '.join(CHECKERS)}")
+        for what in ("hybrid_vertices", "max_repairs"):
+            v = getattr(settings, what)
+            if not (isinstance(v, (int, np.integer)) and v >= 0):
+                raise ValueError(f"{what} must be an integer >= 0, got {v!r}")
         if not (settings.resolution > 0 and settings.resolution <= DEFAULT_RESOLUTION):
             raise ValueError(
                 f"resolution must be in (0, {DEFAULT_RESOLUTION}] (no coarser than the OMPL "

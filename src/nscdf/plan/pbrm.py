@@ -177,7 +177,8 @@ class PBRMPlanner:
 
     def _links(self, q: np.ndarray, r: float, dist: np.ndarray) -> np.ndarray:
         """Roadmap vertices whose ball intersects ``B(q, r)``."""
-        return np.flatnonzero((dist < r + self._radii - OVERLAP_TOL) & self._alive)
+        # hybrid vertices (radius 0) are reached by checked segments only
+        return np.flatnonzero((dist < r + self._radii - OVERLAP_TOL) & self._alive & (self._radii > 0))
 
     def invalidate(self, points: np.ndarray) -> int:
         """Lazy roadmap repair: drop what a conventional checker proved wrong.
@@ -295,7 +296,7 @@ class PBRMPlanner:
             tried, targets, target_r = [], [], []
             for i in need:
                 # hybrid ends aim at the nearest ball surfaces, traced ends at centres
-                key = dist[i] - self._radii if hybrid[i] else dist[i].copy()
+                key = dist[i] - self._radii if hybrid[i] else np.where(self._radii > 0, dist[i], np.inf)
                 key[~self._alive] = np.inf
                 near = np.argpartition(key, k - 1)[:k] if k < m else np.arange(m)
                 near = near[np.argsort(key[near])]
@@ -390,8 +391,9 @@ class PBRMPlanner:
         entry = [None, None]
         if nodes.size:  # hybrid waypoints: a small ball inside the entered roadmap ball
             for i, wpt in enumerate(waypoints):
-                if wpt is not None:
-                    entry[i] = (wpt, (1.0 - HYBRID_ENTRY) * float(self._radii[nodes[0 if i == 0 else -1]]))
+                r_node = float(self._radii[nodes[0 if i == 0 else -1]])
+                if wpt is not None and r_node > 0:  # a hybrid vertex (radius 0) is its own entry
+                    entry[i] = (wpt, (1.0 - HYBRID_ENTRY) * r_node)
         # how consecutive corridor balls are joined
         joins = np.empty(len(radii) - 1, dtype=np.int8)
         if nodes.size == 0:

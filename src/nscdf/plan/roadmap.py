@@ -43,7 +43,7 @@ from nscdf.plan.tracing import (
     trace_chains,
 )
 
-__all__ = ["EDGE_BALL", "EDGE_HYBRID", "EDGE_POLYTOPE", "Roadmap", "balls_overlap", "build_roadmap",
+__all__ = ["EDGE_BALL", "EDGE_HYBRID", "EDGE_POLYTOPE", "Roadmap", "add_hybrid_vertices", "balls_overlap", "build_roadmap",
            "connect_components"]
 
 logger = logging.getLogger(__name__)
@@ -81,7 +81,8 @@ class Roadmap:
 
     Attributes:
         centres: (m, D) ball centres in planned coordinates.
-        radii: (m,) effective ball radii.
+        radii: (m,) effective ball radii; 0 for hybrid vertices (free configurations proven
+            by a conventional checker, see :func:`add_hybrid_vertices`).
         edges: (E, 2) int vertex index pairs, ``i < j``.
         edge_kinds: (E,) int8, :data:`EDGE_BALL` or :data:`EDGE_POLYTOPE`.
         lower: (D,) joint lower limits the roadmap was built for.
@@ -138,6 +139,15 @@ class Roadmap:
         if self.chain_ptr is not None:
             self.chain_ptr = np.concatenate(
                 [self.chain_ptr, np.full(len(edges), self.chain_ptr[-1], np.int64)])
+
+    def add_vertices(self, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        """Append vertices; returns their indices."""
+        centres = np.asarray(centres, dtype=float).reshape(-1, self.dim)
+        radii = np.asarray(radii, dtype=float).reshape(len(centres))
+        first = len(self.radii)
+        self.centres = np.concatenate([self.centres, centres])
+        self.radii = np.concatenate([self.radii, radii])
+        return np.arange(first, first + len(centres))
 
     @property
     def n_balls(self) -> int:
@@ -549,3 +559,67 @@ def connect_components(roadmap: Roadmap, segments_free, k: int = 20) -> int:
         added += len(set(new_edges))
     roadmap.stats["n_hybrid_edges"] = int(roadmap.stats.get("n_hybrid_edges", 0)) + added
     return added
+
+
+def add_hybrid_vertices(
+    roadmap: Roadmap,
+    sample_free,
+    segments_free,
+    n: int = 200,
+    k: int = 10,
+    max_batches: int = 20,
+) -> int:
+    """Cover the free space the field cannot certify with checked vertices (hybrid
+    planning, paper Sec. 5, applied offline).
+
+    Next to obstacles the conservative field (inside its safety margin) grows no balls, so
+    cluttered free space is invisible to the ball roadmap, and query ends there have no
+    straight link to any ball. This adds up to ``n`` vertices of radius 0: configurations
+    ``sample_free(count) -> (count, D)`` (free for a conventional checker) that lie in no
+    ball, each joined by :data:`EDGE_HYBRID` edges to its ``k`` nearest vertices (balls and
+    other hybrid vertices) whose whole centre segment ``segments_free(a, b) -> (S,) bool``
+    proves free (all candidate segments in one call). Vertices without any free edge are
+    dropped. A query then links to a hybrid vertex like to a ball surface (a checked
+    segment), and PBRM paths run through it along checked segments.
+
+    Returns:
+        Number of vertices added (``roadmap`` is updated in place; ``stats`` records the
+        vertices and edges).
+    """
+    if n <= 0 or len(roadmap.radii) == 0:
+        return 0
+    c0, r0 = roadmap.centres, roadmap.radii
+    picked: list[np.ndarray] = []
+    have = 0
+    for _ in range(max_batches):
+        q = np.asarray(sample_free(2 * n), dtype=float).reshape(-1, roadmap.dim)
+        inside = np.any(np.linalg.norm(q[:, None, :] - c0[None], axis=2) < r0[None], axis=1)
+        q = q[~inside]
+        picked.append(q[: n - have])
+        have += len(picked[-1])
+        if have >= n:
+            break
+    h = np.concatenate(picked) if picked else np.zeros((0, roadmap.dim))
+    if len(h) == 0:
+        return 0
+    allc = np.concatenate([c0, h])
+    tree = cKDTree(allc)
+    kk = min(k + 1, len(allc))
+    _, nb = tree.query(h, k=kk)
+    nb = nb.reshape(len(h), -1)
+    hid = len(c0) + np.arange(len(h))
+    pairs = {(min(int(a), int(b)), max(int(a), int(b))) for a, row in zip(hid, nb) for b in row if a != b}
+    pairs = np.array(sorted(pairs), dtype=np.int64).reshape(-1, 2)
+    free = np.asarray(segments_free(allc[pairs[:, 0]], allc[pairs[:, 1]]), dtype=bool)
+    edges = pairs[free]
+    # keep the hybrid vertices that got an edge; renumber them after the balls
+    used = np.unique(edges[edges >= len(c0)])
+    remap = np.full(len(allc), -1, dtype=np.int64)
+    remap[: len(c0)] = np.arange(len(c0))
+    remap[used] = len(c0) + np.arange(len(used))
+    roadmap.add_vertices(allc[used], np.zeros(len(used)))
+    edges = remap[edges]
+    roadmap.add_edges(edges, EDGE_HYBRID)
+    roadmap.stats["n_hybrid_vertices"] = int(roadmap.stats.get("n_hybrid_vertices", 0)) + int(len(used))
+    roadmap.stats["n_hybrid_vertex_edges"] = int(roadmap.stats.get("n_hybrid_vertex_edges", 0)) + int(len(edges))
+    return int(len(used))
