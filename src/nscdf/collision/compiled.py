@@ -1,15 +1,18 @@
 """The compiled collision checker: one fused numba kernel per call.
 
 :class:`CompiledChecker` answers the verdict queries of :class:`~nscdf.collision.ExactChecker`
-(``in_collision``, ``collide_obstacles``, ``collide_self``) from the same URDF primitives and
-SRDF pairs as the other two checkers, with the closed-form tests of
-:mod:`nscdf.collision.primitives` written out as scalar code. Per configuration the kernel
-runs forward kinematics once and shares it between the self-collision pairs and every
-obstacle, computes a primitive's world pose only when its link's bounding sphere meets
-something, and stops a (configuration, obstacle) test at the first touching primitive pair
-(``in_collision`` stops at the first hit of the configuration). There is no per-call array
-work beyond input validation, so it is fast for one configuration (a few microseconds) and
-for millions (cache-sized chunks on ``n_threads`` threads; the kernel releases the GIL).
+(``in_collision``, ``collide_obstacles``, ``collide_self``, and :meth:`CompiledChecker.segments_valid`
+for whole densified segments) from the same URDF primitives and SRDF pairs as the other two
+checkers, with the closed-form tests of :mod:`nscdf.collision.primitives` written out as
+scalar code. Per configuration the kernel runs forward kinematics once and shares it
+between the self-collision pairs and every obstacle; each moving link's bounding sphere is
+tested against all obstacles in a branch-free loop over contiguous columns, and only the
+obstacles it meets go on to the link's primitives, whose world poses are computed on first
+use; a (configuration, obstacle) test stops at the first touching primitive pair, and
+``in_collision`` at the first hit of the configuration. Links that never move are decided
+once per obstacle set. There is no per-call array work beyond input validation, so it is
+fast for one configuration (about 10 us, most of it Python) and for millions (cache-sized
+chunks on ``n_threads`` threads; the kernel releases the GIL).
 
 Compared with :class:`~nscdf.collision.BatchedChecker` (numpy), which runs about 1,500 array
 operations per call whatever the batch size, this removes the per-call overhead (1-3 ms) and

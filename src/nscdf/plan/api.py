@@ -99,6 +99,9 @@ class PlannerSettings:
             somewhere), the balls and edges containing the colliding states are removed
             from the planner's roadmap and the query is answered again, up to this many
             times (0: return the rejected path as it is, with ``fcl_collision_free=False``).
+            Default 10: in the 10 x 10 benchmark 3 (of 700) sc4 paths still collided after
+            3 repairs; after 10 their queries end as failures instead. A repair costs an
+            exact check of the rejected path (tens of ms), and only rejected queries pay it.
     """
 
     n_balls: int = 250
@@ -112,7 +115,7 @@ class PlannerSettings:
     hybrid: bool = True
     hybrid_checker: str = "fastest"
     hybrid_vertices: int = 200
-    max_repairs: int = 3
+    max_repairs: int = 10
 
 
 def _fcl_validity(system: System, world: World) -> Callable[[np.ndarray], np.ndarray]:
