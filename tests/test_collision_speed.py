@@ -248,6 +248,10 @@ def test_compiled_segments_equal_densified_exact_checks(sid):
     np.testing.assert_array_equal(chk.segments_valid(a, b, world, 0.02), want)
     first = chk.segments_valid(a, b, world, 0.02, first_only=True)
     assert np.flatnonzero(first).tolist() == [int(np.flatnonzero(want)[0])]
+    # the per-segment fallback (systems the kernel cannot map) gives the same answers
+    slow = CompiledChecker(s)
+    slow._seg_feasibility = None
+    np.testing.assert_array_equal(slow.segments_valid(a[:40], b[:40], world, 0.02), want[:40])
     # a zero-length segment is its one state
     one = chk.segments_valid(a[:20], a[:20], world, 0.02)
     np.testing.assert_array_equal(one, ~exact.in_collision(a[:20], world))

@@ -634,6 +634,18 @@ class CompiledChecker:
             return np.eye(J), np.zeros(J)
         return np.ascontiguousarray(A), np.ascontiguousarray(c)
 
+    def _segments_valid_slow(self, a, b, world, resolution, first_only) -> np.ndarray:
+        """:meth:`segments_valid` one segment per call (systems whose feasibility or URDF
+        map the kernel cannot evaluate)."""
+        from nscdf.plan.ompl_adapters import densify
+
+        free = np.zeros(len(a), dtype=np.bool_)
+        for k in range(len(a)):
+            free[k] = not self.in_collision(densify(np.stack([a[k], b[k]]), resolution), world).any()
+            if first_only and free[k]:
+                break
+        return free
+
     def _feasibility_as_limits(self, system: System, Aq: np.ndarray, cq: np.ndarray):
         """``(mask, lower, upper)`` such that ``system.feasible(q)`` is "every URDF joint in
         ``mask`` within its URDF limits" (wd: the derived A5), checked on random
@@ -751,16 +763,14 @@ class CompiledChecker:
         a, b = self.system.check_q(a, "a"), self.system.check_q(b, "b")
         if a.shape != b.shape:
             raise ValueError(f"a and b must have the same shape, got {a.shape} and {b.shape}")
-        if not self._affine:
-            raise NotImplementedError(f"{self.system.id}: segments need an affine planned-to-URDF map")
         if not (resolution > 0 and math.isfinite(resolution)):
             raise ValueError(f"resolution must be a positive finite number, got {resolution}")
         G = self._world_G(world)
         free = np.zeros(len(a), dtype=np.bool_)
         err = np.zeros(1, dtype=np.int64)
         fixed = self._fixed_hit(G, err)
-        if self._seg_feasibility is None:
-            raise NotImplementedError(f"{self.system.id}: feasibility is not a URDF joint-limit test")
+        if self._seg_feasibility is None:  # states must go through system.to_urdf/feasible
+            return self._segments_valid_slow(a, b, world, resolution, first_only)
         fmask, flo, fhi = self._seg_feasibility
         _segments_kernel(a, b, float(resolution), bool(first_only), fmask, flo, fhi, G, self._family,
                          self._model, self._moving_links, fixed, err, free)
