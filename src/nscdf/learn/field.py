@@ -223,17 +223,17 @@ def _nb_values(q, a_qt, c, w2t, b2, w3t, b3, w4, b4, out, col0):
         for k in range(K):
             for h in range(H):
                 x = qa[b, h] + c[k, h]
-                z[b * K + k, h] = x if x > 0 else 0
+                z[b * K + k, h] = max(x, 0.0)
     z = np.dot(z, w2t)
     for r in range(B * K):
         for h in range(H):
             x = z[r, h] + b2[h]
-            z[r, h] = x if x > 0 else 0
+            z[r, h] = max(x, 0.0)
     z = np.dot(z, w3t)
     for r in range(B * K):
         for h in range(H):
             x = z[r, h] + b3[h]
-            z[r, h] = x if x > 0 else 0
+            z[r, h] = max(x, 0.0)
     v = np.dot(z, w4)
     for b in range(B):
         for k in range(K):

@@ -620,6 +620,6 @@ def add_hybrid_vertices(
     roadmap.add_vertices(allc[used], np.zeros(len(used)))
     edges = remap[edges]
     roadmap.add_edges(edges, EDGE_HYBRID)
-    roadmap.stats["n_hybrid_vertices"] = int(roadmap.stats.get("n_hybrid_vertices", 0)) + int(len(used))
-    roadmap.stats["n_hybrid_vertex_edges"] = int(roadmap.stats.get("n_hybrid_vertex_edges", 0)) + int(len(edges))
-    return int(len(used))
+    roadmap.stats["n_hybrid_vertices"] = int(roadmap.stats.get("n_hybrid_vertices", 0)) + len(used)
+    roadmap.stats["n_hybrid_vertex_edges"] = int(roadmap.stats.get("n_hybrid_vertex_edges", 0)) + len(edges)
+    return len(used)
