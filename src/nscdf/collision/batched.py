@@ -45,6 +45,22 @@ def _pool(n: int) -> ThreadPoolExecutor:
     return _POOLS[n]
 
 
+def check_obstacle_vectors(system: System, G) -> np.ndarray:
+    """Obstacle vectors of ``system``'s family as a float (N, G) array ((G,) is one
+    obstacle); ``ValueError`` for a wrong shape or non-finite entries."""
+    G = np.asarray(G, dtype=float)
+    if G.ndim == 1:
+        G = G[None]
+    if G.ndim != 2 or G.shape[1] != system.geom_dim:
+        raise ValueError(
+            f"obstacle vectors for family {system.family!r} must have shape "
+            f"(N, {system.geom_dim}), got {np.shape(G)}"
+        )
+    if not np.all(np.isfinite(G)):
+        raise ValueError("obstacle vectors contain non-finite values")
+    return G
+
+
 def _size_param(kind: str, size) -> np.ndarray:
     if kind == "sphere":
         return np.array(size[0], dtype=float)
@@ -220,17 +236,7 @@ class BatchedChecker:
         raise ValueError(f"family {self.system.family!r} has no obstacle primitives")
 
     def _check_G(self, G) -> np.ndarray:
-        G = np.asarray(G, dtype=float)
-        if G.ndim == 1:
-            G = G[None]
-        if G.ndim != 2 or G.shape[1] != self.system.geom_dim:
-            raise ValueError(
-                f"obstacle vectors for family {self.system.family!r} must have shape "
-                f"(N, {self.system.geom_dim}), got {np.shape(G)}"
-            )
-        if not np.all(np.isfinite(G)):
-            raise ValueError("obstacle vectors contain non-finite values")
-        return G
+        return check_obstacle_vectors(self.system, G)
 
     # ---------------------------------------------------------------- queries
     def collide_fixed(self, G) -> np.ndarray:

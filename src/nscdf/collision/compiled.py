@@ -41,7 +41,7 @@ import os
 import numpy as np
 from numba import njit
 
-from nscdf.collision.batched import _pool
+from nscdf.collision.batched import _pool, check_obstacle_vectors
 from nscdf.collision.primitives import VERTICAL_TOL
 from nscdf.systems.registry import System
 from nscdf.systems.urdf import _axis_angle
@@ -417,7 +417,11 @@ def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err, stop_fi
             else:
                 out[b, 0] = n_hit > 0
             continue
-        for n in range(N):  # system mr: the other robot, shifted by p along x
+        # system mr: the other robot, shifted by p along x. The primitive-pair loop below
+        # repeats the self-pair loop above with a shift and a primitive cull on purpose:
+        # as a shared numba helper taking the pose arrays it made this loop 3x slower
+        # (118 -> 320-370 ns per configuration x offset pair, measured), the self loop not.
+        for n in range(N):
             hit = False
             p = G[n, 0]
             for m in range(robot.shape[0]):
@@ -668,17 +672,7 @@ class CompiledChecker:
 
     # ---------------------------------------------------------------- plumbing
     def _check_G(self, G) -> np.ndarray:
-        G = np.asarray(G, dtype=float)
-        if G.ndim == 1:
-            G = G[None]
-        if G.ndim != 2 or G.shape[1] != self.system.geom_dim:
-            raise ValueError(
-                f"obstacle vectors for family {self.system.family!r} must have shape "
-                f"(N, {self.system.geom_dim}), got {np.shape(G)}"
-            )
-        if not np.all(np.isfinite(G)):
-            raise ValueError("obstacle vectors contain non-finite values")
-        return np.ascontiguousarray(G)
+        return np.ascontiguousarray(check_obstacle_vectors(self.system, G))
 
     def _fixed_hit(self, G: np.ndarray, err: np.ndarray) -> np.ndarray:
         """(N,) obstacles touching a link that never moves (cached per obstacle set)."""
