@@ -49,7 +49,12 @@ stages:
       cmd: python stages/train.py system=${item.system} family=${item.family}
       deps:
         - stages/train.py
-        - src/nscdf/learn
+        # the modules training runs (field evaluation code is not among them)
+        - src/nscdf/learn/training_stage.py
+        - src/nscdf/learn/train.py
+        - src/nscdf/learn/model.py
+        - src/nscdf/learn/margin.py
+        - src/nscdf/scdf/dataset.py
         - data/${item.system}/${item.family}
       params:
         - seed
@@ -119,6 +124,11 @@ stages:
         - src/nscdf/plan
         - src/nscdf/bench/plan_bench.py
         - src/nscdf/bench/worlds.py
+        - src/nscdf/collision
+        - src/nscdf/systems
+        - src/nscdf/learn/field.py
+        - src/nscdf/learn/world_field.py
+        - src/nscdf/learn/model.py
         - results/${item.system}/models
       params:
         - seed
@@ -140,6 +150,10 @@ stages:
         - src/nscdf/plan
         - src/nscdf/bench
         - src/nscdf/collision
+        - src/nscdf/systems
+        - src/nscdf/learn/field.py
+        - src/nscdf/learn/world_field.py
+        - src/nscdf/learn/model.py
         - results/${item.system}/models
         - results/${item.system}/roadmaps/${item.setting}
       params:

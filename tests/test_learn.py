@@ -179,6 +179,58 @@ def test_compiled_small_batch_path_equals_numpy_path(dtype) -> None:
         NeuralSCDF(obs, OBSTACLES, slf, small_batch="fortran")
 
 
+class _Plain:
+    """The same field without its compiled tracers (the tracing functions then loop)."""
+
+    def __init__(self, f: NeuralSCDF) -> None:
+        self._f, self.dim, self.margin = f, f.dim, f.margin
+
+    def __call__(self, q):
+        return self._f(q)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_compiled_tracing_equals_the_step_loop(dtype) -> None:
+    """``trace_segments`` / ``trace_chains`` give exactly what the op-by-op loops of
+    nscdf.plan.tracing give with the same field: verdicts, evaluation counts, chain balls."""
+    from nscdf.plan.tracing import segments_free, trace_chains
+
+    obs, slf = _nets()
+    rng = np.random.default_rng(3)
+    lo, hi = -np.ones(3), np.ones(3)
+    a = rng.uniform(-0.9, 0.9, (40, 3))
+    b = np.clip(a + rng.normal(0, 0.5, (40, 3)), -0.95, 0.95)
+    b[0] = 1.5  # outside the limits: fails without tracing
+    b[1] = a[1]  # zero length
+    end_r, start_r = rng.uniform(0, 0.2, 40), rng.uniform(0, 0.2, 40)
+    n_free = n_chains = 0
+    for obstacles, o, margin in ((OBSTACLES, obs, 0.02), (None, None, 0.0)):
+        f = NeuralSCDF(o, obstacles, slf, margin=margin, dtype=dtype)
+        plain = _Plain(f)
+        for er in (None, end_r):
+            got = segments_free(f, a, b, lo, hi, end_radius=er, eps=1e-3)
+            ref = segments_free(plain, a, b, lo, hi, end_radius=er, eps=1e-3)
+            np.testing.assert_array_equal(got[0], ref[0])
+            assert got[1] == ref[1] > 0
+            assert not got[0][0]
+            n_free += int(got[0].sum())
+        for er, sr in ((None, None), (end_r, start_r)):
+            got = trace_chains(f, a[1:], b[1:], end_radius=None if er is None else er[1:],
+                               start_radius=None if sr is None else sr[1:])
+            ref = trace_chains(plain, a[1:], b[1:], end_radius=None if er is None else er[1:],
+                               start_radius=None if sr is None else sr[1:])
+            for x, y in zip(got, ref, strict=True):
+                assert (x is None) == (y is None)
+                if x is not None:
+                    np.testing.assert_array_equal(x[0], y[0])
+                    np.testing.assert_array_equal(x[1], y[1])
+                    n_chains += 1
+    assert 0 < n_free < 4 * 40 and n_chains > 0, (n_free, n_chains)
+    with pytest.raises(ValueError, match="NaN"):
+        f.trace_segments(np.full((1, 3), np.nan), np.ones((1, 3)), np.ones(1), np.zeros(1, int),
+                         0.0, 1e-4, 10)
+
+
 def test_bf16_large_batch_path_is_close_to_fp32_and_small_batches_stay_exact() -> None:
     obs, slf = _nets()
     q = np.random.default_rng(5).uniform(-1, 1, size=(3000, 3)).astype(np.float32)

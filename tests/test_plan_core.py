@@ -430,3 +430,84 @@ def test_corridor_pruning_keeps_a_valid_corridor():
         d = np.linalg.norm(pc[k + 1] - pc[k])
         assert pj[k] == _SEGMENT or d < pr[k] + pr[k + 1]
     assert list(pj).count(_SEGMENT) == 1
+
+
+def test_corridor_keeps_the_limits_where_balls_cross_them():
+    """Box rows are left out only when every ball lies inside the limits; a corridor whose
+    balls cross a limit still gets a path inside the limits, equal to cvxpy's."""
+    rng = np.random.default_rng(11)
+    clar, cvx = CorridorSolver("clarabel"), CorridorSolver("cvxpy")
+    for trial in range(6):
+        dim = 2 + trial % 2
+        start, goal, c, r = random_corridor(rng, int(rng.integers(3, 8)), dim)
+        upper = c.max(0) + 2.0
+        lower = c.min(0) + 0.3 * (c.max(0) - c.min(0))  # cuts through the corridor
+        lower = np.minimum(lower, np.minimum(start, goal))  # the ends stay inside
+        a = clar.solve(start, goal, c, r, lower, upper)
+        b = cvx.solve(start, goal, c, r, lower, upper)
+        assert a.ok and b.ok, (a.status, b.status)
+        assert np.all(a.points >= lower - 1e-12) and np.all(a.points <= upper + 1e-12)
+        assert abs(a.length - b.length) < 1e-6
+        wide = clar.solve(start, goal, c, r, c.min(0) - 2, c.max(0) + 2)
+        assert wide.ok and wide.length <= a.length + 1e-6  # solver tolerance
+    keys = set(clar._cache)
+    assert any(k[2] for k in keys) and any(not k[2] for k in keys)  # both program forms used
+
+
+def test_query_kernels_match_numpy():
+    """The compiled query pieces (nscdf.plan._kernels) against plain numpy on random data."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    from nscdf.plan._kernels import ball_scan, best_pair, nearest_keys, predecessor_path
+    from nscdf.plan.pbrm import _BALL, _SEGMENT, _prune_corridor
+
+    rng = np.random.default_rng(5)
+    for trial in range(200):
+        m, d = int(rng.integers(0, 40)), int(rng.integers(1, 7))
+        key = rng.normal(size=m)
+        key[rng.random(m) < 0.2] = np.inf
+        k = int(rng.integers(0, 12))
+        ref = np.argsort(key, kind="stable")
+        np.testing.assert_array_equal(nearest_keys(key, k), ref[np.isfinite(key[ref])][:k])
+        c, rad = rng.normal(size=(m, d)), rng.uniform(0, 1, m) * (rng.random(m) < 0.8)
+        alive, q, r = rng.random(m) < 0.9, rng.normal(size=d), float(rng.uniform(0, 1))
+        dist, links = ball_scan(c, rad, alive, q, r, 1e-6)
+        np.testing.assert_allclose(dist, np.linalg.norm(c - q, axis=1), rtol=1e-12)
+        want = np.flatnonzero((np.linalg.norm(c - q, axis=1) < r + rad - 1e-6) & alive & (rad > 0))
+        np.testing.assert_array_equal(links, want)
+    for trial in range(20):  # shortest start-goal path over an all-pairs table
+        m = 30
+        w = rng.uniform(0.1, 1, (m, m)) * (rng.random((m, m)) < 0.15)
+        dist, pred = dijkstra(csr_matrix(np.triu(w, 1)), directed=False, return_predecessors=True)
+        s, g = rng.choice(m, 4, replace=False), rng.choice(m, 3, replace=False)
+        sw, gw = rng.uniform(0, 1, 4), rng.uniform(0, 1, 3)
+        total = dist[np.ix_(s, g)] + sw[:, None] + gw[None, :]
+        cost, i, j = best_pair(dist, s, sw, g, gw)
+        if np.isfinite(total.min()):
+            assert cost == total.min() and total[i, j] == cost
+            path = predecessor_path(pred[s[i]], s[i], g[j])
+            assert path[0] == s[i] and path[-1] == g[j]
+            full = np.triu(w, 1) + np.triu(w, 1).T
+            assert np.isclose(sum(full[u, v] for u, v in itertools.pairwise(path)), dist[s[i], g[j]])
+        else:
+            assert cost == np.inf and i == -1
+    for trial in range(200):  # pruning: the reference loop of the docstring
+        n = int(rng.integers(1, 12))
+        c = np.cumsum(rng.uniform(0.1, 0.6, (n, 2)), axis=0)
+        r = rng.uniform(0.2, 0.8, n)
+        j = np.where(rng.random(max(n - 1, 0)) < 0.8, _BALL, _SEGMENT).astype(np.int8)
+        keep, out_j, i = [0], [], 1
+        while i < n:
+            last = keep[-1]
+            if (i < n - 1 and j[i - 1] == _BALL and j[i] == _BALL
+                    and np.linalg.norm(c[i + 1] - c[last]) < r[last] + r[i + 1] - 1e-6):
+                i += 1
+                continue
+            keep.append(i)
+            out_j.append(int(j[i - 1]) if keep[-2] == i - 1 else _BALL)
+            i += 1
+        pc, pr, pj = _prune_corridor(c, r, j)
+        np.testing.assert_array_equal(pc, c[keep])
+        np.testing.assert_array_equal(pr, r[keep])
+        assert pj.tolist() == out_j

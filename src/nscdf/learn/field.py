@@ -40,6 +40,7 @@ import numpy as np
 import torch
 from numba import njit
 
+from nscdf.learn.margin import MarginCalibration, calibrate_margin
 from nscdf.learn.model import SCDFNet
 
 __all__ = ["MarginCalibration", "NeuralSCDF", "SignedDistanceField", "calibrate_margin"]
@@ -276,6 +277,108 @@ def _nb_grads(q, rows, comp, a_q, a_qt, c, w2, w2t, b2, w3, w3t, b3, w4, grad):
         grad[rows[i]] = gq[i]
 
 
+@njit(cache=True, nogil=True)
+def _nb_min(p, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two):
+    """(R, D) -> (R,) float64 min over the components of one or two networks (the second
+    only if ``two``): the combined field of :meth:`NeuralSCDF.__call__`."""
+    k1 = c1.shape[0]
+    m = k1 + (c2.shape[0] if two else 0)
+    vals = np.empty((p.shape[0], m), dtype=c1.dtype)
+    _nb_values(p, a1, c1, w21, b21, w31, b31, w41, b41, vals, 0)
+    if two:
+        _nb_values(p, a2, c2, w22, b22, w32, b32, w42, b42, vals, k1)
+    out = np.empty(p.shape[0])
+    for i in range(p.shape[0]):
+        out[i] = vals[i].min()
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _nb_trace(a, direction, goal_t, active, margin, eps, max_steps,
+              a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two):
+    """Sphere tracing of segments ``a + t direction``, ``t`` in ``[0, goal_t]``, for the
+    rows in ``active``; step for step the algorithm of
+    :func:`nscdf.plan.tracing.segments_free` (same batches, same float32 field values), in
+    one call. Returns ``(free (S,) bool, field evaluations)``."""
+    n, d = a.shape
+    free = np.zeros(n, dtype=np.bool_)
+    t = np.zeros(n)
+    act = active.copy()
+    na = act.shape[0]
+    n_evals = 0
+    for _ in range(max_steps):
+        if na == 0:
+            break
+        p = np.empty((na, d), dtype=c1.dtype)
+        for j in range(na):
+            i = act[j]
+            for k in range(d):
+                p[j, k] = a[i, k] + t[i] * direction[i, k]
+        r = _nb_min(p, a1, c1, w21, b21, w31, b31, w41, b41,
+                    a2, c2, w22, b22, w32, b32, w42, b42, two)
+        n_evals += na
+        keep = 0
+        for j in range(na):
+            i = act[j]
+            rj = r[j] - margin
+            if rj < eps:
+                continue
+            if goal_t[i] - t[i] <= rj:
+                free[i] = True
+                continue
+            t[i] += rj
+            act[keep] = i
+            keep += 1
+        na = keep
+    return free, n_evals
+
+
+@njit(cache=True, nogil=True)
+def _nb_chains(a, u, goal_t, start_r, margin, step_fraction, eps, max_balls,
+               a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two):
+    """Ball chains along segments ``a + t u`` (the algorithm of
+    :func:`nscdf.plan.tracing.trace_chains`, same batches and float32 values, one call).
+    ``start_r`` caps the first radius (``inf``: no cap). Returns ``(ok (S,), t_of_ball
+    (S, max_balls), r_of_ball (S, max_balls), n_balls (S,))``."""
+    n, d = a.shape
+    ok = np.zeros(n, dtype=np.bool_)
+    tb = np.zeros((n, max_balls))
+    rb = np.zeros((n, max_balls))
+    nb = np.zeros(n, dtype=np.int64)
+    t = np.zeros(n)
+    act = np.arange(n)
+    na = n
+    for step in range(max_balls):
+        if na == 0:
+            break
+        p = np.empty((na, d), dtype=c1.dtype)
+        for j in range(na):
+            i = act[j]
+            for k in range(d):
+                p[j, k] = a[i, k] + t[i] * u[i, k]
+        r = _nb_min(p, a1, c1, w21, b21, w31, b31, w41, b41,
+                    a2, c2, w22, b22, w32, b32, w42, b42, two)
+        keep = 0
+        for j in range(na):
+            i = act[j]
+            rj = r[j] - margin
+            if step == 0:
+                rj = min(rj, start_r[i])
+            if not rj > eps:
+                continue
+            tb[i, nb[i]] = t[i]
+            rb[i, nb[i]] = rj
+            nb[i] += 1
+            if t[i] + rj > goal_t[i]:
+                ok[i] = True
+                continue
+            t[i] += step_fraction * rj
+            act[keep] = i
+            keep += 1
+        na = keep
+    return ok, tb, rb, nb
+
+
 class NeuralSCDF:
     """Learned SCDF of one world: min over obstacle copies and self-collision (eq. 4).
 
@@ -364,6 +467,11 @@ class NeuralSCDF:
         self.n_components = k + (self_model is not None)
         self._torch_nets = [_TorchNet.from_numpy(n, _PRECISIONS[large_batch_precision])
                             for n in self._nets]
+        # the (one or two) networks as flat kernel arguments of _nb_min / _nb_trace
+        pair = (self._nets * 2)[:2]
+        self._kernel_nets = tuple(
+            x for n in pair for x in (n.a_qt, n.c, n.w2t, n.b2, n.w3t, n.b3, n.w4, n.b4)
+        ) + (len(self._nets) == 2,)
 
     # ------------------------------------------------------------------ evaluation
 
@@ -461,6 +569,83 @@ class NeuralSCDF:
             start += k
         return vals[rows, win], grad
 
+    def trace_segments(
+        self,
+        a: np.ndarray,
+        direction: np.ndarray,
+        goal_t: np.ndarray,
+        active: np.ndarray,
+        margin: float,
+        eps: float,
+        max_steps: int,
+    ) -> tuple[np.ndarray, int] | None:
+        """Compiled sphere tracing, the optional fast path of
+        :func:`nscdf.plan.tracing.segments_free` (which prepares the arguments): step for
+        step the same algorithm and the same float32 field values, in one call.
+
+        Args:
+            a: (S, D) segment starts; direction: (S, D) unit directions.
+            goal_t: (S,) distance along each segment at which it is proven free.
+            active: indices of the segments to trace (the others stay not free).
+            margin, eps, max_steps: as in ``segments_free``.
+
+        Returns:
+            ``(free (S,) bool, field evaluations)``, or None when the batch is large
+            enough for the torch path (the caller then traces op by op).
+        """
+        if len(active) >= self.torch_threshold or self.small_batch != "numba":
+            return None
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        direction = np.ascontiguousarray(direction, dtype=np.float64)
+        if a.ndim != 2 or a.shape[1] != self.dim or direction.shape != a.shape:
+            raise ValueError(f"a and direction must have shape (S, {self.dim}), got "
+                             f"{a.shape} and {direction.shape}")
+        if not (np.isfinite(a).all() and np.isfinite(direction).all()):
+            raise ValueError("segment ends contain NaN or inf")
+        free, n_evals = _nb_trace(
+            a, direction, np.ascontiguousarray(goal_t, dtype=np.float64),
+            np.ascontiguousarray(active, dtype=np.int64), float(margin), float(eps),
+            int(max_steps), *self._kernel_nets,
+        )
+        return free, int(n_evals)
+
+    def trace_chains(
+        self,
+        a: np.ndarray,
+        u: np.ndarray,
+        goal_t: np.ndarray,
+        start_radius: np.ndarray | None,
+        margin: float,
+        step_fraction: float,
+        eps: float,
+        max_balls: int,
+    ) -> list[tuple[np.ndarray, np.ndarray] | None] | None:
+        """Compiled ball chains, the optional fast path of
+        :func:`nscdf.plan.tracing.trace_chains` (which prepares the arguments and documents
+        the result); None when the batch is large enough for the torch path."""
+        if len(a) >= self.torch_threshold or self.small_batch != "numba":
+            return None
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        u = np.ascontiguousarray(u, dtype=np.float64)
+        if a.ndim != 2 or a.shape[1] != self.dim or u.shape != a.shape:
+            raise ValueError(f"a and u must have shape (S, {self.dim}), got {a.shape} and {u.shape}")
+        if not (np.isfinite(a).all() and np.isfinite(u).all()):
+            raise ValueError("segment ends contain NaN or inf")
+        cap = (np.full(len(a), np.inf) if start_radius is None
+               else np.asarray(start_radius, dtype=np.float64).reshape(-1))
+        ok, tb, rb, nb = _nb_chains(
+            a, u, np.ascontiguousarray(goal_t, dtype=np.float64), cap, float(margin),
+            float(step_fraction), float(eps), int(max_balls), *self._kernel_nets,
+        )
+        out: list[tuple[np.ndarray, np.ndarray] | None] = []
+        for i in range(len(a)):
+            if not ok[i]:
+                out.append(None)
+                continue
+            k = int(nb[i])
+            out.append((a[i] + tb[i, :k, None] * u[i], rb[i, :k].copy()))
+        return out
+
     def components(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Value and gradient of every component.
 
@@ -509,83 +694,3 @@ class NeuralSCDF:
 
 SignedDistanceField = NeuralSCDF
 """Alias used by the design document."""
-
-
-# ---------------------------------------------------------------------- safety margin
-
-
-@dataclass(frozen=True)
-class MarginCalibration:
-    """Result of :func:`calibrate_margin`.
-
-    Attributes:
-        margin: the calibrated delta (>= 0).
-        confidence: requested probability p.
-        n_free: free held-out samples used.
-        rank: 1-based order statistic used (``ceil(p (n + 1))``, capped at n).
-        exact_guarantee: False if n was too small for the distribution-free bound
-            (then the sample maximum is returned).
-        violation_rate: fraction of free samples with ``pred - margin > true``.
-    """
-
-    margin: float
-    confidence: float
-    n_free: int
-    rank: int
-    exact_guarantee: bool
-    violation_rate: float
-
-
-def calibrate_margin(
-    predicted: np.ndarray,
-    true_sdf: np.ndarray,
-    in_collision: np.ndarray,
-    confidence: float = 0.999,
-) -> MarginCalibration:
-    """Smallest margin delta with ``psi(c) - delta <= SCDF(c)`` w.p. >= ``confidence``.
-
-    The ball ``{q : |q - c| <= psi(c) - delta}`` around a free configuration ``c`` is
-    collision-free if its radius does not exceed the true clearance ``SCDF(c)`` (the
-    numerical SCDF is taken as the truth). On the free held-out samples the
-    over-estimation errors ``e_i = psi(c_i) - SCDF(c_i)`` are computed and delta is the
-    split-conformal quantile: the ``k = ceil(p (n + 1))``-th smallest error. For a new
-    exchangeable free sample, ``P(e <= delta) >= p`` holds distribution-free. If
-    ``n < p / (1 - p)`` (fewer than 999 samples for p = 0.999) that rank does not exist;
-    the maximum error is returned and ``exact_guarantee`` is False (logged as a warning).
-    Negative quantiles are clipped to 0 (the field is already conservative).
-
-    Args:
-        predicted: (S,) field values at held-out configurations.
-        true_sdf: (S,) numerical SCDF at the same configurations.
-        in_collision: (S,) exact verdicts; only free samples are used.
-        confidence: p in (0, 1).
-
-    Returns:
-        A :class:`MarginCalibration`.
-
-    Raises:
-        ValueError: on shape mismatch, NaN, or no free sample.
-    """
-    pred = np.asarray(predicted, dtype=np.float64)
-    true = np.asarray(true_sdf, dtype=np.float64)
-    coll = np.asarray(in_collision, dtype=bool)
-    if pred.ndim != 1 or true.shape != pred.shape or coll.shape != pred.shape:
-        raise ValueError(f"predicted, true_sdf and in_collision must all be (S,), got "
-                         f"{pred.shape}, {true.shape}, {coll.shape}")
-    if not (np.all(np.isfinite(pred)) and np.all(np.isfinite(true))):
-        raise ValueError("predicted or true_sdf contains NaN or inf")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
-    err = np.sort(pred[~coll] - true[~coll])
-    n = err.size
-    if n == 0:
-        raise ValueError("no free held-out samples to calibrate the margin on")
-    rank = math.ceil(confidence * (n + 1))
-    exact = rank <= n
-    if not exact:
-        logger.warning("only %d free samples: too few for a %.4f guarantee; using the max",
-                       n, confidence)
-        rank = n
-    margin = max(0.0, float(err[rank - 1]))
-    viol = float(np.mean(err > margin))
-    return MarginCalibration(margin, confidence, n, rank, exact, viol)

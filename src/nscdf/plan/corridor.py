@@ -37,6 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import sparse
 
+from nscdf.plan._kernels import lens_inside
+
 __all__ = ["CorridorSolution", "CorridorSolver", "project_into_lens"]
 
 logger = logging.getLogger(__name__)
@@ -110,23 +112,25 @@ def project_into_lens(
 
 
 class _ClarabelCorridor:
-    """Conic corridor program for a fixed ``(n, D)``: ``A``, cones and solver built once."""
+    """Conic corridor program for a fixed ``(n, D)``: ``A``, cones and solver built once.
+    Without ``box`` the joint-limit rows are left out (for corridors whose balls all lie
+    inside the limits, where they cannot be active)."""
 
-    def __init__(self, n: int, dim: int) -> None:
+    def __init__(self, n: int, dim: int, box: bool = True) -> None:
         import clarabel
 
-        self.n, self.dim = n, dim
+        self.n, self.dim, self.box = n, dim, box
         nx = (n - 1) * dim
         nz = nx + n
         self.nx = nx
         rows, cols, vals = [], [], []
-        # box: s = x - lo >= 0 (A = -I) and s = hi - x >= 0 (A = +I)
-        idx = np.arange(nx)
-        rows += [idx, nx + idx]
-        cols += [idx, idx]
-        vals += [-np.ones(nx), np.ones(nx)]
+        if box:  # s = x - lo >= 0 (A = -I) and s = hi - x >= 0 (A = +I)
+            idx = np.arange(nx)
+            rows += [idx, nx + idx]
+            cols += [idx, idx]
+            vals += [-np.ones(nx), np.ones(nx)]
         # segment cones (t_j, x_{j+1} - x_j), j = 0..n-1; point k in 1..n-1 is variable k-1
-        self.off_seg = 2 * nx
+        self.off_seg = 2 * nx if box else 0
         d_idx = np.arange(dim)
         for j in range(n):
             r0 = self.off_seg + j * (dim + 1)
@@ -157,7 +161,7 @@ class _ClarabelCorridor:
         )
         self.P = sparse.csc_matrix((nz, nz))
         self.q = np.concatenate([np.zeros(nx), np.ones(n)])
-        self.cones = [clarabel.NonnegativeConeT(2 * nx)] + [
+        self.cones = [clarabel.NonnegativeConeT(2 * nx)] * box + [
             clarabel.SecondOrderConeT(dim + 1) for _ in range(n + 2 * (n - 1))
         ]
         settings = clarabel.DefaultSettings()
@@ -175,8 +179,9 @@ class _ClarabelCorridor:
         """Assemble ``b`` (vectorised) for one query."""
         n, dim, nx = self.n, self.dim, self.nx
         b = np.zeros(self.n_rows)
-        b[:nx] = -np.tile(lower, n - 1)
-        b[nx : 2 * nx] = np.tile(upper, n - 1)
+        if self.box:
+            b[:nx] = -np.tile(lower, n - 1)
+            b[nx : 2 * nx] = np.tile(upper, n - 1)
         b[self.off_seg + 1 : self.off_seg + 1 + dim] = -start
         last = self.off_seg + (n - 1) * (dim + 1)
         b[last + 1 : last + 1 + dim] += goal
@@ -268,12 +273,13 @@ class CorridorSolver:
         # the process, so a new planner (new world) starts with warm programs
         self._cache = _SHARED_PROGRAMS.setdefault(backend, {})
 
-    def _program(self, n: int, dim: int):
-        key = (n, dim)
+    def _program(self, n: int, dim: int, box: bool = True):
+        key = (n, dim, box)
         prog = self._cache.get(key)
         if prog is None:
             prog = (
-                _ClarabelCorridor(n, dim) if self.backend == "clarabel" else _CvxpyCorridor(n, dim)
+                _ClarabelCorridor(n, dim, box) if self.backend == "clarabel"
+                else _CvxpyCorridor(n, dim)
             )
             self._cache[key] = prog
         return prog
@@ -323,7 +329,10 @@ class CorridorSolver:
                 (time.perf_counter() - t0) * 1e3,
             )
         r_prog = radii - self.shrink
-        prog = self._program(n, dim)
+        # balls inside the limits: every lens point is, so the box rows can go (clarabel)
+        box = self.backend != "clarabel" or bool(
+            np.any(centres - radii[:, None] < lower) or np.any(centres + radii[:, None] > upper))
+        prog = self._program(n, dim, box)
         if self.backend == "clarabel":
             X, status = prog.solve(prog.rhs(start, goal, centres, r_prog, lower, upper))
         else:
@@ -355,12 +364,8 @@ class CorridorSolver:
         ca, cb, ra, rb = centres[:-1], centres[1:], radii[:-1], radii[1:]
 
         def inside(P):
-            return (
-                (np.linalg.norm(P - ca, axis=1) <= ra + self.tol)
-                & (np.linalg.norm(P - cb, axis=1) <= rb + self.tol)
-                & np.all(P >= lower, axis=1)
-                & np.all(P <= upper, axis=1)
-            )
+            return lens_inside(np.ascontiguousarray(P, dtype=float), centres, radii, lower,
+                               upper, self.tol)
 
         good = inside(X)
         n_proj = int((~good).sum())

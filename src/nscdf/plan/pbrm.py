@@ -42,6 +42,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from nscdf.plan._kernels import ball_scan, lens_inside, nearest_keys, prune_corridor
 from nscdf.plan.corridor import CorridorSolver
 from nscdf.plan.field import DistanceField
 from nscdf.plan.query import RoadmapGraph
@@ -136,6 +137,25 @@ class PBRMPlanner:
             has = np.flatnonzero(np.diff(roadmap.chain_ptr) > 0)
             e = roadmap.edges.reshape(-1, 2)
             self._edge_index = {(int(e[k, 0]), int(e[k, 1])): int(k) for k in has}
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Run the query's compiled pieces once on roadmap data, so that their numba
+        compilation (or cache load) is part of the offline set-up and not of the first
+        query's time."""
+        if not self.roadmap.n_balls:
+            return
+        i = int(np.argmax(self._radii))
+        c = self._centres[i : i + 1]
+        ball_scan(self._centres, self._radii, self._alive, c[0], 0.0, OVERLAP_TOL)
+        nearest_keys(self._radii, 1)
+        _prune_corridor(np.vstack([c, c]), np.array([1.0, 1.0]), np.array([_BALL], dtype=np.int8))
+        lens_inside(np.vstack([c]), np.vstack([c, c]), np.ones(2), self.lower, self.upper, 0.0)
+        if self.graph.has_apsp:
+            self.graph.apsp_search(np.array([i]), np.zeros(1), np.array([i]), np.zeros(1), None)
+        if self._radii[i] > 0:  # one field evaluation each (zero-length segment)
+            segments_free(self.field, c, c, self.lower, self.upper, eps=self.trace_eps)
+            trace_chains(self.field, c, c)
 
     @property
     def name(self) -> str:
@@ -175,10 +195,11 @@ class PBRMPlanner:
                 raise ValueError(f"{what} is outside the joint limits: {q}")
         return q
 
-    def _links(self, q: np.ndarray, r: float, dist: np.ndarray) -> np.ndarray:
-        """Roadmap vertices whose ball intersects ``B(q, r)``."""
-        # hybrid vertices (radius 0) are reached by checked segments only
-        return np.flatnonzero((dist < r + self._radii - OVERLAP_TOL) & self._alive & (self._radii > 0))
+    def _scan(self, q: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
+        """Distances from ``q`` to every centre and the live roadmap vertices whose ball
+        intersects ``B(q, r)``; hybrid vertices (radius 0) are reached by checked segments
+        only."""
+        return ball_scan(self._centres, self._radii, self._alive, q, r, OVERLAP_TOL)
 
     def invalidate(self, points: np.ndarray) -> int:
         """Lazy roadmap repair: drop what a conventional checker proved wrong.
@@ -283,8 +304,8 @@ class PBRMPlanner:
         # ---- connect
         m = self._centres.shape[0]
         if m:
-            dist = np.linalg.norm(self._centres[None, :, :] - ends[:, None, :], axis=2)  # (2, m)
-            s_nodes, g_nodes = self._links(start, r_s, dist[0]), self._links(goal, r_g, dist[1])
+            (d_s, s_nodes), (d_g, g_nodes) = self._scan(start, r_s), self._scan(goal, r_g)
+            dist = (d_s, d_g)
         else:
             dist = np.zeros((2, 0))
             s_nodes = g_nodes = np.zeros(0, dtype=np.int64)
@@ -297,10 +318,8 @@ class PBRMPlanner:
             for i in need:
                 # hybrid ends aim at the nearest ball surfaces, traced ends at centres
                 key = dist[i] - self._radii if hybrid[i] else np.where(self._radii > 0, dist[i], np.inf)
-                key[~self._alive] = np.inf
-                near = np.argpartition(key, k - 1)[:k] if k < m else np.arange(m)
-                near = near[np.argsort(key[near])]
-                near = near[np.isfinite(key[near])]  # invalidated balls
+                key[~self._alive] = np.inf  # invalidated balls
+                near = nearest_keys(key, k)
                 tried.append(near)
                 c, r = self._centres[near], self._radii[near]
                 if hybrid[i]:
@@ -473,6 +492,9 @@ class PBRMPlanner:
         for a, b in itertools.pairwise(bounds):
             p0 = centres[a]  # start for the first run, else where the traced segment lands
             p1 = centres[b - 1]  # goal for the last run, else where the next segment leaves
+            if b - a == 1:  # one ball: the straight piece (what the solver returns for it)
+                pieces.append(np.stack([p0, p1]))
+                continue
             sol = self.corridor.solve(p0, p1, centres[a:b], radii[a:b], self.lower, self.upper)
             if not sol.ok:
                 logger.info(
@@ -567,25 +589,10 @@ def _prune_corridor(
     """Drop corridor balls that their neighbours make redundant: ball i goes when the last
     kept ball and ball i+1 already intersect (both joins of i are ball joins). The corridor
     stays valid (each optimised segment lies in one of two consecutive balls, which are
-    convex) and the program gets shorter; the ends and segment joins are kept."""
-    keep = [0]
-    out_j: list[int] = []
-    i = 1
-    n = len(radii)
-    while i < n:
-        last = keep[-1]
-        if (
-            i < n - 1
-            and joins[i - 1] == _BALL
-            and joins[i] == _BALL
-            and np.linalg.norm(centres[i + 1] - centres[last]) < radii[last] + radii[i + 1] - OVERLAP_TOL
-        ):
-            i += 1  # ball i is redundant
-            continue
-        keep.append(i)
-        out_j.append(int(joins[i - 1]) if keep[-2] == i - 1 else _BALL)
-        i += 1
-    return centres[keep], radii[keep], np.asarray(out_j, dtype=np.int8)
+    convex) and the program gets shorter; the ends and segment joins are kept (compiled:
+    :func:`nscdf.plan._kernels.prune_corridor`)."""
+    keep, out_j = prune_corridor(centres, radii, joins, _BALL, OVERLAP_TOL)
+    return centres[keep], radii[keep], out_j
 
 
 class _CostlyField:

@@ -33,6 +33,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from nscdf.plan._kernels import best_pair, predecessor_path
 from nscdf.plan.roadmap import Roadmap
 
 __all__ = ["RoadmapGraph"]
@@ -106,18 +107,13 @@ class RoadmapGraph:
         best_cost = np.inf if direct is None else float(direct)
         best: list[int] | None = [] if direct is not None else None
         if len(start_nodes) and len(goal_nodes):
-            total = self.dist[np.ix_(start_nodes, goal_nodes)] + start_w[:, None] + goal_w[None, :]
-            flat = int(np.argmin(total))
-            cost = float(total.flat[flat])
+            cost, i, j = best_pair(self.dist, np.asarray(start_nodes, dtype=np.int64),
+                                   np.asarray(start_w, dtype=float),
+                                   np.asarray(goal_nodes, dtype=np.int64),
+                                   np.asarray(goal_w, dtype=float))
             if cost < best_cost:
-                s = int(start_nodes[flat // len(goal_nodes)])
-                g = int(goal_nodes[flat % len(goal_nodes)])
-                row = self.pred[s]
-                nodes = [g]
-                while nodes[-1] != s:
-                    nodes.append(int(row[nodes[-1]]))
-                nodes.reverse()
-                best, best_cost = nodes, cost
+                s, g = int(start_nodes[i]), int(goal_nodes[j])
+                best, best_cost = predecessor_path(self.pred[s], s, g).tolist(), float(cost)
         return None if best is None else (best, best_cost)
 
     def astar(

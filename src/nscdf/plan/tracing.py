@@ -134,7 +134,8 @@ def segments_free(
 
     Vectorised over segments, looping over tracing steps: each step is one field call on
     the still-active segments. Segments with an end point outside ``[lower, upper]`` fail
-    without any field call; inside, the box needs no tracing (convexity).
+    without any field call; inside, the box needs no tracing (convexity). A field with a
+    ``trace_segments`` method (the learned field) runs the same loop compiled in one call.
 
     Args:
         field: the signed distance field.
@@ -174,6 +175,11 @@ def segments_free(
     )
     active = np.flatnonzero(in_box)  # convex box: end points inside => segment inside
     m = _margin(field, margin)
+    tracer = getattr(field, "trace_segments", None)  # a compiled form of the loop below
+    if tracer is not None and active.size:
+        out = tracer(a, direction, goal_t, active, m, eps, max_steps)
+        if out is not None:
+            return out
     n_evals = 0
     for _ in range(max_steps):
         if active.size == 0:
@@ -248,7 +254,8 @@ def trace_chains(
     ``B(p_j, r_j)``, consecutive balls overlap with a lens of positive volume, so the chain
     is a corridor for the Appendix E program. The joint-limit box is not part of the radii:
     the corridor program constrains its points to the box (convex, and the segment lies in
-    it). Vectorised over segments, one field call per step.
+    it). Vectorised over segments, one field call per step; a field with a
+    ``trace_chains`` method (the learned field) runs the same loop compiled in one call.
 
     Args:
         field: the signed distance field.
@@ -279,6 +286,11 @@ def trace_chains(
     length = np.linalg.norm(delta, axis=1)
     u = delta / np.where(length > 0, length, 1.0)[:, None]
     goal_t = _stop_distance(length, end_radius, 0.5)
+    tracer = getattr(field, "trace_chains", None)  # a compiled form of the loop below
+    if tracer is not None and n:
+        out = tracer(a, u, goal_t, start_radius, m, step_fraction, eps, max_balls)
+        if out is not None:
+            return out
     t = np.zeros(n)
     pts: list[list[np.ndarray]] = [[] for _ in range(n)]
     rads: list[list[float]] = [[] for _ in range(n)]

@@ -1,0 +1,147 @@
+"""Compiled (numba) pieces of the PBRM query: a query touches a few hundred roadmap balls
+and a precomputed distance table, and in numpy each of those steps costs a handful of
+small-array calls (2-5 us each on the reference machine), which is most of a query's time.
+Each function here replaces such a sequence by one call with the same result.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def ball_scan(centres, radii, alive, q, r, tol):
+    """Distances from ``q`` to every centre, and the live balls of positive radius that
+    intersect ``B(q, r)`` (``|c_i - q| < r + r_i - tol``), in index order.
+
+    Returns:
+        ``(dist (m,), links (L,) int64)``.
+    """
+    m, d = centres.shape
+    dist = np.empty(m)
+    links = np.empty(m, dtype=np.int64)
+    n = 0
+    for i in range(m):
+        s = 0.0
+        for k in range(d):
+            x = centres[i, k] - q[k]
+            s += x * x
+        di = np.sqrt(s)
+        dist[i] = di
+        if alive[i] and radii[i] > 0 and di < r + radii[i] - tol:
+            links[n] = i
+            n += 1
+    return dist, links[:n]
+
+
+@njit(cache=True, nogil=True)
+def nearest_keys(key, k):
+    """Indices of the (at most) ``k`` smallest finite entries of ``key``, smallest first
+    (ties: lower index first)."""
+    m = key.shape[0]
+    cap = max(min(k, m), 0)
+    out = np.empty(cap, dtype=np.int64)
+    val = np.empty(cap)
+    n = 0
+    if cap == 0:
+        return out
+    for i in range(m):
+        x = key[i]
+        if not np.isfinite(x) or (n == cap and x >= val[cap - 1]):
+            continue
+        j = n if n < cap else cap - 1  # the last slot is dropped when full
+        while j > 0 and val[j - 1] > x:
+            val[j] = val[j - 1]
+            out[j] = out[j - 1]
+            j -= 1
+        val[j] = x
+        out[j] = i
+        if n < cap:
+            n += 1
+    return out[:n]
+
+
+@njit(cache=True, nogil=True)
+def best_pair(dist, start_nodes, start_w, goal_nodes, goal_w):
+    """``argmin_{s, g} start_w[s] + dist[start_nodes[s], goal_nodes[g]] + goal_w[g]``.
+
+    Returns:
+        ``(cost, s index, g index)``; cost is ``inf`` (indices -1) if no pair is connected.
+    """
+    best, bs, bg = np.inf, -1, -1
+    for i in range(start_nodes.shape[0]):
+        row = dist[start_nodes[i]]
+        wi = start_w[i]
+        for j in range(goal_nodes.shape[0]):
+            c = row[goal_nodes[j]] + wi + goal_w[j]
+            if c < best:
+                best, bs, bg = c, i, j
+    return best, bs, bg
+
+
+@njit(cache=True, nogil=True)
+def predecessor_path(pred_row, s, g):
+    """Vertices from ``s`` to ``g`` along a shortest-path predecessor row (scipy's
+    ``dijkstra(..., return_predecessors=True)[1][s]``)."""
+    n = 1
+    v = g
+    while v != s:
+        v = pred_row[v]
+        n += 1
+    out = np.empty(n, dtype=np.int64)
+    v = g
+    for i in range(n - 1, -1, -1):
+        out[i] = v
+        if i:
+            v = pred_row[v]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def lens_inside(x, centres, radii, lower, upper, tol):
+    """(n-1,) whether each ``x[i]`` lies in ``B(c_i, r_i + tol) ∩ B(c_{i+1}, r_{i+1} + tol)``
+    and inside ``[lower, upper]``."""
+    k, d = x.shape
+    out = np.empty(k, dtype=np.bool_)
+    for i in range(k):
+        sa = 0.0
+        sb = 0.0
+        ok = True
+        for j in range(d):
+            v = x[i, j]
+            if v < lower[j] or v > upper[j]:
+                ok = False
+            ea = v - centres[i, j]
+            eb = v - centres[i + 1, j]
+            sa += ea * ea
+            sb += eb * eb
+        out[i] = ok and np.sqrt(sa) <= radii[i] + tol and np.sqrt(sb) <= radii[i + 1] + tol
+    return out
+
+
+@njit(cache=True, nogil=True)
+def prune_corridor(centres, radii, joins, ball, tol):
+    """Indices of the corridor balls to keep and the joins between kept balls (see
+    :func:`nscdf.plan.pbrm._prune_corridor`); ``ball`` is the code of a ball join."""
+    n, d = centres.shape
+    keep = np.empty(n, dtype=np.int64)
+    out_j = np.empty(max(n - 1, 0), dtype=joins.dtype)
+    keep[0] = 0
+    nk = 1
+    i = 1
+    while i < n:
+        last = keep[nk - 1]
+        if i < n - 1 and joins[i - 1] == ball and joins[i] == ball:
+            s = 0.0
+            for j in range(d):
+                e = centres[i + 1, j] - centres[last, j]
+                s += e * e
+            if np.sqrt(s) < radii[last] + radii[i + 1] - tol:
+                i += 1  # ball i is redundant
+                continue
+        keep[nk] = i
+        out_j[nk - 1] = joins[i - 1] if last == i - 1 else ball
+        nk += 1
+        i += 1
+    return keep[:nk], out_j[: nk - 1]
