@@ -71,7 +71,7 @@ train:
   num_threads: 0        # 0 = torch default
 
 benchmark:
-  planners: [pbrm, pbrm_star, prm, prm_star]
+  planners: [pbrm, pbrm_star, pbrm_star_shortcut, prm, prm_star]  # pbrm_star_shortcut: PBRM* + checked shortcuts
   checkers: [fcl, fastest]   # OMPL validity checkers: python-fcl and the fastest exact-equivalent one
   field: learned             # PBRM field: learned (the trained nSCDF) or clearance (certified)
   n_balls: 250               # PBRM vertices (paper App. D)

@@ -347,7 +347,7 @@ def test_pbrm_star_paths_are_free_and_not_longer(dim):
         assert r.planner == "pbrm" and rs.planner == "pbrm_star"
         assert abs(r.length - ra.length) < 1e-9  # A* and the all-pairs table agree
         assert rs.length <= r.length + 1e-9
-        assert set(rs.phases_ms) == set(r.phases_ms) == {"connect", "search", "optimize"}
+        assert set(rs.phases_ms) == set(r.phases_ms) == {"connect", "search", "optimize", "shortcut"}
         assert r.n_collision_checks >= 2 and r.fcl_collision_free is None
         for res in (r, rs):
             np.testing.assert_array_equal(res.path[0], s)
@@ -511,3 +511,41 @@ def test_query_kernels_match_numpy():
         np.testing.assert_array_equal(pc, c[keep])
         np.testing.assert_array_equal(pr, r[keep])
         assert pj.tolist() == out_j
+
+
+def test_shortcut_pbrm_star_is_checked_free_and_never_longer():
+    """PBRM* with checked shortcuts: same ends, every shortcut segment free for the checker
+    (here exact: the analytic sphere world densified finely), never longer than PBRM*,
+    strictly shorter on some queries; without a checker it is refused."""
+    dim = 2
+    field = sphere_world(dim, 5, seed=22)
+    lower, upper = -np.ones(dim), np.ones(dim)
+    rm = build_roadmap(field, lower, upper, n_balls=200, rng=dim)
+    calls = []
+
+    def checker(a, b):  # first free segment only, in order (the hybrid checker's contract)
+        calls.append(len(a))
+        out = np.zeros(len(a), dtype=bool)
+        for k in range(len(a)):
+            if field(densify(np.stack([a[k], b[k]]), 1e-3)).min() > 0:
+                out[k] = True
+                break
+        return out
+
+    star = PBRMPlanner(field, lower, upper, rm, star=True, segment_checker=checker)
+    short = PBRMPlanner(field, lower, upper, rm, star=True, segment_checker=checker, shortcut=True)
+    n_shorter = 0
+    for s, g in free_queries(field, lower, upper, 25, np.random.default_rng(dim)):
+        a, b = star.plan(s, g), short.plan(s, g)
+        assert a.success == b.success
+        if not a.success:
+            continue
+        np.testing.assert_array_equal(b.path[0], s)
+        np.testing.assert_array_equal(b.path[-1], g)
+        assert b.length <= a.length + 1e-12 and len(b.path) <= len(a.path)
+        assert field(densify(b.path, 1e-3)).min() > -1e-9
+        assert b.phases_ms["shortcut"] > 0 and a.phases_ms["shortcut"] == 0
+        n_shorter += b.length < a.length - 1e-6
+    assert n_shorter >= 5 and calls
+    with pytest.raises(ValueError, match="segment_checker"):
+        PBRMPlanner(field, lower, upper, rm, star=True, shortcut=True)

@@ -150,7 +150,9 @@ def test_invalid_inputs(sc3, sc3_pbrm, sc3_queries):
         make_planner("rrt", sc3, SC3_WORLD)
     with pytest.raises(ValueError, match="unknown hybrid_checker 'bullet'"):
         make_planner("pbrm", sc3, SC3_WORLD, hybrid_checker="bullet")
-    assert set(PLANNERS) == {"pbrm", "pbrm_star", "prm", "prm_star"}
+    assert set(PLANNERS) == {"pbrm", "pbrm_star", "pbrm_star_shortcut", "prm", "prm_star"}
+    with pytest.raises(ValueError, match="needs hybrid=True"):
+        make_planner("pbrm_star_shortcut", sc3, SC3_WORLD, hybrid=False, n_balls=20)
 
 
 def test_saved_roadmap_answers_identically(sc3, sc3_pbrm, sc3_queries, tmp_path):
@@ -203,7 +205,8 @@ def test_cli_bench_plan_writes_mcap(tmp_path, capsys):
                "--mcap-dir", str(runs), "--json"])
     assert rc == 0
     res = json.loads(capsys.readouterr().out)
-    labels = ["pbrm", "pbrm_star", "prm_fcl", "prm_batched", "prm_star_fcl", "prm_star_batched"]
+    labels = ["pbrm", "pbrm_star", "pbrm_star_shortcut", "prm_fcl", "prm_batched", "prm_star_fcl",
+              "prm_star_batched"]
     assert list(res["summary"]) == labels
     for lab in labels:
         s = res["summary"][lab]
@@ -215,6 +218,10 @@ def test_cli_bench_plan_writes_mcap(tmp_path, capsys):
         assert df.loc[df["success"], "fcl_collision_free"].all()
         assert len(read_worlds(runs / f"{lab}.mcap")) == 1
     assert res["summary"]["pbrm"]["success_rate"] > 0
+    sm = res["summary"]
+    assert set(sm["pbrm_star_shortcut"]["phase_median_ms"]) == {"connect", "search", "optimize",
+                                                                "shortcut"}
+    assert sm["pbrm_star_shortcut"]["mean_length_common"] <= sm["pbrm_star"]["mean_length_common"] + 1e-9
 
 
 def test_cli_bench_cluttered_mr_rejected(capsys):

@@ -3,8 +3,9 @@
 For every world (:func:`nscdf.bench.worlds.make_worlds`) and its queries
 (:func:`~nscdf.bench.worlds.make_queries`: free pairs no straight free segment connects),
 every planner configuration is built offline once per world and answers every query.
-Configurations (labels): ``pbrm``, ``pbrm_star`` (one field), and ``prm_<checker>``,
-``prm_star_<checker>`` for each selected OMPL validity checker (``fcl``, ``batched``).
+Configurations (labels): ``pbrm``, ``pbrm_star``, ``pbrm_star_shortcut`` (one field, one
+roadmap per world), and ``prm_<checker>``, ``prm_star_<checker>`` for each selected OMPL
+validity checker (``fcl``, ``batched``, ``fastest``).
 Every path is re-checked by the exact python-fcl checker at the OMPL adapters' motion
 resolution (``fcl_collision_free``).
 
@@ -102,7 +103,8 @@ def run_plan_benchmark(
     ``summary[label]``: ``n_queries``, ``success_rate``, ``median_ms``, ``p95_ms``,
     ``mean_length_common`` (over the ``n_common`` queries every configuration solved),
     ``mean_length_own``, ``exact_reject_rate`` (of successful paths), ``build_s_mean``,
-    ``build_s_total``.
+    ``build_s_total``, ``phase_median_ms`` (median time of each phase of the planner's
+    ``PlanResult.phases_ms``, e.g. PBRM's connect / search / optimize / shortcut).
     """
     from nscdf.plan.cli import load_field
 
@@ -166,6 +168,7 @@ def run_plan_benchmark(
                         "length": float(res.length) if res.success else None,
                         "fcl_collision_free": res.fcl_collision_free,
                         "n_collision_checks": int(res.n_collision_checks), "message": res.message,
+                        "phases_ms": {k: float(v) for k, v in res.phases_ms.items()},
                     })
                     if lab in writers:
                         writers[lab].write_result(res, world_id=wi, query_id=qi, system=system.id,
@@ -244,6 +247,10 @@ def _summarise(rows: list[dict], builds: dict[str, list[float]]) -> dict:
         own = [r["length"] for r in ok]
         com = [r["length"] for r in ok if (r["world_id"], r["query_id"]) in common]
         rejected = sum(1 for r in ok if r["fcl_collision_free"] is False)
+        phases: dict[str, list[float]] = {}
+        for r in rs:
+            for k, v in r.get("phases_ms", {}).items():
+                phases.setdefault(k, []).append(v)
         out[lab] = {
             "n_queries": len(rs),
             "success_rate": len(ok) / len(rs) if rs else float("nan"),
@@ -255,6 +262,7 @@ def _summarise(rows: list[dict], builds: dict[str, list[float]]) -> dict:
             "exact_reject_rate": rejected / len(ok) if ok else 0.0,
             "build_s_mean": float(np.mean(builds[lab])) if builds[lab] else 0.0,
             "build_s_total": float(np.sum(builds[lab])),
+            "phase_median_ms": {k: float(np.median(v)) for k, v in phases.items()},
         }
     return out
 

@@ -478,9 +478,10 @@ def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err, stop_fi
 def _segments_kernel(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robot, fixed_hit, err, free):
     """``free[k]``: every state of segment ``A[k] -> Bq[k]`` at ``t = i / m``, ``i = 0..m``,
     ``m = max(1, ceil(|b - a| / res))`` (the states of ``densify``, the last one ``b``
-    exactly) is collision-free. The states are made here; each segment stops at its first
-    colliding state; with ``first_only`` the segments after the first free one are not
-    checked. Kinematic feasibility: URDF joints ``fmask`` inside ``[flo, fhi]``."""
+    exactly) is collision-free. The states are made here and checked coarse to fine; each
+    segment stops at its first colliding state; with ``first_only`` the segments after the
+    first free one are not checked. Kinematic feasibility: URDF joints ``fmask`` inside
+    ``[flo, fhi]``."""
     S, D = A.shape
     Aq, cq = M[22], M[23]
     J = Aq.shape[0]
@@ -493,21 +494,40 @@ def _segments_kernel(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robo
     buf = np.empty((counts.max() + 1, D))
     feas = np.empty(counts.max() + 1, dtype=np.bool_)
     out = np.zeros((counts.max() + 1, 1), dtype=np.bool_)
+    order = np.empty(counts.max() + 1, dtype=np.int64)
+    seen = np.zeros(counts.max() + 1, dtype=np.bool_)
     for k in range(S):
         m = counts[k]
-        for i in range(m + 1):
+        # coarse to fine (both ends, then halves, quarters, ...): the same states, but a
+        # colliding segment usually shows it within the first few
+        step = 1
+        while step * 2 <= m:
+            step *= 2
+        seen[: m + 1] = False
+        order[0], order[1] = 0, m
+        seen[0] = seen[m] = True
+        n = 2
+        while step >= 1:
+            for i in range(step, m, step):
+                if not seen[i]:
+                    seen[i] = True
+                    order[n] = i
+                    n += 1
+            step //= 2
+        for r in range(m + 1):
+            i = order[r]
             t = i / m
             for d in range(D):
-                buf[i, d] = Bq[k, d] if i == m else A[k, d] + t * (Bq[k, d] - A[k, d])
+                buf[r, d] = Bq[k, d] if i == m else A[k, d] + t * (Bq[k, d] - A[k, d])
             ok = True
             for j in range(J):
                 if fmask[j]:
                     v = cq[j]
                     for d in range(D):
-                        v += Aq[j, d] * buf[i, d]
+                        v += Aq[j, d] * buf[r, d]
                     if v < flo[j] or v > fhi[j]:
                         ok = False
-            feas[i] = ok
+            feas[r] = ok
         hit = _kernel(buf[: m + 1], feas[: m + 1], G, family, _IN_COLLISION, M, robot,
                       fixed_hit, out[: m + 1], err, True)
         free[k] = hit < 0

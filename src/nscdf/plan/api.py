@@ -1,16 +1,23 @@
-"""One entry point over the four planners: PBRM, PBRM*, PRM and PRM*.
+"""One entry point over the planners: PBRM, PBRM* (also with checked shortcuts), PRM and PRM*.
 
 :class:`Planner` (or :func:`make_planner`) builds the offline part once and answers
 ``plan(start, goal) -> PlanResult`` for one system and world:
 
-============  ===================================================================  ========
-name          offline                                                               online
-============  ===================================================================  ========
-pbrm          PBRM roadmap (:func:`~nscdf.plan.roadmap.build_roadmap`, 250 balls)   centre path
-pbrm_star     same roadmap                                                          corridor program
-prm           OMPL PRM roadmap, fixed at 500 vertices                               10 nearest, Dijkstra
-prm_star      none                                                                   OMPL PRM*, 1 s budget
-============  ===================================================================  ========
+==================  ================================================================  ==========================
+name                offline                                                           online
+==================  ================================================================  ==========================
+pbrm                PBRM roadmap (:func:`~nscdf.plan.roadmap.build_roadmap`, 250)     centre path
+pbrm_star           same roadmap                                                      corridor program
+pbrm_star_shortcut  same roadmap                                                      corridor program, then
+                                                                                      checked shortcuts
+prm                 OMPL PRM roadmap, fixed at 500 vertices                           10 nearest, Dijkstra
+prm_star            none                                                              OMPL PRM*, 1 s budget
+==================  ================================================================  ==========================
+
+``pbrm_star_shortcut`` is PBRM* followed by greedy shortcuts between path vertices, each
+segment checked by the hybrid checker (:meth:`PBRMPlanner._shortcut
+<nscdf.plan.pbrm.PBRMPlanner._shortcut>`): shorter paths that leave the ball corridor
+where a shortcut is taken, for a few hundred microseconds more (phase ``shortcut``).
 
 PBRM/PBRM* use a distance field (``DistanceField`` protocol): the learned field, or by
 default the certified :class:`~nscdf.plan.clearance_field.ClearanceField`. The OMPL
@@ -147,8 +154,11 @@ class _PBRMBackend:
     uses_field = True
     uses_checker = False
 
-    def __init__(self, p: Planner, star: bool) -> None:
-        self.p, self.star = p, star
+    def __init__(self, p: Planner, star: bool, shortcut: bool = False) -> None:
+        if shortcut and not p.settings.hybrid:
+            raise ValueError(f"{p.name} needs hybrid=True: its shortcuts are checked by the "
+                             "hybrid checker")
+        self.p, self.star, self.shortcut = p, star, shortcut
         self.impl: PBRMPlanner | None = None
         self._valid = None  # hybrid checker, created on first use
         self._seg_checker = None  # its whole-segment form, if it has one
@@ -189,6 +199,7 @@ class _PBRMBackend:
             p.field, p.system.lower, p.system.upper, p.roadmap,
             k_neighbors=p.settings.k_neighbors, star=self.star,
             segment_checker=self._segments_free if p.settings.hybrid else None,
+            shortcut=self.shortcut,
         )
         return {"build_s": time.perf_counter() - t0, **{
             k: v for k, v in p.roadmap.stats.items() if isinstance(v, (int, float, bool))
@@ -275,6 +286,7 @@ class _PRMStarBackend:
 PLANNERS: dict[str, Callable[[Planner], object]] = {
     "pbrm": lambda p: _PBRMBackend(p, star=False),
     "pbrm_star": lambda p: _PBRMBackend(p, star=True),
+    "pbrm_star_shortcut": lambda p: _PBRMBackend(p, star=True, shortcut=True),
     "prm": _PRMBackend,
     "prm_star": _PRMStarBackend,
 }

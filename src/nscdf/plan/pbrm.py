@@ -85,6 +85,10 @@ class PBRMPlanner:
             link of an end: checked segments to the ``k_fallback`` nearest ball surfaces.
         cover_segments: PBRM* covers traced segment joins by ball chains.
         k_fallback: ball surfaces tried by checked segments before a query end fails.
+        shortcut: PBRM* only, needs ``segment_checker``: after the corridor program, the
+            path is shortened greedily by straight segments between its vertices that the
+            conventional checker proves free (:meth:`_shortcut`); the result then leaves the
+            ball corridor where a shortcut was taken. Off by default (the paper's PBRM*).
     """
 
     def __init__(
@@ -102,7 +106,11 @@ class PBRMPlanner:
         segment_checker=None,
         cover_segments: bool = True,
         k_fallback: int = 50,
+        shortcut: bool = False,
     ) -> None:
+        if shortcut and segment_checker is None:
+            raise ValueError("shortcut needs a segment_checker (the conventional checker)")
+        self.shortcut = bool(shortcut)
         self.field = field
         self.cover_segments = bool(cover_segments)
         self.segment_checker = segment_checker
@@ -455,17 +463,46 @@ class PBRMPlanner:
                 path, length, centres, radii = opt  # the corridor the path was optimised in
         t3 = time.perf_counter()
         phases["optimize"] = (t3 - t2) * 1e3 if star else 0.0  # same keys for both planners
+        if star and self.shortcut:
+            path, n = self._shortcut(path)
+            length = path_length(path)
+            n_checks += n
+        t4 = time.perf_counter()
+        phases["shortcut"] = (t4 - t3) * 1e3 if star and self.shortcut else 0.0
         return PlanResult(
             success=True,
             path=path,
             length=length,
-            time_ms=(t3 - t0) * 1e3,
+            time_ms=(t4 - t0) * 1e3,
             phases_ms=phases,
             planner=name,
             corridor_centres=centres,
             corridor_radii=radii,
             n_collision_checks=n_checks,
         )
+
+    def _shortcut(self, path: np.ndarray) -> tuple[np.ndarray, int]:
+        """Greedy shortcutting: from each kept vertex, the furthest later vertex that a
+        straight segment reaches free for ``segment_checker`` (one call per kept vertex,
+        candidates furthest first, the check ends at the first free one); the next vertex
+        if none is free (that piece is proven by the corridor already). Never longer
+        (triangle inequality).
+
+        Returns:
+            ``(path, segments checked)``.
+        """
+        n = len(path)
+        keep, i, checked = [0], 0, 0
+        while i < n - 2:
+            js = np.arange(n - 1, i + 1, -1)
+            ok = self.segment_checker(np.repeat(path[i : i + 1], len(js), axis=0), path[js])
+            hit = np.flatnonzero(ok)
+            checked += int(hit[0]) + 1 if hit.size else len(js)
+            i = int(js[hit[0]]) if hit.size else i + 1
+            keep.append(i)
+        if keep[-1] != n - 1:
+            keep.append(n - 1)
+        return path[keep], checked
 
     def _optimise(
         self,

@@ -74,6 +74,7 @@ EXPECTED_SETTINGS: tuple[str, ...] = ("paper", "cluttered")
 PLANNER_ORDER: tuple[str, ...] = (
     "pbrm",
     "pbrm_star",
+    "pbrm_star_shortcut",
     "prm_fcl",
     "prm_batched",
     "prm_fastest",
@@ -130,7 +131,9 @@ def paper_row(label: str) -> str | None:
 
 def _display(label: str, tex: bool = False) -> str:
     row = paper_row(label)
-    if row is None:
+    if row is None and label.startswith("pbrm_star_"):  # a PBRM* variant of ours
+        name = f"PBRM* ({label[len('pbrm_star_'):]})"
+    elif row is None:
         name = label
     else:
         prefix = "pbrm" if row.startswith("PBRM") else "prm"
