@@ -549,3 +549,16 @@ def test_shortcut_pbrm_star_is_checked_free_and_never_longer():
     assert n_shorter >= 5 and calls
     with pytest.raises(ValueError, match="segment_checker"):
         PBRMPlanner(field, lower, upper, rm, star=True, shortcut=True)
+
+
+def test_corridor_warm_up_builds_every_length_once():
+    """warm_up leaves a solved Clarabel program for every corridor length and both forms
+    (with and without limit rows); a second call does nothing."""
+    cs = CorridorSolver()
+    cs.warm_up(5, max_balls=6)
+    want = {(n, 5, box) for n in range(2, 7) for box in (False, True)}
+    assert want <= set(cs._cache)
+    assert all(cs._cache[k].solver is not None for k in want)
+    before = {k: id(v) for k, v in cs._cache.items()}
+    cs.warm_up(5, max_balls=6)
+    assert {k: id(v) for k, v in cs._cache.items()} == before

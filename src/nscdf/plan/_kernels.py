@@ -145,3 +145,46 @@ def prune_corridor(centres, radii, joins, ball, tol):
         nk += 1
         i += 1
     return keep[:nk], out_j[: nk - 1]
+
+
+@njit(cache=True, nogil=True)
+def corridor_of(start, goal, r_s, r_g, nodes, centres, radii, s_kind, g_kind, ball, segment, tol):
+    """The ball corridor ``[B(start), B(c_nodes[0]), ..., B(goal)]`` of a roadmap path.
+
+    Returns:
+        ``(centres (n, D), radii (n,), joins (n-1,) int8, roadmap vertex per ball (n,), -1
+        for the ends, length of the centre polyline)``; ``joins[0]`` / ``joins[-1]`` are
+        ``s_kind`` / ``g_kind`` (``ball`` when the ends are linked directly), inner joins
+        ``ball`` where consecutive balls intersect (``|c_i - c_j| < r_i + r_j - tol``), else
+        ``segment``.
+    """
+    k, d = nodes.shape[0], start.shape[0]
+    n = k + 2
+    c = np.empty((n, d))
+    r = np.empty(n)
+    ids = np.full(n, -1, dtype=np.int64)
+    joins = np.empty(n - 1, dtype=np.int8)
+    c[0] = start
+    r[0] = r_s
+    for i in range(k):
+        c[i + 1] = centres[nodes[i]]
+        r[i + 1] = radii[nodes[i]]
+        ids[i + 1] = nodes[i]
+    c[n - 1] = goal
+    r[n - 1] = r_g
+    length = 0.0
+    for i in range(n - 1):
+        s = 0.0
+        for j in range(d):
+            e = c[i + 1, j] - c[i, j]
+            s += e * e
+        step = np.sqrt(s)
+        length += step
+        if 0 < i < n - 2:
+            joins[i] = ball if step < r[i] + r[i + 1] - tol else segment
+    if k == 0:
+        joins[0] = ball
+    else:
+        joins[0] = s_kind
+        joins[n - 2] = g_kind
+    return c, r, joins, ids, length

@@ -250,7 +250,8 @@ class _CvxpyCorridor:
         return np.asarray(self.X.value, dtype=float), status
 
 
-_SHARED_PROGRAMS: dict[str, dict[tuple[int, int], object]] = {}
+_SHARED_PROGRAMS: dict[str, dict[tuple[int, int, bool], object]] = {}
+_WARM: set[tuple[int, int]] = set()  # (dimension, max_balls) of the warm-ups done
 
 
 class CorridorSolver:
@@ -283,6 +284,22 @@ class CorridorSolver:
             )
             self._cache[key] = prog
         return prog
+
+    def warm_up(self, dim: int, max_balls: int = 32) -> None:
+        """Build (and solve once) the Clarabel programs of every corridor length up to
+        ``max_balls``, with and without limit rows, so that a first query of a length pays
+        no set-up (0.4-2 ms each); once per process and dimension, shared by all solvers.
+        Nothing for the cvxpy backend (its compilation is slower than the queries it
+        would save)."""
+        if self.backend != "clarabel" or (dim, max_balls) in _WARM:
+            return
+        _WARM.add((dim, max_balls))
+        e = np.zeros(dim)
+        e[0] = 1.0
+        for n in range(2, max_balls + 1):
+            c = np.arange(n)[:, None] * e  # balls of radius 1 on a line, 1 apart
+            for lo in (-np.full(dim, 1e3), np.full(dim, -0.5)):  # without / with limit rows
+                self.solve(c[0], c[-1], c, np.ones(n), lo, np.full(dim, 1e3))
 
     def solve(
         self,

@@ -42,7 +42,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from nscdf.plan._kernels import ball_scan, lens_inside, nearest_keys, prune_corridor
+from nscdf.plan._kernels import ball_scan, corridor_of, lens_inside, nearest_keys, prune_corridor
 from nscdf.plan.corridor import CorridorSolver
 from nscdf.plan.field import DistanceField
 from nscdf.plan.query import RoadmapGraph
@@ -161,9 +161,13 @@ class PBRMPlanner:
         lens_inside(np.vstack([c]), np.vstack([c, c]), np.ones(2), self.lower, self.upper, 0.0)
         if self.graph.has_apsp:
             self.graph.apsp_search(np.array([i]), np.zeros(1), np.array([i]), np.zeros(1), None)
+        corridor_of(c[0], c[0], 0.0, 0.0, np.array([i]), self._centres, self._radii, _BALL, _BALL,
+                    _BALL, _SEGMENT, OVERLAP_TOL)
         if self._radii[i] > 0:  # one field evaluation each (zero-length segment)
             segments_free(self.field, c, c, self.lower, self.upper, eps=self.trace_eps)
             trace_chains(self.field, c, c)
+        if self.star:
+            self.corridor.warm_up(self.dim)
 
     @property
     def name(self) -> str:
@@ -379,7 +383,7 @@ class PBRMPlanner:
                     s_nodes, s_kind = nodes, _SEGMENT
                 else:
                     g_nodes, g_kind = nodes, _SEGMENT
-        d_sg = float(np.linalg.norm(goal - start))
+        d_sg = math.dist(start.tolist(), goal.tolist())
         direct = d_sg if d_sg < r_s + r_g - OVERLAP_TOL else None
         t1 = time.perf_counter()
         phases = {"connect": (t1 - t0) * 1e3}
@@ -412,23 +416,16 @@ class PBRMPlanner:
             return fail("no path between start and goal in the roadmap")
         nodes, _ = found
         nodes = np.asarray(nodes, dtype=np.int64)
-        centres = np.vstack([start, self._centres[nodes], goal])
-        radii = np.concatenate([[r_s], self._radii[nodes], [r_g]])
-        node_ids = np.concatenate([[-1], nodes, [-1]])  # roadmap vertex of each corridor ball
+        # centres, radii, joins (how consecutive balls are joined), roadmap vertex of each ball
+        centres, radii, joins, node_ids, length = corridor_of(
+            start, goal, r_s, r_g, nodes, self._centres, self._radii, s_kind, g_kind, _BALL,
+            _SEGMENT, OVERLAP_TOL)
         entry = [None, None]
         if nodes.size:  # hybrid waypoints: a small ball inside the entered roadmap ball
             for i, wpt in enumerate(waypoints):
                 r_node = float(self._radii[nodes[0 if i == 0 else -1]])
                 if wpt is not None and r_node > 0:  # a hybrid vertex (radius 0) is its own entry
                     entry[i] = (wpt, (1.0 - HYBRID_ENTRY) * r_node)
-        # how consecutive corridor balls are joined
-        joins = np.empty(len(radii) - 1, dtype=np.int8)
-        if nodes.size == 0:
-            joins[0] = _BALL
-        else:
-            joins[0], joins[-1] = s_kind, g_kind
-            inner = np.linalg.norm(np.diff(centres[1:-1], axis=0), axis=1)
-            joins[1:-1] = np.where(inner < radii[1:-2] + radii[2:-1] - OVERLAP_TOL, _BALL, _SEGMENT)
         if entry[0] is not None or entry[1] is not None:
             c_list, r_list, j_list, n_list = [centres[:1]], [radii[:1]], [], [[-1]]
             if entry[0] is not None:
@@ -453,8 +450,8 @@ class PBRMPlanner:
             radii = np.concatenate([np.asarray(x, dtype=float) for x in r_list])
             joins = np.concatenate([np.asarray(x, dtype=np.int8) for x in j_list])
             node_ids = np.concatenate([np.asarray(x, dtype=np.int64) for x in n_list])
+            length = path_length(centres)
         path = centres
-        length = path_length(path)
 
         # ---- optimize (PBRM*)
         if star:
