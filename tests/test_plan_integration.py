@@ -196,6 +196,13 @@ def test_cli_plan_json(sc3, sc3_queries, tmp_path, capsys):
     # learned field without models: clear error, exit code 2
     assert main([*argv[:-1], "--field", "learned", "--models", str(tmp_path / "none")]) == 2
     assert "learned models not found" in capsys.readouterr().err
+    # the same query with checked shortcuts: same saved roadmap, never longer, fcl-free
+    short = [*argv]
+    short[short.index("pbrm_star")] = "pbrm_star_shortcut"
+    assert main(short) == 0
+    sc = json.loads(capsys.readouterr().out)
+    assert sc["planner"] == "pbrm_star_shortcut" and sc["fcl_collision_free"] is True
+    assert sc["length"] <= out["length"] + 1e-9 and sc["path"][0] == out["path"][0]
 
 
 def test_cli_bench_plan_writes_mcap(tmp_path, capsys):
