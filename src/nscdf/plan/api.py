@@ -304,7 +304,8 @@ class Planner:
     """One planner (a key of :data:`PLANNERS`) for one system and world.
 
     Args:
-        name: ``"pbrm"``, ``"pbrm_star"``, ``"prm"`` or ``"prm_star"``.
+        name: a key of :data:`PLANNERS` (``"pbrm"``, ``"pbrm_star"``, ``"pbrm_star_shortcut"``,
+            ``"prm"``, ``"prm_star"``).
         system: the robot system.
         world: a world of that system.
         field: distance field of PBRM/PBRM* (default: a new ClearanceField); ignored by
