@@ -294,13 +294,28 @@ def _nb_min(p, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32,
 
 
 @njit(cache=True, nogil=True)
+def _nb_on_rays(a, u, t, act, na, a1, c1, w21, b21, w31, b31, w41, b41,
+                a2, c2, w22, b22, w32, b32, w42, b42, two):
+    """Field values (float64) at ``a[i] + t[i] u[i]`` for the rays ``i = act[:na]``, the
+    points cast to the networks' dtype as the field's own input check does."""
+    d = a.shape[1]
+    p = np.empty((na, d), dtype=c1.dtype)
+    for j in range(na):
+        i = act[j]
+        for k in range(d):
+            p[j, k] = a[i, k] + t[i] * u[i, k]
+    return _nb_min(p, a1, c1, w21, b21, w31, b31, w41, b41,
+                   a2, c2, w22, b22, w32, b32, w42, b42, two)
+
+
+@njit(cache=True, nogil=True)
 def _nb_trace(a, direction, goal_t, active, margin, eps, max_steps,
               a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two):
     """Sphere tracing of segments ``a + t direction``, ``t`` in ``[0, goal_t]``, for the
     rows in ``active``; step for step the algorithm of
     :func:`nscdf.plan.tracing.segments_free` (same batches, same float32 field values), in
     one call. Returns ``(free (S,) bool, field evaluations)``."""
-    n, d = a.shape
+    n = a.shape[0]
     free = np.zeros(n, dtype=np.bool_)
     t = np.zeros(n)
     act = active.copy()
@@ -309,13 +324,8 @@ def _nb_trace(a, direction, goal_t, active, margin, eps, max_steps,
     for _ in range(max_steps):
         if na == 0:
             break
-        p = np.empty((na, d), dtype=c1.dtype)
-        for j in range(na):
-            i = act[j]
-            for k in range(d):
-                p[j, k] = a[i, k] + t[i] * direction[i, k]
-        r = _nb_min(p, a1, c1, w21, b21, w31, b31, w41, b41,
-                    a2, c2, w22, b22, w32, b32, w42, b42, two)
+        r = _nb_on_rays(a, direction, t, act, na, a1, c1, w21, b21, w31, b31, w41, b41,
+                        a2, c2, w22, b22, w32, b32, w42, b42, two)
         n_evals += na
         keep = 0
         for j in range(na):
@@ -340,7 +350,7 @@ def _nb_chains(a, u, goal_t, start_r, margin, step_fraction, eps, max_balls,
     :func:`nscdf.plan.tracing.trace_chains`, same batches and float32 values, one call).
     ``start_r`` caps the first radius (``inf``: no cap). Returns ``(ok (S,), t_of_ball
     (S, max_balls), r_of_ball (S, max_balls), n_balls (S,))``."""
-    n, d = a.shape
+    n = a.shape[0]
     ok = np.zeros(n, dtype=np.bool_)
     tb = np.zeros((n, max_balls))
     rb = np.zeros((n, max_balls))
@@ -351,13 +361,8 @@ def _nb_chains(a, u, goal_t, start_r, margin, step_fraction, eps, max_balls,
     for step in range(max_balls):
         if na == 0:
             break
-        p = np.empty((na, d), dtype=c1.dtype)
-        for j in range(na):
-            i = act[j]
-            for k in range(d):
-                p[j, k] = a[i, k] + t[i] * u[i, k]
-        r = _nb_min(p, a1, c1, w21, b21, w31, b31, w41, b41,
-                    a2, c2, w22, b22, w32, b32, w42, b42, two)
+        r = _nb_on_rays(a, u, t, act, na, a1, c1, w21, b21, w31, b31, w41, b41,
+                        a2, c2, w22, b22, w32, b32, w42, b42, two)
         keep = 0
         for j in range(na):
             i = act[j]
