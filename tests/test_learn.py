@@ -214,6 +214,12 @@ def test_compiled_tracing_equals_the_step_loop(dtype) -> None:
             assert got[1] == ref[1] > 0
             assert not got[0][0]
             n_free += int(got[0].sum())
+            # known values at the starts replace the first step's evaluations: same verdicts
+            fa = np.asarray(f(a), dtype=float)
+            for fld in (f, plain):
+                known = segments_free(fld, a, b, lo, hi, end_radius=er, eps=1e-3, start_value=fa)
+                np.testing.assert_array_equal(known[0], ref[0])
+                assert known[1] == ref[1] - 39  # segment 0 is never traced (outside the box)
         for er, sr in ((None, None), (end_r, start_r)):
             got = trace_chains(f, a[1:], b[1:], end_radius=None if er is None else er[1:],
                                start_radius=None if sr is None else sr[1:])
@@ -229,6 +235,8 @@ def test_compiled_tracing_equals_the_step_loop(dtype) -> None:
     with pytest.raises(ValueError, match="NaN"):
         f.trace_segments(np.full((1, 3), np.nan), np.ones((1, 3)), np.ones(1), np.zeros(1, int),
                          0.0, 1e-4, 10)
+    with pytest.raises(ValueError, match="start_value"):
+        segments_free(f, a, b, lo, hi, start_value=np.zeros(3))
 
 
 def test_bf16_large_batch_path_is_close_to_fp32_and_small_batches_stay_exact() -> None:

@@ -309,24 +309,30 @@ def _nb_on_rays(a, u, t, act, na, a1, c1, w21, b21, w31, b31, w41, b41,
 
 
 @njit(cache=True, nogil=True)
-def _nb_trace(a, direction, goal_t, active, margin, eps, max_steps,
+def _nb_trace(a, direction, goal_t, active, margin, eps, max_steps, r0, use_r0,
               a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two):
     """Sphere tracing of segments ``a + t direction``, ``t`` in ``[0, goal_t]``, for the
     rows in ``active``; step for step the algorithm of
     :func:`nscdf.plan.tracing.segments_free` (same batches, same float32 field values), in
-    one call. Returns ``(free (S,) bool, field evaluations)``."""
+    one call. With ``use_r0`` the first step takes the field values at the starts from
+    ``r0`` instead of evaluating them. Returns ``(free (S,) bool, field evaluations)``."""
     n = a.shape[0]
     free = np.zeros(n, dtype=np.bool_)
     t = np.zeros(n)
     act = active.copy()
     na = act.shape[0]
     n_evals = 0
-    for _ in range(max_steps):
+    for step in range(max_steps):
         if na == 0:
             break
-        r = _nb_on_rays(a, direction, t, act, na, a1, c1, w21, b21, w31, b31, w41, b41,
-                        a2, c2, w22, b22, w32, b32, w42, b42, two)
-        n_evals += na
+        if step == 0 and use_r0:
+            r = np.empty(na)
+            for j in range(na):
+                r[j] = r0[act[j]]
+        else:
+            r = _nb_on_rays(a, direction, t, act, na, a1, c1, w21, b21, w31, b31, w41, b41,
+                            a2, c2, w22, b22, w32, b32, w42, b42, two)
+            n_evals += na
         keep = 0
         for j in range(na):
             i = act[j]
@@ -583,6 +589,7 @@ class NeuralSCDF:
         margin: float,
         eps: float,
         max_steps: int,
+        start_value: np.ndarray | None = None,
     ) -> tuple[np.ndarray, int] | None:
         """Compiled sphere tracing, the optional fast path of
         :func:`nscdf.plan.tracing.segments_free` (which prepares the arguments): step for
@@ -592,7 +599,7 @@ class NeuralSCDF:
             a: (S, D) segment starts; direction: (S, D) unit directions.
             goal_t: (S,) distance along each segment at which it is proven free.
             active: indices of the segments to trace (the others stay not free).
-            margin, eps, max_steps: as in ``segments_free``.
+            margin, eps, max_steps, start_value: as in ``segments_free``.
 
         Returns:
             ``(free (S,) bool, field evaluations)``, or None when the batch is large
@@ -607,10 +614,15 @@ class NeuralSCDF:
                              f"{a.shape} and {direction.shape}")
         if not (np.isfinite(a).all() and np.isfinite(direction).all()):
             raise ValueError("segment ends contain NaN or inf")
+        use_r0 = start_value is not None
+        r0 = (np.ascontiguousarray(start_value, dtype=np.float64) if use_r0
+              else np.zeros(len(a)))
+        if r0.shape != (len(a),):
+            raise ValueError(f"start_value must have shape ({len(a)},), got {r0.shape}")
         free, n_evals = _nb_trace(
             a, direction, np.ascontiguousarray(goal_t, dtype=np.float64),
             np.ascontiguousarray(active, dtype=np.int64), float(margin), float(eps),
-            int(max_steps), *self._kernel_nets,
+            int(max_steps), r0, use_r0, *self._kernel_nets,
         )
         return free, int(n_evals)
 

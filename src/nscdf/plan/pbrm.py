@@ -357,6 +357,8 @@ class PBRMPlanner:
                     eps=self.trace_eps,
                     max_steps=self.trace_max_steps,
                     end_radius=np.concatenate(target_r)[by_field],
+                    start_value=np.concatenate(
+                        [np.full(len(t), fv[i]) for i, t in zip(need, tried)])[by_field],
                 )
                 free[by_field] = f
                 n_checks += n

@@ -129,6 +129,7 @@ def segments_free(
     eps: float = 1e-4,
     max_steps: int = 2000,
     end_radius: np.ndarray | None = None,
+    start_value: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int]:
     """Prove many straight segments free at once by sphere tracing (batched).
 
@@ -149,6 +150,9 @@ def segments_free(
         end_radius: optional (S,) radii of balls centred at ``b`` already proven free (a
             roadmap ball): tracing stops once it reaches that ball, since the rest of the
             segment lies inside it.
+        start_value: optional (S,) field values at ``a`` (not minus the margin), already
+            known to the caller (a query end's value): the first tracing step uses them
+            instead of evaluating the field there again. They must be the field's values.
 
     Returns:
         ``(free, n_evals)``: (S,) bool, True where the segment is proven free, and the
@@ -175,18 +179,28 @@ def segments_free(
     )
     active = np.flatnonzero(in_box)  # convex box: end points inside => segment inside
     m = _margin(field, margin)
+    if start_value is not None:
+        start_value = np.asarray(start_value, dtype=float).reshape(-1)
+        if start_value.shape != (n,):
+            raise ValueError(f"start_value must have shape ({n},), got {start_value.shape}")
     tracer = getattr(field, "trace_segments", None)  # a compiled form of the loop below
     if tracer is not None and active.size:
-        out = tracer(a, direction, goal_t, active, m, eps, max_steps)
+        if start_value is None:
+            out = tracer(a, direction, goal_t, active, m, eps, max_steps)
+        else:
+            out = tracer(a, direction, goal_t, active, m, eps, max_steps, start_value=start_value)
         if out is not None:
             return out
     n_evals = 0
-    for _ in range(max_steps):
+    for step in range(max_steps):
         if active.size == 0:
             break
-        p = a[active] + t[active, None] * direction[active]
-        r = np.asarray(field(p), dtype=float) - m
-        n_evals += len(active)
+        if step == 0 and start_value is not None:
+            r = start_value[active] - m
+        else:
+            p = a[active] + t[active, None] * direction[active]
+            r = np.asarray(field(p), dtype=float) - m
+            n_evals += len(active)
         blocked = r < eps
         reached = ~blocked & (goal_t[active] - t[active] <= r)
         free[active[reached]] = True
