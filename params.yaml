@@ -29,7 +29,7 @@ scales:
         sc4: {n_obstacles: 2048, n_samples: 128, grid: 16}
         mr: {n_obstacles: 512, n_samples: 256, grid: 16}
         wd: {n_obstacles: 2048, n_samples: 128, grid: 32}
-    train: {max_epochs: 150}
+    train: {max_epochs: 300, max_epochs_self: 1000}  # early stopping (patience 30) usually ends first
     benchmark: {n_worlds: 2, n_queries: 5}
     validate: {n_obstacles: 10, grid: 16}
   paper:
@@ -39,7 +39,7 @@ scales:
         sc4: {n_obstacles: 4096, n_samples: 2048, grid: 32}
         mr: {n_obstacles: 32, n_samples: 262144, grid: 32}
         wd: {n_obstacles: 4096, n_samples: 2048, grid: 32}
-    train: {max_epochs: 2000}
+    train: {max_epochs: 2000, max_epochs_self: 2000}
     benchmark: {n_worlds: 10, n_queries: 10}
     validate: {n_obstacles: 10, grid: 32}
 
@@ -67,6 +67,10 @@ train:
   overestimate_weight: 4.0  # squared errors where the net over-estimates the distance count
                         # this many times (1 = the paper's plain MSE): a conservative field
                         # needs a smaller safety margin
+  overestimate_weight_self: 1.0  # the same for self-collision networks: the paper's MSE. Their
+                        # margins stay below the obstacle networks' (the field uses the max),
+                        # and the weighted loss biased their zero level set into free space
+                        # (mr: precision 82 % -> 95 % with MSE; see docs/results-quick.md)
   device: ""            # "" = cuda if available, else cpu
   num_threads: 0        # 0 = torch default
 
