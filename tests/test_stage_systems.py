@@ -50,3 +50,29 @@ def test_params_overrides(tmp_path):
         load_params([], tmp_path / "bad.yaml")
     sel, over = split_stage_args(["system=sc4", "train.lr=3e-4"])
     assert sel == {"system": "sc4"} and over == ["train.lr=3e-4"]
+
+
+def test_train_settings_of_obstacle_and_self_networks():
+    """The project's params.yaml maps to train_family's arguments per family: self nets
+    with their own width, loss weight and epoch budget, overrides and scales applied."""
+    from pathlib import Path
+
+    from nscdf.learn.training_stage import train_family, train_settings
+
+    params = Path(__file__).resolve().parents[1] / "params.yaml"
+    cfg = load_params([], params)
+    obs, slf = train_settings(cfg, "sphere"), train_settings(cfg, "self")
+    t, q = cfg.train, cfg.scales.quick.train
+    assert (obs["hidden"], slf["hidden"]) == (t.hidden, t.hidden_self) == (128, 32)
+    assert (obs["overestimate_weight"], slf["overestimate_weight"]) == (
+        t.overestimate_weight, t.overestimate_weight_self)
+    assert (obs["max_epochs"], slf["max_epochs"]) == (q.max_epochs, q.max_epochs_self)
+    assert obs["patience"] == slf["patience"] == 30 and obs["seed"] == slf["seed"] == cfg.seed
+    over = load_params(["scale=paper", "train.overestimate_weight_self=2.5", "train.lr=3e-4"], params)
+    paper = train_settings(over, "self")
+    assert paper["max_epochs"] == over.scales.paper.train.max_epochs_self
+    assert paper["overestimate_weight"] == 2.5 and paper["lr"] == 3e-4
+    # every key is an argument of train_family
+    import inspect
+
+    assert set(obs) <= set(inspect.signature(train_family).parameters)

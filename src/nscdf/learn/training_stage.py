@@ -22,7 +22,7 @@ from nscdf.scdf.dataset import generate_dataset, load_dataset
 from nscdf.scdf.labelling import SystemLabeller, families
 from nscdf.systems import get
 
-__all__ = ["generate_family", "train_family"]
+__all__ = ["generate_family", "train_family", "train_settings"]
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +49,32 @@ def generate_family(system_id: str, family: str, out_dir: Path, n_obstacles: int
         n_workers=n_workers, n_geom=lab.n_geom, refine=refine, n_iter=n_iter,
         boundary_fraction=boundary_fraction, boundary_noise=boundary_noise,
     )
+
+
+def train_settings(cfg, family: str) -> dict:
+    """Keyword arguments of :func:`train_family` for ``family`` from a loaded params config
+    (``train`` section and ``scales.<scale>.train``): self-collision networks take
+    ``hidden_self``, ``overestimate_weight_self`` and ``max_epochs_self`` where given, the
+    obstacle networks ``hidden``, ``overestimate_weight`` and ``max_epochs``."""
+    t = cfg.train
+    scale = cfg.scales[cfg.scale].train
+    self_net = family == "self"
+    return {
+        "hidden": int(t.hidden_self if self_net else t.hidden),
+        "lr": float(t.lr),
+        "batch_size": int(t.batch_size),
+        "max_epochs": int(scale.get("max_epochs_self", scale.max_epochs) if self_net
+                          else scale.max_epochs),
+        "patience": int(t.patience),
+        "seed": int(cfg.seed),
+        "test_fraction": float(t.test_fraction),
+        "confidence": float(t.margin_confidence),
+        "device": t.device or None,
+        "num_threads": int(t.num_threads) if t.num_threads else None,
+        "truncate": float(t.truncate) if t.truncate else None,
+        "overestimate_weight": float(t.get("overestimate_weight_self", t.overestimate_weight)
+                                     if self_net else t.overestimate_weight),
+    }
 
 
 def train_family(system_id: str, family: str, data_dir: Path, model_path: Path, history_path: Path,
