@@ -315,3 +315,53 @@ def test_hybrid_vertices_are_free_checked_and_connected(sc3):
     assert runs[150] >= runs[0] and runs[150] > 0
     with pytest.raises(ValueError, match="hybrid_vertices"):
         make_planner("pbrm", sc3, world, field=field, n_balls=10, hybrid_vertices=-1)
+
+
+def test_rejected_end_ball_collisions_are_answered_with_checked_ends(sc3):
+    """A path rejected for a collision in a query end's ball (no roadmap ball to remove) is
+    answered again with both ends linked by checked segments (hybrid planners)."""
+    hidden = {"family": "sphere", "g": [0.35, -0.25, 0.25, 0.10]}
+    world = World("sc3", [SC3_WORLD.obstacles[0].to_dict(), hidden])
+    wrong = ClearanceField(sc3, SC3_WORLD)
+    exact, rng = ExactChecker(sc3), np.random.default_rng(5)
+    # starts whose (wrong) field ball holds colliding configurations of the real world
+    q = sc3.sample_free(400, world, rng)
+    r = wrong(q) - wrong.margin
+    u = rng.normal(size=(400, 64, 3))
+    u *= (rng.uniform(size=(400, 64, 1)) ** (1 / 3)) / np.linalg.norm(u, axis=2, keepdims=True)
+    probe_pts = np.clip(q[:, None] + r[:, None, None] * u, sc3.lower, sc3.upper)
+    hit = exact.in_collision(probe_pts.reshape(-1, 3), world).reshape(400, 64).any(axis=1)
+    starts = q[hit & (r > 0)][:12]
+    goals = sc3.sample_free(len(starts), world, rng)
+    queries = list(zip(starts, goals))
+    assert len(queries) >= 6
+    kw = {"n_balls": 80, "seed": 3, "hybrid_vertices": 0}
+    # a correct roadmap: only the query ends' balls and links come from the wrong field
+    rm = make_planner("pbrm_star", sc3, world, field=ClearanceField(sc3, world), **kw).roadmap
+    plain = make_planner("pbrm_star", sc3, world, field=wrong, roadmap=rm, max_repairs=0, **kw)
+    fixed = make_planner("pbrm_star", sc3, world, field=wrong, roadmap=rm, max_repairs=20, **kw)
+    impl = fixed._backend.impl
+    ends_hit = answered = 0
+    for a, b in queries:
+        r0 = plain.plan(a, b)
+        if not (r0.success and r0.fcl_collision_free is False):
+            continue
+        pts = densify(r0.path, 0.01)
+        bad = pts[exact.in_collision(pts, world)]
+        # collisions that no stored roadmap ball or chain holds: end balls, traced links
+        # (or query-time chains, which the wrong field also makes)
+        probe = make_planner("pbrm_star", sc3, world, field=wrong, roadmap=rm, **kw)
+        if probe._backend.impl.invalidate(bad) != 0:
+            continue
+        ends_hit += 1
+        r1 = fixed.plan(a, b)
+        assert "repair" in r1.phases_ms
+        if r1.success and r1.fcl_collision_free:
+            answered += 1
+            assert verify_path(exact, world, r1.path, 0.01)
+            assert np.allclose(r1.path[0], a) and np.allclose(r1.path[-1], b)
+    assert ends_hit >= 3 and answered >= 2, (ends_hit, answered)
+    with pytest.raises(ValueError, match="checked_ends"):
+        make_planner("pbrm", sc3, world, field=wrong, roadmap=rm, hybrid=False,
+                     **kw)._backend.impl.plan(queries[0][0], queries[0][1], checked_ends=True)
+    assert impl.segment_checker is not None

@@ -441,19 +441,27 @@ class Planner:
         """Lazy repair of a PBRM/PBRM* answer the exact checker rejected: the balls and
         ball chains containing the colliding states are removed from the planner's roadmap
         (:meth:`PBRMPlanner.invalidate`) and the query is answered again, at most
-        ``settings.max_repairs`` times. The time of the rejected attempts, of their exact
+        ``settings.max_repairs`` times. A collision outside the roadmap (in a query end's ball
+        or traced link) is answered again with both ends linked by checked segments
+        (``PBRMPlanner.plan(checked_ends=True)``), with the hybrid checker only. The time of the rejected attempts, of their exact
         checks and of the repairs is added to the result (phase ``repair``)."""
         spent = res.time_ms + self.last_verify_ms
+        impl = self._backend.impl
+        checked_ends = False
         for _ in range(self.settings.max_repairs):
             t_fix = time.perf_counter()
             pts = densify(res.path, self.settings.resolution)
             bad = pts[self.exact.in_collision(pts, self.world)]
-            if self._backend.impl.invalidate(bad) == 0:
-                break  # the collision is outside the roadmap (a query link or end ball)
+            if impl.invalidate(bad) == 0:
+                # the collision is outside the roadmap (an end's ball or traced link): once,
+                # answer again with both ends linked by conventionally checked segments
+                if checked_ends or impl.segment_checker is None:
+                    break
+                checked_ends = True
             t0 = time.perf_counter()
             spent += (t0 - t_fix) * 1e3  # locating the collision and repairing count too
             try:
-                new = self._backend.plan(start, goal)
+                new = impl.plan(start, goal, checked_ends=checked_ends)
             except ValueError as exc:
                 new = failure(self.name, self.system.dof, (time.perf_counter() - t0) * 1e3,
                               f"not usable by {self.name} after roadmap repair: {exc}")

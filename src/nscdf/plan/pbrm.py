@@ -178,21 +178,27 @@ class PBRMPlanner:
         """PBRM* query regardless of ``star``; see :meth:`plan`."""
         return self._plan(start, goal, star=True)
 
-    def plan(self, start: np.ndarray, goal: np.ndarray) -> PlanResult:
+    def plan(self, start: np.ndarray, goal: np.ndarray, checked_ends: bool = False) -> PlanResult:
         """Answer one query (PBRM, or PBRM* if ``star``).
 
         Args:
             start: (D,) start configuration inside the limits.
             goal: (D,) goal configuration inside the limits.
+            checked_ends: connect both ends by conventionally checked segments, as if they
+                lay inside the margin (needs ``segment_checker``): no ball around an end and
+                no field-traced link. The lazy repair uses it when the exact checker rejects
+                a path whose collision lies in an end's ball or link, which removing roadmap
+                balls cannot fix.
 
         Returns:
             A :class:`PlanResult`; ``success=False`` with a message when no path exists.
 
         Raises:
-            ValueError: malformed, non-finite or out-of-limits input, or start/goal in
-                collision (non-positive effective radius).
+            ValueError: malformed, non-finite or out-of-limits input, start/goal in
+                collision (non-positive effective radius) without ``segment_checker``, or
+                ``checked_ends`` without ``segment_checker``.
         """
-        return self._plan(start, goal, star=self.star)
+        return self._plan(start, goal, star=self.star, checked_ends=checked_ends)
 
     # ------------------------------------------------------------------ internals
     def _validate(self, q: np.ndarray, what: str) -> np.ndarray:
@@ -291,7 +297,8 @@ class PBRMPlanner:
         j = int(hit[0])
         return order[j : j + 1], wpts[j], j + 1
 
-    def _plan(self, start: np.ndarray, goal: np.ndarray, star: bool) -> PlanResult:
+    def _plan(self, start: np.ndarray, goal: np.ndarray, star: bool,
+              checked_ends: bool = False) -> PlanResult:
         name = "pbrm_star" if star else "pbrm"
         t0 = time.perf_counter()
         start = self._validate(start, "start")
@@ -305,13 +312,15 @@ class PBRMPlanner:
             for f, q in zip(fv, ends)
         ]
         n_checks = 2
-        hybrid = [False, False]
+        if checked_ends and self.segment_checker is None:
+            raise ValueError("checked_ends needs a segment_checker (the conventional checker)")
+        hybrid = [checked_ends, checked_ends]
         for i, what in enumerate(("start", "goal")):
             if r_ends[i] <= 0:
                 if self.segment_checker is None:
                     raise ValueError(f"{what} in collision (effective radius {r_ends[i]:.3g} <= 0)")
                 hybrid[i] = True  # connect with the conventional checker
-        r_s, r_g = max(float(r_ends[0]), 0.0), max(float(r_ends[1]), 0.0)
+        r_s, r_g = (0.0 if h else max(float(r), 0.0) for h, r in zip(hybrid, r_ends))
 
         # ---- connect
         m = self._centres.shape[0]
