@@ -443,8 +443,9 @@ class Planner:
         (:meth:`PBRMPlanner.invalidate`) and the query is answered again, at most
         ``settings.max_repairs`` times. A collision outside the roadmap (in a query end's ball
         or traced link) is answered again with both ends linked by checked segments
-        (``PBRMPlanner.plan(checked_ends=True)``), with the hybrid checker only. The time of the rejected attempts, of their exact
-        checks and of the repairs is added to the result (phase ``repair``)."""
+        (``PBRMPlanner.plan(checked_ends=True)``), with the hybrid checker only. The time
+        of the rejected attempts, of their exact checks and of the repairs is added to the
+        result (phase ``repair``)."""
         spent = res.time_ms + self.last_verify_ms
         impl = self._backend.impl
         checked_ends = False
