@@ -247,13 +247,99 @@ def test_checked_fallback_connects_an_end_the_field_cannot_link():
         return out
 
     r = PBRMPlanner(field, lower, upper, rm, segment_checker=checker, k_neighbors=1,
-                    k_fallback=1).plan(start, goal)
+                    k_fallback=1, rrt_time=0).plan(start, goal)
     assert not r.success and "start" in r.message
     refused.clear()
     r = PBRMPlanner(field, lower, upper, rm, segment_checker=checker, k_neighbors=1,
-                    k_fallback=20).plan(start, goal)
+                    k_fallback=20, rrt_time=0).plan(start, goal)
     assert r.success and exact(densify(r.path, 1e-3)).min() > 0.0
     assert not np.allclose(r.path[1], refused[0])  # it entered the roadmap elsewhere
+
+
+def _exact_checker(exact, counter=None):
+    def checker(a, b):
+        if counter is not None:
+            counter.append(len(a))
+        return np.array([exact(densify(np.stack([x, y]), 1e-3)).min() > 0 for x, y in zip(a, b)])
+
+    return checker
+
+
+def test_rrt_fallback_leaves_a_pocket_no_straight_segment_leaves():
+    # the start lies inside the margin; the checker also refuses every segment from the
+    # start longer than 0.08 (a pocket), so no straight link reaches a ball surface
+    field = SphereWorldField(np.array([[0.0, 0.0]]), np.array([0.3]), margin=0.25)
+    exact = SphereWorldField(np.array([[0.0, 0.0]]), np.array([0.3]))
+    lower, upper = BOX
+    rm = build_roadmap(field, lower, upper, n_balls=80, rng=0)
+    start, goal = np.array([0.0, 0.45]), np.array([0.0, -0.8])
+    free = _exact_checker(exact)
+
+    def pocket(a, b):
+        out = free(a, b)
+        leaves = np.all(a == start, axis=1) & (np.linalg.norm(b - a, axis=1) > 0.08)
+        return out & ~leaves
+
+    kw = {"segment_checker": pocket, "k_fallback": 80}
+    r = PBRMPlanner(field, lower, upper, rm, rrt_time=0, **kw).plan(start, goal)
+    assert not r.success and "start could not be connected" in r.message
+    for star in (False, True):
+        r = PBRMPlanner(field, lower, upper, rm, star=star, rrt_time=2.0, **kw).plan(start, goal)
+        assert r.success
+        assert exact(densify(r.path, 1e-3)).min() > 0.0
+        assert np.linalg.norm(r.path[1] - r.path[0]) <= 0.08 + 1e-12  # out of the pocket
+        # the corridor holds the RRT's checked states (radius 0) before the roadmap balls
+        assert r.corridor_radii[0] <= 0 and r.corridor_radii[1] == 0.0
+        assert np.any(r.corridor_radii > 0)
+
+
+def test_rrt_bridges_roadmap_components_the_margin_splits():
+    # as below: the margin splits the roadmap and no hybrid edges join it; a query across
+    # components fails without the RRT and is answered with checked segments with it
+    centres = np.array([[0.0, 0.5], [0.0, -0.5], [0.6, 0.0], [-0.6, 0.0]])
+    radii = np.full(4, 0.35)
+    field = SphereWorldField(centres, radii, margin=0.12)
+    exact = SphereWorldField(centres, radii)
+    lower, upper = BOX
+    rm = build_roadmap(field, lower, upper, n_balls=150, rng=1)
+    plain = PBRMPlanner(field, lower, upper, rm, segment_checker=_exact_checker(exact), rrt_time=0)
+    labels = plain.graph.labels
+    assert labels.max() > 0
+    big = np.argsort(np.bincount(labels))[::-1][:2]  # the two largest components
+    a = np.flatnonzero(labels == big[0])[0]
+    b = np.flatnonzero(labels == big[1])[0]
+    start, goal = rm.centres[a], rm.centres[b]
+    r = plain.plan(start, goal)
+    assert not r.success and "no path" in r.message
+    calls = []
+    bridged = PBRMPlanner(field, lower, upper, rm, segment_checker=_exact_checker(exact, calls),
+                          rrt_time=2.0)
+    r = bridged.plan(start, goal)
+    assert r.success and calls and r.n_collision_checks >= len(calls)
+    assert exact(densify(r.path, 1e-3)).min() > 0.0
+    assert np.any(r.corridor_radii == 0)  # checked RRT states between the components
+
+
+def test_ball_region_rrt_contract():
+    from nscdf.plan.ompl_adapters import BallRegionRRT
+
+    exact = SphereWorldField(np.array([[0.0, 0.0]]), np.array([0.4]))
+    lower, upper = BOX
+    seen = []
+    check = _exact_checker(exact, seen)
+    rrt = BallRegionRRT(lower, upper, check)
+    centres, reach = np.array([[0.0, 0.8], [0.9, 0.9]]), np.array([0.1, 0.05])
+    q = np.array([0.0, -0.7])
+    path, j, n = rrt.plan(q, centres, reach, seconds=2.0)
+    assert path is not None and np.linalg.norm(path[-1] - centres[j]) <= reach[j]
+    assert n == len(seen) > 0  # every state and motion went through the checker
+    pts = np.vstack([q, path])
+    assert check(pts[:-1], pts[1:]).all()  # each motion of the path is free
+    with pytest.raises(ValueError, match="reach"):
+        rrt.plan(q, centres, np.array([0.1, 0.0]))
+    # blocked everywhere: no solution within the budget, no exception
+    blocked = BallRegionRRT(lower, upper, lambda a, b: np.zeros(len(a), dtype=bool))
+    assert blocked.plan(q, centres, reach, seconds=0.05)[0] is None
 
 
 def test_connect_components_joins_with_checked_free_edges():

@@ -56,6 +56,7 @@ Example:
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -109,6 +110,10 @@ class PlannerSettings:
             Default 10: in the 10 x 10 benchmark 3 (of 700) sc4 paths still collided after
             3 repairs; after 10 their queries end as failures instead. A repair costs an
             exact check of the rejected path (tens of ms), and only rejected queries pay it.
+        rrt_time: with ``hybrid``, seconds of OMPL's RRT from a query end that neither the
+            field nor straight checked segments link to the roadmap (motions checked by the
+            hybrid checker), until it enters a roadmap ball, and from the start into the
+            goal's component when the roadmap holds them apart; 0: such queries fail.
     """
 
     n_balls: int = 250
@@ -123,6 +128,7 @@ class PlannerSettings:
     hybrid_checker: str = "fastest"
     hybrid_vertices: int = 200
     max_repairs: int = 10
+    rrt_time: float = 0.1
 
 
 def _fcl_validity(system: System, world: World) -> Callable[[np.ndarray], np.ndarray]:
@@ -199,7 +205,7 @@ class _PBRMBackend:
             p.field, p.system.lower, p.system.upper, p.roadmap,
             k_neighbors=p.settings.k_neighbors, star=self.star,
             segment_checker=self._segments_free if p.settings.hybrid else None,
-            shortcut=self.shortcut,
+            shortcut=self.shortcut, rrt_time=p.settings.rrt_time,
         )
         return {"build_s": time.perf_counter() - t0, **{
             k: v for k, v in p.roadmap.stats.items() if isinstance(v, (int, float, bool))
@@ -350,6 +356,9 @@ class Planner:
             v = getattr(settings, what)
             if not (isinstance(v, (int, np.integer)) and v >= 0):
                 raise ValueError(f"{what} must be an integer >= 0, got {v!r}")
+        if not (isinstance(settings.rrt_time, (int, float)) and math.isfinite(settings.rrt_time)
+                and settings.rrt_time >= 0):
+            raise ValueError(f"rrt_time must be a number of seconds >= 0, got {settings.rrt_time!r}")
         if not (settings.resolution > 0 and settings.resolution <= DEFAULT_RESOLUTION):
             raise ValueError(
                 f"resolution must be in (0, {DEFAULT_RESOLUTION}] (no coarser than the OMPL "

@@ -63,6 +63,7 @@ from nscdf.plan.result import PlanResult, failure, path_length
 
 __all__ = [
     "DEFAULT_RESOLUTION",
+    "BallRegionRRT",
     "PRMBaseline",
     "PRMStarBaseline",
     "densify",
@@ -636,3 +637,181 @@ class PRMStarBaseline(_Baseline):
             self.planner_name, self._space, pdef, self.dim, t0, phases, checks0,
             f"OMPL PRM* found no exact solution in {time_limit} s ({status.asString()})",
         )
+
+
+# --------------------------------------------------------------------------------------
+# local planner into a union of balls (PBRM's last resort for a query end)
+# --------------------------------------------------------------------------------------
+
+
+class _OwnerMotionValidator(ob.MotionValidator):
+    """Motion validity from the owner's ``_motion(a, b)`` (weakly held, see
+    :class:`_SegmentMotionValidator`)."""
+
+    def __init__(self, si: ob.SpaceInformation, owner: BallRegionRRT):
+        super().__init__(si)
+        self._owner_ref = weakref.ref(owner)
+
+    def checkMotion(self, s1, s2) -> bool:  # OMPL's method name
+        o = self._owner_ref()
+        return False if o is None else o._motion(s1, s2)
+
+
+class _BallRegion(ob.GoalSampleableRegion):
+    """Goal region: the points within ``reach_j`` of a centre ``c_j``. Goal samples (RRT's
+    goal bias) are drawn in the spheres of ``sample_ids``."""
+
+    def __init__(self, si, dim: int, centres: np.ndarray, reach: np.ndarray,
+                 sample_ids: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                 rng: np.random.Generator):
+        super().__init__(si)
+        self.setThreshold(1e-12)  # OMPL: satisfied when distanceGoal < threshold
+        self._dim, self._c, self._reach = dim, centres, reach
+        self._ids, self._lo, self._hi, self._rng = sample_ids, lower, upper, rng
+
+    def _q(self, s) -> np.ndarray:
+        return np.fromiter((s[i] for i in range(self._dim)), dtype=float, count=self._dim)
+
+    def gap(self, q: np.ndarray) -> np.ndarray:
+        """(M,) how far ``q`` is from each sphere (<= 0: inside)."""
+        return np.linalg.norm(self._c - q, axis=1) - self._reach
+
+    def distanceGoal(self, s) -> float:  # OMPL's method name
+        return max(float(self.gap(self._q(s)).min()), 0.0)
+
+    def sampleGoal(self, s) -> None:  # OMPL's method name
+        j = int(self._ids[self._rng.integers(len(self._ids))])
+        u = self._rng.normal(size=self._dim)
+        u *= self._reach[j] * self._rng.uniform() ** (1.0 / self._dim) / max(np.linalg.norm(u), 1e-12)
+        p = np.clip(self._c[j] + u, self._lo, self._hi)
+        for i in range(self._dim):
+            s[i] = float(p[i])
+
+    def maxSampleCount(self) -> int:  # OMPL's method name
+        return 1 << 30
+
+
+class BallRegionRRT:
+    """OMPL's RRT from one configuration until it enters one of a set of spheres.
+
+    PBRM connects a query end by the field or by straight checked segments; when both fail
+    (the end sits in a pocket the field cannot certify and no straight segment leaves it),
+    this grows OMPL's RRT from the end, every motion checked by ``segment_free``, until a
+    state lies within ``reach_j`` of a centre ``c_j`` (PBRM: inside a roadmap ball, or
+    next to a radius-0 hybrid vertex), goal-biased towards the spheres nearest to the end.
+
+    Args:
+        lower, upper: (D,) joint limits (planned coordinates).
+        segment_free: ``(a (S, D), b (S, D)) -> (S,) bool``; called with one segment at a
+            time (a zero-length segment checks one state).
+        range_: RRT's step length (planned units); None: 10 % of the C-space diagonal.
+        goal_bias: RRT's goal bias.
+
+    The defaults were chosen on the query ends PBRM could not link in a 10 x 10 benchmark
+    (mr, sc4): at 10 % of the diagonal and goal bias 0.05 all of 20 tries succeeded, at
+    1-5 % or with bias 0.2 RRT failed more often within 50 ms (most motions out of a
+    pocket collide, and longer steps reach the balls in fewer of them).
+
+    Seeding: goal samples come from a numpy generator seeded per call; RRT's own samples
+    come from OMPL's process-wide seed generator (see the module notes on seeding).
+    """
+
+    def __init__(self, lower, upper, segment_free, range_: float | None = None,
+                 goal_bias: float = 0.05):
+        self.lower = np.asarray(lower, dtype=float).reshape(-1)
+        self.upper = np.asarray(upper, dtype=float).reshape(-1)
+        if self.lower.shape != self.upper.shape or np.any(self.upper <= self.lower):
+            raise ValueError("lower and upper must be (D,) arrays with upper > lower")
+        self.dim = int(self.lower.size)
+        self._segment_free = segment_free
+        extent = float(np.linalg.norm(self.upper - self.lower))
+        self.range = 0.1 * extent if range_ is None else float(range_)
+        if not (self.range > 0 and math.isfinite(self.range)):
+            raise ValueError(f"range_ must be a positive number, got {range_}")
+        self.goal_bias = float(goal_bias)
+        self.n_checks = 0
+        self.space = ob.RealVectorStateSpace(self.dim)
+        bounds = ob.RealVectorBounds(self.dim)
+        for i in range(self.dim):
+            bounds.setLow(i, float(self.lower[i]))
+            bounds.setHigh(i, float(self.upper[i]))
+        self.space.setBounds(bounds)
+        self.si = ob.SpaceInformation(self.space)
+        ref = weakref.ref(self)  # weakly bound, as in _Space
+
+        def valid(s) -> bool:
+            o = ref()
+            return False if o is None else o._state(s)
+
+        self.si.setStateValidityChecker(valid)
+        self._validator = _OwnerMotionValidator(self.si, self)  # keep alive
+        self.si.setMotionValidator(self._validator)
+        self.si.setup()
+        set_ompl_log_level()
+
+    def _vec(self, s) -> np.ndarray:
+        return np.fromiter((s[i] for i in range(self.dim)), dtype=float, count=self.dim)
+
+    def _state(self, s) -> bool:
+        q = self._vec(s)[None]
+        self.n_checks += 1
+        return bool(self._segment_free(q, q)[0])
+
+    def _motion(self, s1, s2) -> bool:
+        self.n_checks += 1
+        return bool(self._segment_free(self._vec(s1)[None], self._vec(s2)[None])[0])
+
+    def plan(self, q: np.ndarray, centres: np.ndarray, reach: np.ndarray,
+             sample_ids: np.ndarray | None = None, seconds: float = 0.1,
+             seed: int = 0) -> tuple[np.ndarray | None, int, int]:
+        """RRT from ``q`` (a valid configuration) into the spheres ``(centres, reach)``.
+
+        Args:
+            q: (D,) start of the tree.
+            centres: (M, D) sphere centres; reach: (M,) radii (> 0).
+            sample_ids: spheres the goal bias samples in (default: all).
+            seconds: time budget (OMPL's C++ timed condition).
+            seed: seed of the goal samples.
+
+        Returns:
+            ``(path, index, checks)``: the states after ``q`` up to the first one inside a
+            sphere ((K, D), K >= 1) and that sphere's index, or ``(None, -1, checks)``;
+            ``checks`` counts the states and motions checked.
+        """
+        q = np.asarray(q, dtype=float).reshape(-1)
+        centres = np.asarray(centres, dtype=float).reshape(-1, self.dim)
+        reach = np.asarray(reach, dtype=float).reshape(-1)
+        if reach.shape != (len(centres),) or np.any(~(reach > 0)):
+            raise ValueError("reach must hold one positive radius per centre")
+        if len(centres) == 0:
+            return None, -1, 0
+        if not (seconds > 0 and math.isfinite(seconds)):
+            raise ValueError(f"seconds must be a positive number, got {seconds}")
+        ids = np.arange(len(reach)) if sample_ids is None else np.asarray(sample_ids, dtype=np.int64)
+        checks0 = self.n_checks
+        region = _BallRegion(self.si, self.dim, centres, reach, ids, self.lower, self.upper,
+                             np.random.default_rng(seed))
+        pdef = ob.ProblemDefinition(self.si)
+        start = self.si.allocState()
+        for i in range(self.dim):
+            start[i] = float(q[i])
+        pdef.addStartState(start)
+        pdef.setGoal(region)
+        planner = og.RRT(self.si)
+        planner.setRange(self.range)
+        planner.setGoalBias(self.goal_bias)
+        planner.setProblemDefinition(pdef)
+        planner.setup()
+        planner.solve(float(seconds))  # C++ timed condition; never a Python callable
+        checks = self.n_checks - checks0
+        if not pdef.hasExactSolution():
+            return None, -1, checks
+        path = np.array([self._vec(s) for s in pdef.getSolutionPath().getStates()], dtype=float)
+        path = path.reshape(-1, self.dim)[1:]  # the states after q
+        if len(path) == 0:
+            return None, -1, checks
+        gap = region.gap(path[-1])
+        j = int(np.argmin(gap))
+        if gap[j] > 0:  # OMPL reported an exact solution: its last state is inside
+            return None, -1, checks
+        return path, j, checks

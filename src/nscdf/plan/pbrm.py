@@ -38,6 +38,7 @@ import itertools
 import logging
 import math
 import time
+import zlib
 from dataclasses import replace
 
 import numpy as np
@@ -59,6 +60,9 @@ _BALL, _SEGMENT = 0, 1  # how consecutive corridor balls are joined
 
 #: a hybrid connection enters a roadmap ball at this fraction of its radius from the centre
 HYBRID_ENTRY = 0.9
+#: an RRT link (PBRMPlanner._rrt_link) reaches a radius-0 hybrid vertex when it gets this
+#: close to it (planned units); a checked segment covers the rest
+HYBRID_REACH = 0.05
 
 
 class PBRMPlanner:
@@ -84,7 +88,11 @@ class PBRMPlanner:
             query raises ValueError. It is also the fallback when the field proves no
             link of an end: checked segments to the ``k_fallback`` nearest ball surfaces.
         cover_segments: PBRM* covers traced segment joins by ball chains.
-        k_fallback: ball surfaces tried by checked segments before a query end fails.
+        k_fallback: ball surfaces tried by checked segments before the RRT fallback.
+        rrt_time: seconds of OMPL's RRT (:class:`~nscdf.plan.ompl_adapters.BallRegionRRT`,
+            motions checked by ``segment_checker``) from a query end that no straight
+            segment links, until it enters a roadmap ball, and from the start into the
+            goal's roadmap component when the roadmap holds them apart; 0 disables it.
         shortcut: PBRM* only, needs ``segment_checker``: after the corridor program, the
             path is shortened greedily by straight segments between its vertices that the
             conventional checker proves free (:meth:`_shortcut`); the result then leaves the
@@ -107,6 +115,7 @@ class PBRMPlanner:
         cover_segments: bool = True,
         k_fallback: int = 50,
         shortcut: bool = False,
+        rrt_time: float = 0.1,
     ) -> None:
         if shortcut and segment_checker is None:
             raise ValueError("shortcut needs a segment_checker (the conventional checker)")
@@ -129,6 +138,10 @@ class PBRMPlanner:
         self.roadmap = roadmap
         self.k_neighbors = int(k_neighbors)
         self.k_fallback = int(k_fallback)
+        self.rrt_time = float(rrt_time)
+        if not (self.rrt_time >= 0 and math.isfinite(self.rrt_time)):
+            raise ValueError(f"rrt_time must be a non-negative number of seconds, got {rrt_time}")
+        self._rrt = None  # created on first use
         self.star = bool(star)
         self.trace_eps = float(trace_eps)
         self.trace_max_steps = int(trace_max_steps)
@@ -297,6 +310,47 @@ class PBRMPlanner:
         j = int(hit[0])
         return order[j : j + 1], wpts[j], j + 1
 
+    def _search(self, start, goal, s_nodes, g_nodes, dist, direct):
+        """Shortest path over the roadmap between the linked vertices (see RoadmapGraph)."""
+        s_w, g_w = dist[0][s_nodes], dist[1][g_nodes]
+        if self.search == "apsp":
+            return self.graph.apsp_search(s_nodes, s_w, g_nodes, g_w, direct)
+        return self.graph.astar(start, goal, s_nodes, s_w, g_nodes, g_w, direct)
+
+    def _rrt_link(self, q: np.ndarray, dist: np.ndarray, mask: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray | None, int]:
+        """Connect ``q`` by OMPL's RRT into a live roadmap ball (of ``mask`` if given; goal
+        bias towards the ``k_neighbors`` nearest ball surfaces), every motion checked by
+        ``segment_checker``.
+
+        Returns:
+            ``(node (1,) or empty, the RRT's states after q (K, D) or None, checks)``.
+        """
+        from nscdf.plan.ompl_adapters import BallRegionRRT
+
+        none = np.zeros(0, dtype=np.int64)
+        ok = self._alive if mask is None else self._alive & mask
+        ids = np.flatnonzero(ok)
+        if ids.size == 0:
+            return none, None, 0
+        if self._rrt is None:
+            self._rrt = BallRegionRRT(self.lower, self.upper, self.segment_checker)
+        r = self._radii[ids]
+        # inside a ball (as deep as a checked link enters), or next to a hybrid vertex
+        reach = np.where(r > 0, HYBRID_ENTRY * r, HYBRID_REACH)
+        near = np.argsort(dist[ids] - r)[: self.k_neighbors]
+        seed = zlib.crc32(np.ascontiguousarray(q, dtype=float).tobytes())  # goal samples per end
+        pts, j, n = self._rrt.plan(q, self._centres[ids], reach, sample_ids=near,
+                                   seconds=self.rrt_time, seed=seed)
+        if pts is None:
+            return none, None, n
+        node = int(ids[j])
+        if self._radii[node] <= 0:  # a hybrid vertex: a checked segment to it
+            n += 1
+            if not self.segment_checker(pts[-1:], self._centres[node][None])[0]:
+                return none, None, n
+        return np.array([node], dtype=np.int64), pts, n
+
     def _plan(self, start: np.ndarray, goal: np.ndarray, star: bool,
               checked_ends: bool = False) -> PlanResult:
         name = "pbrm_star" if star else "pbrm"
@@ -390,6 +444,11 @@ class PBRMPlanner:
                     n_checks += n
                     if nodes.size:
                         waypoints[i], hybrid[i] = wpt, True
+                    elif self.rrt_time > 0:  # no straight way out: OMPL's RRT into a ball
+                        nodes, pts, n = self._rrt_link(ends[i], dist[i])
+                        n_checks += n
+                        if nodes.size:
+                            waypoints[i], hybrid[i] = pts, True
                 if i == 0:
                     s_nodes, s_kind = nodes, _SEGMENT
                 else:
@@ -416,11 +475,17 @@ class PBRMPlanner:
             return fail("goal could not be connected to the roadmap")
 
         # ---- search
-        s_w, g_w = dist[0][s_nodes], dist[1][g_nodes]
-        if self.search == "apsp":
-            found = self.graph.apsp_search(s_nodes, s_w, g_nodes, g_w, direct)
-        else:
-            found = self.graph.astar(start, goal, s_nodes, s_w, g_nodes, g_w, direct)
+        found = self._search(start, goal, s_nodes, g_nodes, dist, direct)
+        if (found is None and self.rrt_time > 0 and self.segment_checker is not None
+                and s_nodes.size and g_nodes.size):
+            # the roadmap's components keep start and goal apart: OMPL's RRT from the start
+            # into a ball of the goal's component
+            labels = self.graph.labels
+            nodes, pts, n = self._rrt_link(start, dist[0], mask=np.isin(labels, labels[g_nodes]))
+            n_checks += n
+            if nodes.size:
+                s_nodes, s_kind, waypoints[0], hybrid[0] = nodes, _SEGMENT, pts, True
+                found = self._search(start, goal, s_nodes, g_nodes, dist, direct)
         t2 = time.perf_counter()
         phases["search"] = (t2 - t1) * 1e3
         if found is None:
@@ -434,26 +499,41 @@ class PBRMPlanner:
         entry = [None, None]
         if nodes.size:  # hybrid waypoints: a small ball inside the entered roadmap ball
             for i, wpt in enumerate(waypoints):
-                r_node = float(self._radii[nodes[0 if i == 0 else -1]])
-                if wpt is not None and r_node > 0:  # a hybrid vertex (radius 0) is its own entry
-                    entry[i] = (wpt, (1.0 - HYBRID_ENTRY) * r_node)
+                node = int(nodes[0 if i == 0 else -1])
+                r_node = float(self._radii[node])
+                if wpt is None:
+                    continue
+                if wpt.ndim == 1:  # one checked segment to HYBRID_ENTRY of the radius
+                    if r_node > 0:  # (a hybrid vertex, radius 0, is its own entry)
+                        entry[i] = (wpt[None], (1.0 - HYBRID_ENTRY) * r_node, _BALL)
+                    continue
+                # an RRT path: checked segments through its states; the last one lies in the
+                # ball, or next to a hybrid vertex, joined to it by a checked segment
+                pts = wpt if i == 0 else wpt[::-1]
+                if r_node > 0:
+                    gap = r_node - math.dist(wpt[-1].tolist(), self._centres[node].tolist())
+                    entry[i] = (pts, gap, _BALL)
+                else:
+                    entry[i] = (pts, 0.0, _SEGMENT)
         if entry[0] is not None or entry[1] is not None:
             c_list, r_list, j_list, n_list = [centres[:1]], [radii[:1]], [], [[-1]]
-            if entry[0] is not None:
-                c_list.append(entry[0][0][None])
-                r_list.append([entry[0][1]])
-                j_list.append([_SEGMENT])
-                n_list.append([-1])
-                joins[0] = _BALL  # waypoint ball lies inside the first roadmap ball
+            if entry[0] is not None:  # start -seg- (states, radius 0) -seg- entry ball
+                k = len(entry[0][0])
+                c_list.append(entry[0][0])
+                r_list.append([0.0] * (k - 1) + [entry[0][1]])
+                j_list.append([_SEGMENT] * k)
+                n_list.append([-1] * k)
+                joins[0] = entry[0][2]  # an entry ball lies inside the first roadmap ball
             c_list.append(centres[1:-1])
             r_list.append(radii[1:-1])
             n_list.append(node_ids[1:-1])
             j_list.append(joins[:-1] if entry[1] is not None else joins)
-            if entry[1] is not None:
-                c_list.append(entry[1][0][None])
-                r_list.append([entry[1][1]])
-                n_list.append([-1])
-                j_list.append([_BALL, _SEGMENT])
+            if entry[1] is not None:  # entry ball -seg- (states, radius 0) -seg- goal
+                k = len(entry[1][0])
+                c_list.append(entry[1][0])
+                r_list.append([entry[1][1]] + [0.0] * (k - 1))
+                n_list.append([-1] * k)
+                j_list.append([entry[1][2]] + [_SEGMENT] * k)
             c_list.append(centres[-1:])
             r_list.append(radii[-1:])
             n_list.append([-1])

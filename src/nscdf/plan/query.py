@@ -31,7 +31,7 @@ import logging
 
 import numpy as np
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from nscdf.plan._kernels import best_pair, predecessor_path
 from nscdf.plan.roadmap import Roadmap
@@ -53,6 +53,7 @@ class RoadmapGraph:
         adjacency: (m, m) symmetric CSR matrix of edge lengths ``|c_i - c_j|``.
         dist: (m, m) shortest-path lengths or None.
         pred: (m, m) int32 predecessor matrix (``-9999`` = none) or None.
+        labels: (m,) connected component of each vertex.
     """
 
     def __init__(self, roadmap: Roadmap, apsp_max_vertices: int = 4000) -> None:
@@ -70,6 +71,8 @@ class RoadmapGraph:
         self._indptr = self.adjacency.indptr.tolist()
         self._indices = self.adjacency.indices.tolist()
         self._weights = self.adjacency.data.tolist()
+        #: (m,) connected component of each vertex
+        self.labels = connected_components(self.adjacency, directed=False)[1] if m else np.zeros(0, np.int32)
         self.dist = self.pred = None
         if 0 < m <= apsp_max_vertices:
             self.dist, self.pred = dijkstra(
