@@ -11,6 +11,7 @@ import pytest
 
 from nscdf.scdf.analytic import BallCObstacle, BoxCObstacle, NoCObstacle
 from nscdf.scdf.dataset import (
+    TIMINGS_FILE,
     ShardSpec,
     generate_dataset,
     generate_shard,
@@ -158,7 +159,7 @@ def test_resumed_generation_is_byte_identical(tmp_path: Path) -> None:
     full = {k: _sha(shard_path(tmp_path / "full", k)) for k in range(4)}
 
     part = tmp_path / "part"
-    _gen(part, 1, obst)
+    card1 = _gen(part, 1, obst)
     shard_path(part, 1).unlink()  # killed before shard 1 was written
     shard_path(part, 2).write_bytes(shard_path(part, 2).read_bytes()[:100])  # garbage
     untouched = shard_path(part, 0).stat().st_mtime_ns
@@ -168,6 +169,17 @@ def test_resumed_generation_is_byte_identical(tmp_path: Path) -> None:
     assert {k: _sha(shard_path(part, k)) for k in range(4)} == full
     assert (part / "card.json").is_file()
     assert not list(part.glob(".*tmp"))  # no temporary files left behind
+    # times cover the whole dataset: shards 0 and 3 of the first run count, a no-op rerun
+    # (every shard complete) keeps the totals, shards without a recorded time give None
+    assert card2["n_generation_runs"] == 2
+    assert card2["shard_compute_time_s"] > card2["run_shard_compute_time_s"] > 0
+    assert card2["generation_time_s"] > card1["generation_time_s"] > 0
+    card3 = _gen(part, 1, obst)
+    assert card3["n_shards_generated"] == 0 and card3["n_generation_runs"] == 2
+    assert card3["shard_compute_time_s"] == card2["shard_compute_time_s"]
+    assert card3["generation_time_s"] == card2["generation_time_s"]
+    (part / TIMINGS_FILE).unlink()
+    assert _gen(part, 1, obst)["shard_compute_time_s"] is None
 
     df = load_dataset(part)
     assert list(df.columns) == ["obstacle_id", "q0", "q1", "q2", "g0", "g1", "g2", "g3",

@@ -74,6 +74,7 @@ __all__ = [
     "shard_path",
     "shard_rng",
     "write_json_atomic",
+    "TIMINGS_FILE",
     "write_parquet_atomic",
 ]
 
@@ -351,6 +352,31 @@ def _run_shard(
     return spec.index, len(df), int(df["in_collision"].sum()), time.perf_counter() - t0
 
 
+#: per-shard compute seconds and per-run wall seconds of a dataset directory
+TIMINGS_FILE = "timings.json"
+
+
+def _load_timings(out: Path, complete: set[int]) -> dict:
+    """The timings of earlier runs, restricted to the shards that are complete now."""
+    try:
+        old = json.loads((out / TIMINGS_FILE).read_text())
+        shards = {str(k): float(v) for k, v in old["shards"].items() if int(k) in complete}
+        runs = [dict(r) for r in old["runs"]]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        shards, runs = {}, []
+    return {"shards": shards, "runs": runs}
+
+
+def _total(timings: dict, n_shards: int, what: str) -> float | None:
+    """Sum of shard compute times (``"shards"``) or run wall times (``"wall_s"``), or None
+    when some shard has no recorded time."""
+    if len(timings["shards"]) != n_shards:
+        return None
+    if what == "shards":
+        return float(sum(timings["shards"].values()))
+    return float(sum(r["wall_s"] for r in timings["runs"]))
+
+
 def _library_versions() -> dict[str, str]:
     import scipy
 
@@ -452,25 +478,40 @@ def generate_dataset(
     args = (str(out), sample_obstacles, label_grid, label_points, lower, upper)
     bar = tqdm(total=len(todo), desc=f"generate {out.name}", unit="shard",
                disable=not progress or not todo, file=sys.stderr)
+    # per-shard compute times and per-run wall times survive resumption (TIMINGS_FILE)
+    timings = _load_timings(out, {s.index for s in specs} - {s.index for s in todo})
+    run = {"wall_s": 0.0, "n_shards": 0, "n_workers": workers}
+    if todo:
+        timings["runs"].append(run)
     compute_s = 0.0
+
+    def done(k: int, rows: int, dt: float) -> None:
+        nonlocal compute_s
+        compute_s += dt
+        timings["shards"][str(k)] = dt
+        run["wall_s"] = time.perf_counter() - t_start
+        run["n_shards"] += 1
+        write_json_atomic(timings, out / TIMINGS_FILE)
+        logger.debug("shard %d: %d rows in %.2f s", k, rows, dt)
+        bar.update(1)
+
     try:
         if workers == 1:
             for s in todo:
                 k, rows, _, dt = _run_shard(s, *args)
-                compute_s += dt
-                logger.debug("shard %d: %d rows in %.2f s", k, rows, dt)
-                bar.update(1)
+                done(k, rows, dt)
         else:
             ctx = multiprocessing.get_context(mp_context)
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
                 futures = [pool.submit(_run_shard, s, *args) for s in todo]
                 for fut in as_completed(futures):
                     k, rows, _, dt = fut.result()
-                    compute_s += dt
-                    logger.debug("shard %d: %d rows in %.2f s", k, rows, dt)
-                    bar.update(1)
+                    done(k, rows, dt)
     finally:
         bar.close()
+    if todo:
+        run["wall_s"] = time.perf_counter() - t_start
+        write_json_atomic(timings, out / TIMINGS_FILE)
 
     n_rows = 0
     n_coll = 0
@@ -495,14 +536,20 @@ def generate_dataset(
         "bisection_iters": int(n_iter),
         "lower": lower.tolist(),
         "upper": upper.tolist(),
-        "generation_time_s": time.perf_counter() - t_start,
-        "shard_compute_time_s": compute_s,
+        # the whole dataset, over every run that generated shards of it (None: some shards
+        # were written before timings were kept)
+        "generation_time_s": _total(timings, len(specs), "wall_s"),
+        "shard_compute_time_s": _total(timings, len(specs), "shards"),
+        "n_generation_runs": len(timings["runs"]),
+        # this invocation only
+        "run_time_s": time.perf_counter() - t_start,
+        "run_shard_compute_time_s": compute_s,
         "n_workers": workers,
         "library_versions": _library_versions(),
     }
     write_json_atomic(card, out / "card.json")
-    logger.info("%s: %d rows, %.1f %% in collision, %.1f s", out, n_rows,
-                100 * card["fraction_in_collision"], card["generation_time_s"])
+    logger.info("%s: %d rows, %.1f %% in collision, %.1f s (this run)", out, n_rows,
+                100 * card["fraction_in_collision"], card["run_time_s"])
     return card
 
 
