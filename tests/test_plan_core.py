@@ -302,7 +302,7 @@ def test_rrt_bridges_roadmap_components_the_margin_splits():
     exact = SphereWorldField(centres, radii)
     lower, upper = BOX
     rm = build_roadmap(field, lower, upper, n_balls=150, rng=1)
-    plain = PBRMPlanner(field, lower, upper, rm, segment_checker=_exact_checker(exact), rrt_time=0)
+    plain = PBRMPlanner(field, lower, upper, rm, segment_checker=_exact_checker(exact))
     labels = plain.graph.labels
     assert labels.max() > 0
     big = np.argsort(np.bincount(labels))[::-1][:2]  # the two largest components
@@ -313,7 +313,7 @@ def test_rrt_bridges_roadmap_components_the_margin_splits():
     assert not r.success and "no path" in r.message
     calls = []
     bridged = PBRMPlanner(field, lower, upper, rm, segment_checker=_exact_checker(exact, calls),
-                          rrt_time=2.0)
+                          rrt_bridge_time=2.0)
     r = bridged.plan(start, goal)
     assert r.success and calls and r.n_collision_checks >= len(calls)
     assert exact(densify(r.path, 1e-3)).min() > 0.0

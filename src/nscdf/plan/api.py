@@ -112,8 +112,11 @@ class PlannerSettings:
             exact check of the rejected path (tens of ms), and only rejected queries pay it.
         rrt_time: with ``hybrid``, seconds of OMPL's RRT from a query end that neither the
             field nor straight checked segments link to the roadmap (motions checked by the
-            hybrid checker), until it enters a roadmap ball, and from the start into the
-            goal's component when the roadmap holds them apart; 0: such queries fail.
+            hybrid checker), until it enters a roadmap ball; 0: such an end fails.
+        rrt_bridge_time: with ``hybrid``, seconds of the same RRT from the start into the
+            goal's roadmap component when the roadmap holds them apart; 0 (default): off.
+            In the cluttered benchmark (sc3, 10 x 10) 0.1 s answered no additional query
+            and made the 24 unsolvable ones (for PRM and PRM* too) cost 0.1 s each.
     """
 
     n_balls: int = 250
@@ -129,6 +132,7 @@ class PlannerSettings:
     hybrid_vertices: int = 200
     max_repairs: int = 10
     rrt_time: float = 0.1
+    rrt_bridge_time: float = 0.0
 
 
 def _fcl_validity(system: System, world: World) -> Callable[[np.ndarray], np.ndarray]:
@@ -206,6 +210,7 @@ class _PBRMBackend:
             k_neighbors=p.settings.k_neighbors, star=self.star,
             segment_checker=self._segments_free if p.settings.hybrid else None,
             shortcut=self.shortcut, rrt_time=p.settings.rrt_time,
+            rrt_bridge_time=p.settings.rrt_bridge_time,
         )
         return {"build_s": time.perf_counter() - t0, **{
             k: v for k, v in p.roadmap.stats.items() if isinstance(v, (int, float, bool))
@@ -356,9 +361,10 @@ class Planner:
             v = getattr(settings, what)
             if not (isinstance(v, (int, np.integer)) and v >= 0):
                 raise ValueError(f"{what} must be an integer >= 0, got {v!r}")
-        if not (isinstance(settings.rrt_time, (int, float)) and math.isfinite(settings.rrt_time)
-                and settings.rrt_time >= 0):
-            raise ValueError(f"rrt_time must be a number of seconds >= 0, got {settings.rrt_time!r}")
+        for what in ("rrt_time", "rrt_bridge_time"):
+            v = getattr(settings, what)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{what} must be a number of seconds >= 0, got {v!r}")
         if not (settings.resolution > 0 and settings.resolution <= DEFAULT_RESOLUTION):
             raise ValueError(
                 f"resolution must be in (0, {DEFAULT_RESOLUTION}] (no coarser than the OMPL "

@@ -91,8 +91,11 @@ class PBRMPlanner:
         k_fallback: ball surfaces tried by checked segments before the RRT fallback.
         rrt_time: seconds of OMPL's RRT (:class:`~nscdf.plan.ompl_adapters.BallRegionRRT`,
             motions checked by ``segment_checker``) from a query end that no straight
-            segment links, until it enters a roadmap ball, and from the start into the
-            goal's roadmap component when the roadmap holds them apart; 0 disables it.
+            segment links, until it enters a roadmap ball; 0 disables it.
+        rrt_bridge_time: seconds of the same RRT from the start into the goal's roadmap
+            component when the roadmap holds them apart; 0 (default) disables it: in
+            cluttered worlds most such queries have no solution at all, and each would
+            spend the whole budget.
         shortcut: PBRM* only, needs ``segment_checker``: after the corridor program, the
             path is shortened greedily by straight segments between its vertices that the
             conventional checker proves free (:meth:`_shortcut`); the result then leaves the
@@ -116,6 +119,7 @@ class PBRMPlanner:
         k_fallback: int = 50,
         shortcut: bool = False,
         rrt_time: float = 0.1,
+        rrt_bridge_time: float = 0.0,
     ) -> None:
         if shortcut and segment_checker is None:
             raise ValueError("shortcut needs a segment_checker (the conventional checker)")
@@ -138,9 +142,10 @@ class PBRMPlanner:
         self.roadmap = roadmap
         self.k_neighbors = int(k_neighbors)
         self.k_fallback = int(k_fallback)
-        self.rrt_time = float(rrt_time)
-        if not (self.rrt_time >= 0 and math.isfinite(self.rrt_time)):
-            raise ValueError(f"rrt_time must be a non-negative number of seconds, got {rrt_time}")
+        self.rrt_time, self.rrt_bridge_time = float(rrt_time), float(rrt_bridge_time)
+        for name, v in (("rrt_time", self.rrt_time), ("rrt_bridge_time", self.rrt_bridge_time)):
+            if not (v >= 0 and math.isfinite(v)):
+                raise ValueError(f"{name} must be a non-negative number of seconds, got {v}")
         self._rrt = None  # created on first use
         self.star = bool(star)
         self.trace_eps = float(trace_eps)
@@ -317,8 +322,8 @@ class PBRMPlanner:
             return self.graph.apsp_search(s_nodes, s_w, g_nodes, g_w, direct)
         return self.graph.astar(start, goal, s_nodes, s_w, g_nodes, g_w, direct)
 
-    def _rrt_link(self, q: np.ndarray, dist: np.ndarray, mask: np.ndarray | None = None
-                  ) -> tuple[np.ndarray, np.ndarray | None, int]:
+    def _rrt_link(self, q: np.ndarray, dist: np.ndarray, seconds: float,
+                  mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None, int]:
         """Connect ``q`` by OMPL's RRT into a live roadmap ball (of ``mask`` if given; goal
         bias towards the ``k_neighbors`` nearest ball surfaces), every motion checked by
         ``segment_checker``.
@@ -341,7 +346,7 @@ class PBRMPlanner:
         near = np.argsort(dist[ids] - r)[: self.k_neighbors]
         seed = zlib.crc32(np.ascontiguousarray(q, dtype=float).tobytes())  # goal samples per end
         pts, j, n = self._rrt.plan(q, self._centres[ids], reach, sample_ids=near,
-                                   seconds=self.rrt_time, seed=seed)
+                                   seconds=seconds, seed=seed)
         if pts is None:
             return none, None, n
         node = int(ids[j])
@@ -445,7 +450,7 @@ class PBRMPlanner:
                     if nodes.size:
                         waypoints[i], hybrid[i] = wpt, True
                     elif self.rrt_time > 0:  # no straight way out: OMPL's RRT into a ball
-                        nodes, pts, n = self._rrt_link(ends[i], dist[i])
+                        nodes, pts, n = self._rrt_link(ends[i], dist[i], self.rrt_time)
                         n_checks += n
                         if nodes.size:
                             waypoints[i], hybrid[i] = pts, True
@@ -476,12 +481,13 @@ class PBRMPlanner:
 
         # ---- search
         found = self._search(start, goal, s_nodes, g_nodes, dist, direct)
-        if (found is None and self.rrt_time > 0 and self.segment_checker is not None
+        if (found is None and self.rrt_bridge_time > 0 and self.segment_checker is not None
                 and s_nodes.size and g_nodes.size):
             # the roadmap's components keep start and goal apart: OMPL's RRT from the start
             # into a ball of the goal's component
             labels = self.graph.labels
-            nodes, pts, n = self._rrt_link(start, dist[0], mask=np.isin(labels, labels[g_nodes]))
+            nodes, pts, n = self._rrt_link(start, dist[0], self.rrt_bridge_time,
+                                           mask=np.isin(labels, labels[g_nodes]))
             n_checks += n
             if nodes.size:
                 s_nodes, s_kind, waypoints[0], hybrid[0] = nodes, _SEGMENT, pts, True
