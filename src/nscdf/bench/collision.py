@@ -34,7 +34,8 @@ def bench_collision(
     """Measure both checkers on ``samples`` random configurations x ``obstacles`` obstacles.
 
     The exact checker runs on the first ``exact_samples`` configurations (it is the slow
-    reference); agreement is measured on those. Returns a JSON-ready dict.
+    reference); agreement is measured on those. Every checker is warmed up and timed as the
+    best of ``repeats`` runs. Returns a JSON-ready dict.
     """
     s = get(system_id)
     rng = np.random.default_rng(seed)
@@ -58,12 +59,19 @@ def bench_collision(
     t_self_c, sc = best_of(compiled.collide_self)
 
     ne = min(exact_samples, samples)
-    t = time.perf_counter()
-    ve = exact.collide_obstacles(q[:ne], G)
-    t_exact = time.perf_counter() - t
-    t = time.perf_counter()
-    se = exact.collide_self(q[:ne])
-    t_self_e = time.perf_counter() - t
+    qe = q[:ne]
+
+    def best_of_exact(f) -> tuple[float, np.ndarray]:  # the reference, timed the same way
+        f(qe[:16])  # warm-up (FCL objects and managers)
+        best, out = np.inf, None
+        for _ in range(repeats):
+            t = time.perf_counter()
+            out = f(qe)
+            best = min(best, time.perf_counter() - t)
+        return best, out
+
+    t_exact, ve = best_of_exact(lambda x: exact.collide_obstacles(x, G))
+    t_self_e, se = best_of_exact(exact.collide_self)
 
     rate_b, rate_c = samples * n_obs / t_b, samples * n_obs / t_c
     rate_e = ne * n_obs / t_exact
