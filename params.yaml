@@ -71,6 +71,14 @@ train:
                         # margins stay below the obstacle networks' (the field uses the max),
                         # and the weighted loss biased their zero level set into free space
                         # (mr: precision 82 % -> 95 % with MSE; see docs/results-quick.md)
+  features:             # input features of the obstacle networks (nscdf.learn.model): raw
+                        # (the paper) or base_yaw (joint 0 relative to the obstacle's bearing;
+                        # tried at quick scale, not adopted: see docs/design.md)
+    sc3: raw
+    sc4: raw
+    mr: raw
+    wd: raw
+    arm6: raw
   device: ""            # "" = cuda if available, else cpu
   num_threads: 0        # 0 = torch default
 

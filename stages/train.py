@@ -20,7 +20,7 @@ def main(argv: list[str]) -> None:
         data_dir=Path(f"data/{system}/{family}"),
         model_path=Path(f"results/{system}/models/{family}.safetensors"),
         history_path=Path(f"results/{system}/train_{family}.json"),
-        **train_settings(cfg, family),
+        **train_settings(cfg, family, system),
     )
 
 

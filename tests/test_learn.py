@@ -121,6 +121,57 @@ def test_save_load_roundtrip_is_bit_identical(tmp_path: Path) -> None:
         save_model(tmp_path / "m.pt", obs)
 
 
+def test_base_yaw_features_fold_into_the_field_and_round_trip(tmp_path: Path) -> None:
+    torch.manual_seed(3)
+    net = SCDFNet(3, 4, 64, features="base_yaw", yaw_sign=-1.0)
+    rng = np.random.default_rng(0)
+    q, g = rng.uniform(-1, 1, (50, 3)), rng.uniform(-0.5, 0.5, (50, 4))
+    x = np.concatenate([q, g], axis=1)
+    f = net.feature_array(x)  # q0 + phi (yaw_sign -1), then (rho, phi, z, r)
+    phi = np.arctan2(g[:, 1], g[:, 0])
+    np.testing.assert_allclose(f[:, 0], q[:, 0] + phi)
+    np.testing.assert_allclose(f[:, 3:5], np.stack([np.hypot(g[:, 0], g[:, 1]), phi], 1))
+    np.testing.assert_allclose(f[:, [1, 2, 5, 6]], x[:, [1, 2, 5, 6]])
+    net.set_normalisation(f.mean(0), f.std(0))
+    with torch.no_grad():
+        t = net.featurize(torch.as_tensor(x, dtype=torch.float64)).numpy()
+    np.testing.assert_allclose(t, f, atol=1e-12)
+    # turning obstacle and joint 0 together changes nothing the network sees
+    turn = 0.4
+    c, s_ = np.cos(turn), np.sin(turn)
+    g2 = g.copy()
+    g2[:, 0], g2[:, 1] = c * g[:, 0] - s_ * g[:, 1], s_ * g[:, 0] + c * g[:, 1]
+    q2 = q.copy()
+    q2[:, 0] -= turn  # yaw_sign -1: the joint turns the arm the other way
+    keep = np.abs(phi + turn) < np.pi  # the bearing does not wrap around
+    f2 = net.feature_array(np.concatenate([q2, g2], axis=1))
+    np.testing.assert_allclose(f2[keep][:, [0, 1, 2, 3, 5, 6]], f[keep][:, [0, 1, 2, 3, 5, 6]],
+                               atol=1e-12)
+    # the field folds the map into first-layer offsets: same values as the module
+    path = tmp_path / "sphere.safetensors"
+    save_model(path, net)
+    loaded, card = load_model(path)
+    assert card["architecture"]["features"] == "base_yaw" and loaded.yaw_sign == -1.0
+    field = NeuralSCDF(loaded, g[:5], None)
+    vals, _ = field.components(q)
+    xs = np.concatenate([np.repeat(q, 5, 0), np.tile(g[:5], (len(q), 1))], 1)
+    with torch.no_grad():
+        ref = loaded(torch.as_tensor(xs, dtype=torch.float32)).numpy().reshape(len(q), 5)
+    np.testing.assert_allclose(vals, ref, atol=2e-5)
+    with pytest.raises(ValueError, match="unknown input features"):
+        SCDFNet(3, 4, 8, features="polar")
+    with pytest.raises(ValueError, match=r"\(x, y\)"):
+        SCDFNet(3, 0, 8, features="base_yaw")
+
+
+def test_base_yaw_sign_of_the_systems() -> None:
+    from nscdf import systems
+    from nscdf.learn.training_stage import base_yaw_sign
+
+    for sid in ("sc3", "sc4", "wd", "arm6"):
+        assert base_yaw_sign(systems.get(sid)) == 1.0  # joint 0 about +z in every URDF
+
+
 # ----------------------------------------------------------------------------- field
 
 

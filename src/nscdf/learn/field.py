@@ -41,7 +41,7 @@ import torch
 from numba import njit
 
 from nscdf.learn.margin import MarginCalibration, calibrate_margin
-from nscdf.learn.model import SCDFNet
+from nscdf.learn.model import SCDFNet, yaw_features
 
 __all__ = ["MarginCalibration", "NeuralSCDF", "SignedDistanceField", "calibrate_margin"]
 
@@ -90,7 +90,12 @@ class _NumpyNet:
         w1 = w[0] / std  # (H, D+G)
         b1 = b[0] - w1 @ mean
         d = model.dof
-        c = b1[None, :] + geoms.astype(np.float64) @ w1[:, d:].T  # (K, H)
+        geoms = geoms.astype(np.float64)
+        if model.features == "base_yaw":  # q0 - s phi(g): an offset per obstacle
+            shift, geoms = yaw_features(np.zeros((len(geoms), d)), geoms, model.yaw_sign)
+            c = b1[None, :] + geoms @ w1[:, d:].T + shift @ w1[:, :d].T  # (K, H)
+        else:
+            c = b1[None, :] + geoms @ w1[:, d:].T  # (K, H)
         t = lambda a: np.ascontiguousarray(a, dtype=dtype)
         return cls(
             a_q=t(w1[:, :d]), a_qt=t(w1[:, :d].T), c=t(c),

@@ -6,6 +6,18 @@ three and no output activation; ``in = D + G`` (configuration and obstacle vecto
 stored per-feature mean and standard deviation (buffers ``in_mean``/``in_std``, computed
 on the training split), so the module maps raw ``concat(q, g)`` to the signed distance.
 
+Input features (``features``): ``"raw"`` feeds ``concat(q, g)`` as is (the paper).
+``"base_yaw"`` is for robots whose first planned joint turns the whole arm about the
+vertical axis through the origin (the SCARAs and the IRB 1100) and obstacle vectors that
+start with the centre ``(x, y, ...)``: the network sees ``q0 - s * phi`` (``phi =
+atan2(y, x)``, ``s`` = ``yaw_sign``, the direction the joint turns the arm) instead of
+``q0``, and ``(rho, phi)`` instead of ``(x, y)``. Turning a sphere about the axis and the
+arm with it leaves the robot-obstacle geometry unchanged, so the collision boundary is a
+function of ``q0 - s * phi`` (up to the joint limits); the raw network has to build that
+angle from ``x`` and ``y`` itself and blurred thin C-obstacles of the first link (sc4,
+quick scale: 76 % recall on one such sphere). The map is affine in ``q`` for a fixed
+obstacle, so the field still folds each obstacle into first-layer offsets.
+
 Persistence: ``save_model(path.safetensors, model, card)`` writes the state dict as
 safetensors (architecture in the safetensors header metadata) and a JSON card beside it
 (``path.with_suffix('.json')``); ``load_model`` reads both without pickle.
@@ -31,6 +43,7 @@ from torch import nn
 from nscdf.io import atomic_write_bytes
 
 __all__ = [
+    "FEATURES",
     "OBSTACLE_HIDDEN",
     "SELF_HIDDEN",
     "SCDFNet",
@@ -38,6 +51,7 @@ __all__ = [
     "load_model",
     "save_model",
     "update_card",
+    "yaw_features",
 ]
 
 logger = logging.getLogger(__name__)
@@ -45,6 +59,20 @@ logger = logging.getLogger(__name__)
 OBSTACLE_HIDDEN = 128
 SELF_HIDDEN = 32
 _ARCH_KEY = "nscdf.architecture"
+#: input feature maps (see the module notes)
+FEATURES = ("raw", "base_yaw")
+
+
+def yaw_features(q: np.ndarray, g: np.ndarray, yaw_sign: float) -> tuple[np.ndarray, np.ndarray]:
+    """The ``"base_yaw"`` map on numpy arrays: ``(q, g) -> (q', g')`` with
+    ``q'_0 = q_0 - s * phi`` and ``g' = (rho, phi, g_2, ...)``; broadcasts over leading axes."""
+    phi = np.arctan2(g[..., 1], g[..., 0])
+    rho = np.hypot(g[..., 0], g[..., 1])
+    q2 = np.array(q, dtype=np.float64, copy=True)
+    q2[..., 0] = q2[..., 0] - yaw_sign * phi
+    g2 = np.array(g, dtype=np.float64, copy=True)
+    g2[..., 0], g2[..., 1] = rho, phi
+    return q2, g2
 
 
 class SCDFNet(nn.Module):
@@ -54,9 +82,11 @@ class SCDFNet(nn.Module):
         dof: configuration dimension D.
         n_geom: obstacle vector length G (0 for self-collision).
         hidden: hidden width H.
-        mean: (D+G,) input mean (default 0).
-        std: (D+G,) input standard deviation (default 1); entries below 1e-12 are
-            replaced by 1 (constant features).
+        mean: (D+G,) mean of the input features (default 0).
+        std: (D+G,) standard deviation of the input features (default 1); entries below
+            1e-12 are replaced by 1 (constant features).
+        features: ``"raw"`` or ``"base_yaw"`` (module notes; needs G >= 2).
+        yaw_sign: +1 or -1, the direction joint 0 turns the arm about the vertical axis.
     """
 
     def __init__(
@@ -66,13 +96,23 @@ class SCDFNet(nn.Module):
         hidden: int,
         mean: np.ndarray | torch.Tensor | None = None,
         std: np.ndarray | torch.Tensor | None = None,
+        features: str = "raw",
+        yaw_sign: float = 1.0,
     ) -> None:
         super().__init__()
         if dof < 1 or n_geom < 0 or hidden < 1:
             raise ValueError(f"invalid architecture dof={dof}, n_geom={n_geom}, hidden={hidden}")
+        if features not in FEATURES:
+            raise ValueError(f"unknown input features {features!r}; valid: {', '.join(FEATURES)}")
+        if features == "base_yaw" and n_geom < 2:
+            raise ValueError("base_yaw features need an obstacle vector starting with (x, y)")
+        if yaw_sign not in (1.0, -1.0):
+            raise ValueError(f"yaw_sign must be +1 or -1, got {yaw_sign}")
         self.dof = int(dof)
         self.n_geom = int(n_geom)
         self.hidden = int(hidden)
+        self.features = features
+        self.yaw_sign = float(yaw_sign)
         n_in = self.dof + self.n_geom
         self.net = nn.Sequential(
             nn.Linear(n_in, hidden), nn.ReLU(),
@@ -118,14 +158,34 @@ class SCDFNet(nn.Module):
         """The four linear layers in order."""
         return [m for m in self.net if isinstance(m, nn.Linear)]
 
-    def architecture(self) -> dict[str, int | str]:
+    def architecture(self) -> dict[str, int | str | float]:
         """Architecture description stored with the weights."""
         return {"type": "mlp", "dof": self.dof, "n_geom": self.n_geom, "hidden": self.hidden,
-                "n_linear": 4, "activation": "relu"}
+                "n_linear": 4, "activation": "relu", "features": self.features,
+                "yaw_sign": self.yaw_sign}
+
+    def feature_array(self, x: np.ndarray) -> np.ndarray:
+        """(B, D+G) raw inputs -> (B, D+G) network features (numpy, float64)."""
+        x = np.asarray(x, dtype=np.float64)
+        if self.features == "raw":
+            return x
+        q, g = yaw_features(x[:, : self.dof], x[:, self.dof :], self.yaw_sign)
+        return np.concatenate([q, g], axis=1)
+
+    def featurize(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, D+G) raw inputs -> network features (the same map as :meth:`feature_array`)."""
+        if self.features == "raw":
+            return x
+        d = self.dof
+        gx, gy = x[:, d], x[:, d + 1]
+        phi = torch.atan2(gy, gx)
+        return torch.cat([
+            (x[:, 0] - self.yaw_sign * phi)[:, None], x[:, 1:d],
+            torch.hypot(gx, gy)[:, None], phi[:, None], x[:, d + 2 :]], dim=1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(B, D+G) raw inputs -> (B,) signed distances."""
-        return self.net((x - self.in_mean) / self.in_std).squeeze(-1)
+        return self.net((self.featurize(x) - self.in_mean) / self.in_std).squeeze(-1)
 
 
 def card_path(path: str | os.PathLike) -> Path:
@@ -182,7 +242,8 @@ def load_model(path: str | os.PathLike, device: str = "cpu") -> tuple[SCDFNet, d
     if _ARCH_KEY not in meta:
         raise ValueError(f"{path} has no '{_ARCH_KEY}' metadata; not written by save_model")
     arch = json.loads(meta[_ARCH_KEY])
-    model = SCDFNet(arch["dof"], arch["n_geom"], arch["hidden"])
+    model = SCDFNet(arch["dof"], arch["n_geom"], arch["hidden"],
+                    features=arch.get("features", "raw"), yaw_sign=float(arch.get("yaw_sign", 1.0)))
     model.load_state_dict(load_file(str(path), device="cpu"), strict=True)
     model.to(device).eval()
     cpath = card_path(path)

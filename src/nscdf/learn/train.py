@@ -163,6 +163,8 @@ def train_model(
     progress: ProgressCallback | None = None,
     num_threads: int | None = None,
     overestimate_weight: float = 1.0,
+    features: str = "raw",
+    yaw_sign: float = 1.0,
 ) -> tuple[SCDFNet, TrainHistory]:
     """Train an nSCDF network with early stopping.
 
@@ -180,6 +182,8 @@ def train_model(
         test_fraction: fraction of obstacles held out.
         progress: called as ``progress(epoch, train_loss, test_loss)`` after each epoch.
         num_threads: torch intra-op threads for training (restored afterwards).
+        overestimate_weight: squared errors where the net over-estimates count this often.
+        features, yaw_sign: the network's input features (:class:`SCDFNet`).
 
     Returns:
         ``(model, history)``: the model with the best test-epoch weights, on the CPU and
@@ -216,10 +220,12 @@ def train_model(
     t0 = time.perf_counter()
     try:
         tr, te = split_by_obstacle(ids, test_fraction, seed)
-        mean = x[tr].astype(np.float64).mean(axis=0)
-        std = x[tr].astype(np.float64).std(axis=0)
         torch.manual_seed(seed)
-        model = SCDFNet(dof, n_geom, hidden, mean=mean, std=std).to(device)
+        model = SCDFNet(dof, n_geom, hidden, features=features, yaw_sign=yaw_sign)
+        f_tr = model.feature_array(x[tr])  # normalisation of the network's features
+        model.set_normalisation(f_tr.mean(axis=0), f_tr.std(axis=0))
+        del f_tr
+        model = model.to(device)
         opt = torch.optim.Adam(model.parameters(), lr=lr)
         x_tr = torch.as_tensor(x[tr], device=device)
         y_tr = torch.as_tensor(y[tr], device=device)

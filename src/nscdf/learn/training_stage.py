@@ -51,15 +51,19 @@ def generate_family(system_id: str, family: str, out_dir: Path, n_obstacles: int
     )
 
 
-def train_settings(cfg, family: str) -> dict:
+def train_settings(cfg, family: str, system_id: str | None = None) -> dict:
     """Keyword arguments of :func:`train_family` for ``family`` from a loaded params config
     (``train`` section and ``scales.<scale>.train``): self-collision networks take
     ``hidden_self``, ``overestimate_weight_self`` and ``max_epochs_self`` where given, the
-    obstacle networks ``hidden``, ``overestimate_weight`` and ``max_epochs``."""
+    obstacle networks ``hidden``, ``overestimate_weight`` and ``max_epochs``; the obstacle
+    network of ``system_id`` takes its input features from ``train.features.<system>``
+    (default ``raw``; self-collision networks are always raw)."""
     t = cfg.train
     scale = cfg.scales[cfg.scale].train
     self_net = family == "self"
+    feats = t.get("features") or {}
     return {
+        "features": "raw" if self_net or system_id is None else str(feats.get(system_id, "raw")),
         "hidden": int(t.hidden_self if self_net else t.hidden),
         "lr": float(t.lr),
         "batch_size": int(t.batch_size),
@@ -77,11 +81,25 @@ def train_settings(cfg, family: str) -> dict:
     }
 
 
+def base_yaw_sign(system) -> float:
+    """+1 when increasing planned joint 0 turns the tool counter-clockwise about the vertical
+    axis through the origin (seen from above), -1 when clockwise (the ``yaw_sign`` of the
+    ``base_yaw`` features), measured by forward kinematics at the middle of the limits."""
+    q = (system.lower + system.upper) / 2
+    q2 = q.copy()
+    q2[0] += 0.05
+    p = system.tool_pose(np.stack([q, q2]))[:, :3, 3]
+    turn = np.angle(np.exp(1j * (np.arctan2(p[1, 1], p[1, 0]) - np.arctan2(p[0, 1], p[0, 0]))))
+    if abs(turn) < 1e-3:
+        raise ValueError(f"joint 0 of {system.id} does not turn the tool about the vertical axis")
+    return 1.0 if turn > 0 else -1.0
+
+
 def train_family(system_id: str, family: str, data_dir: Path, model_path: Path, history_path: Path,
                  hidden: int, lr: float, batch_size: int, max_epochs: int, patience: int, seed: int,
                  test_fraction: float = 0.1, confidence: float = 0.999, device: str | None = None,
                  num_threads: int | None = None, truncate: float | None = None,
-                 overestimate_weight: float = 1.0) -> dict:
+                 overestimate_weight: float = 1.0, features: str = "raw") -> dict:
     """Train the nSCDF of one (system, family), calibrate its margin, save it.
 
     Writes ``model_path`` (safetensors + JSON card with the calibrated ``margin``) and
@@ -90,7 +108,9 @@ def train_family(system_id: str, family: str, data_dir: Path, model_path: Path, 
     With ``truncate``, targets are ``min(sdf, truncate)``: the truncated SCDF is still
     1-Lipschitz and never above the true distance, so balls built from it stay safe, while
     the loss concentrates where accuracy matters (near obstacles); the margin is calibrated
-    against the same truncated truth.
+    against the same truncated truth. ``features`` picks the network's input features
+    (:class:`~nscdf.learn.model.SCDFNet`; ``base_yaw`` measures the joint's turning
+    direction with :func:`base_yaw_sign`).
     """
     s = get(system_id)
     df = load_dataset(data_dir)
@@ -110,7 +130,8 @@ def train_family(system_id: str, family: str, data_dir: Path, model_path: Path, 
         df, dof=s.dof, n_geom=n_geom, hidden=hidden, lr=lr, batch_size=batch_size,
         max_epochs=max_epochs, patience=patience, seed=seed, device=device,
         test_fraction=test_fraction, progress=progress, num_threads=num_threads,
-        overestimate_weight=overestimate_weight,
+        overestimate_weight=overestimate_weight, features=features,
+        yaw_sign=base_yaw_sign(s) if features == "base_yaw" else 1.0,
     )
     # margin on the held-out obstacles (the same split as training)
     _, test_rows = split_by_obstacle(df["obstacle_id"].to_numpy(), test_fraction, seed)
@@ -137,6 +158,7 @@ def train_family(system_id: str, family: str, data_dir: Path, model_path: Path, 
         "dataset_rows": len(df),
         "truncate": truncate,
         "overestimate_weight": overestimate_weight,
+        "features": features,
         "wall_time_s": time.perf_counter() - t0,
     }
     save_model(model_path, model, card)
