@@ -293,15 +293,21 @@ def test_rrt_fallback_leaves_a_pocket_no_straight_segment_leaves():
         assert np.any(r.corridor_radii > 0)
 
 
-def test_rrt_bridges_roadmap_components_the_margin_splits():
-    # as below: the margin splits the roadmap and no hybrid edges join it; a query across
-    # components fails without the RRT and is answered with checked segments with it
+def _split_roadmap_world():
+    """Four spheres with narrow passages between them: the margin (0.12) splits the
+    roadmap, the exact geometry (margin 0) has the passages free."""
     centres = np.array([[0.0, 0.5], [0.0, -0.5], [0.6, 0.0], [-0.6, 0.0]])
     radii = np.full(4, 0.35)
     field = SphereWorldField(centres, radii, margin=0.12)
     exact = SphereWorldField(centres, radii)
     lower, upper = BOX
-    rm = build_roadmap(field, lower, upper, n_balls=150, rng=1)
+    return field, exact, lower, upper, build_roadmap(field, lower, upper, n_balls=150, rng=1)
+
+
+def test_rrt_bridges_roadmap_components_the_margin_splits():
+    # no hybrid edges join the components; a query across them fails without the RRT and
+    # is answered with checked segments with it
+    field, exact, lower, upper, rm = _split_roadmap_world()
     plain = PBRMPlanner(field, lower, upper, rm, segment_checker=_exact_checker(exact))
     labels = plain.graph.labels
     assert labels.max() > 0
@@ -343,14 +349,8 @@ def test_ball_region_rrt_contract():
 
 
 def test_connect_components_joins_with_checked_free_edges():
-    # the margin splits the roadmap (narrow passages between spheres); the exact geometry
-    # (margin 0) proves the joining segments
-    centres = np.array([[0.0, 0.5], [0.0, -0.5], [0.6, 0.0], [-0.6, 0.0]])
-    radii = np.full(4, 0.35)
-    field = SphereWorldField(centres, radii, margin=0.12)
-    exact = SphereWorldField(centres, radii)
-    lower, upper = BOX
-    rm = build_roadmap(field, lower, upper, n_balls=150, rng=1)
+    # the exact geometry proves the segments joining the components the margin splits
+    field, exact, lower, upper, rm = _split_roadmap_world()
 
     def n_components(r):
         from scipy.sparse import coo_matrix

@@ -44,34 +44,23 @@ def bench_collision(
     q = s.sample_uniform(samples, rng)
     batched, compiled, exact = BatchedChecker(s), CompiledChecker(s), ExactChecker(s)
 
-    def best_of(f) -> tuple[float, np.ndarray]:
-        f(q[:64])  # warm-up (and the compiled kernel's first-call compilation)
+    def best_of(f, x: np.ndarray) -> tuple[float, np.ndarray]:
+        f(x[:16])  # warm-up (compiled kernel's first call, FCL objects and managers)
         best, out = np.inf, None
         for _ in range(repeats):
             t = time.perf_counter()
-            out = f(q)
+            out = f(x)
             best = min(best, time.perf_counter() - t)
         return best, out
 
-    t_b, vb = best_of(lambda x: batched.collide_obstacles(x, G))
-    t_c, vc = best_of(lambda x: compiled.collide_obstacles(x, G))
-    t_self_b, sb = best_of(batched.collide_self)
-    t_self_c, sc = best_of(compiled.collide_self)
+    t_b, vb = best_of(lambda x: batched.collide_obstacles(x, G), q)
+    t_c, vc = best_of(lambda x: compiled.collide_obstacles(x, G), q)
+    t_self_b, sb = best_of(batched.collide_self, q)
+    t_self_c, sc = best_of(compiled.collide_self, q)
 
     ne = min(exact_samples, samples)
-    qe = q[:ne]
-
-    def best_of_exact(f) -> tuple[float, np.ndarray]:  # the reference, timed the same way
-        f(qe[:16])  # warm-up (FCL objects and managers)
-        best, out = np.inf, None
-        for _ in range(repeats):
-            t = time.perf_counter()
-            out = f(qe)
-            best = min(best, time.perf_counter() - t)
-        return best, out
-
-    t_exact, ve = best_of_exact(lambda x: exact.collide_obstacles(x, G))
-    t_self_e, se = best_of_exact(exact.collide_self)
+    t_exact, ve = best_of(lambda x: exact.collide_obstacles(x, G), q[:ne])  # the reference
+    t_self_e, se = best_of(exact.collide_self, q[:ne])
 
     rate_b, rate_c = samples * n_obs / t_b, samples * n_obs / t_c
     rate_e = ne * n_obs / t_exact
