@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 from pathlib import Path
 
 import numpy as np
@@ -180,6 +181,15 @@ def test_resumed_generation_is_byte_identical(tmp_path: Path) -> None:
     assert card3["generation_time_s"] == card2["generation_time_s"]
     (part / TIMINGS_FILE).unlink()
     assert _gen(part, 1, obst)["shard_compute_time_s"] is None
+    # other parameters: every shard is regenerated and the earlier runs no longer count
+    full_card = generate_dataset(
+        tmp_path / "full", n_obstacles=10, n_samples=32, grid=16, shard_size=3, seed=11,
+        sample_obstacles=obst.sample_obstacles, label_grid=obst.label_grid,
+        label_points=obst.label_points, lower=obst.lower, upper=obst.upper, n_workers=1,
+        progress=False)
+    assert full_card["n_shards_generated"] == 4 and full_card["n_generation_runs"] == 1
+    assert full_card["generation_time_s"] == pytest.approx(
+        json.loads((tmp_path / "full" / TIMINGS_FILE).read_text())["runs"][0]["wall_s"])
 
     df = load_dataset(part)
     assert list(df.columns) == ["obstacle_id", "q0", "q1", "q2", "g0", "g1", "g2", "g3",

@@ -357,11 +357,12 @@ TIMINGS_FILE = "timings.json"
 
 
 def _load_timings(out: Path, complete: set[int]) -> dict:
-    """The timings of earlier runs, restricted to the shards that are complete now."""
+    """The timings of earlier runs, restricted to the shards that are complete now (none
+    reused, e.g. after a change of the dataset's parameters: the earlier runs are dropped)."""
     try:
         old = json.loads((out / TIMINGS_FILE).read_text())
         shards = {str(k): float(v) for k, v in old["shards"].items() if int(k) in complete}
-        runs = [dict(r) for r in old["runs"]]
+        runs = [dict(r) for r in old["runs"]] if shards else []
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         shards, runs = {}, []
     return {"shards": shards, "runs": runs}
