@@ -228,14 +228,20 @@ def test_pbrm_star_uses_stored_chains_and_old_roadmaps_still_work(world3):
     assert used > 0  # stored chains replaced some online tracing
 
 
-def test_checked_fallback_connects_an_end_the_field_cannot_link():
-    # the start lies inside the margin (no certified ball); the checker refuses the
-    # nearest ball surface, so only the fallback over more surfaces can connect it
+def _margin_disc_world():
+    """One disc (radius 0.3) with a 0.25 margin, its exact field, an 80-ball roadmap and a
+    query whose start lies inside the margin but outside the disc."""
     field = SphereWorldField(np.array([[0.0, 0.0]]), np.array([0.3]), margin=0.25)
     exact = SphereWorldField(np.array([[0.0, 0.0]]), np.array([0.3]))
     lower, upper = BOX
     rm = build_roadmap(field, lower, upper, n_balls=80, rng=0)
-    start, goal = np.array([0.0, 0.45]), np.array([0.0, -0.8])
+    return field, exact, lower, upper, rm, np.array([0.0, 0.45]), np.array([0.0, -0.8])
+
+
+def test_checked_fallback_connects_an_end_the_field_cannot_link():
+    # the start lies inside the margin (no certified ball); the checker refuses the
+    # nearest ball surface, so only the fallback over more surfaces can connect it
+    field, exact, lower, upper, rm, start, goal = _margin_disc_world()
     assert effective_radius(field, start[None], lower, upper)[0] <= 0 < exact(start[None])[0]
     refused = []
 
@@ -268,11 +274,7 @@ def _exact_checker(exact, counter=None):
 def test_rrt_fallback_leaves_a_pocket_no_straight_segment_leaves():
     # the start lies inside the margin; the checker also refuses every segment from the
     # start longer than 0.08 (a pocket), so no straight link reaches a ball surface
-    field = SphereWorldField(np.array([[0.0, 0.0]]), np.array([0.3]), margin=0.25)
-    exact = SphereWorldField(np.array([[0.0, 0.0]]), np.array([0.3]))
-    lower, upper = BOX
-    rm = build_roadmap(field, lower, upper, n_balls=80, rng=0)
-    start, goal = np.array([0.0, 0.45]), np.array([0.0, -0.8])
+    field, exact, lower, upper, rm, start, goal = _margin_disc_world()
     free = _exact_checker(exact)
 
     def pocket(a, b):
