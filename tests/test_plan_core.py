@@ -352,7 +352,7 @@ def test_ball_region_rrt_contract():
 
 def test_connect_components_joins_with_checked_free_edges():
     # the exact geometry proves the segments joining the components the margin splits
-    field, exact, lower, upper, rm = _split_roadmap_world()
+    _, exact, _, _, rm = _split_roadmap_world()
 
     def n_components(r):
         from scipy.sparse import coo_matrix

@@ -64,6 +64,7 @@ from nscdf.scdf.numerical import (
 )
 
 __all__ = [
+    "TIMINGS_FILE",
     "ShardSpec",
     "generate_dataset",
     "generate_shard",
@@ -74,7 +75,6 @@ __all__ = [
     "shard_path",
     "shard_rng",
     "write_json_atomic",
-    "TIMINGS_FILE",
     "write_parquet_atomic",
 ]
 
