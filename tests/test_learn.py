@@ -386,3 +386,66 @@ def test_metrics_on_a_hand_example() -> None:
     assert np.isnan(precision(np.ones(3), np.zeros(3, bool)))
     with pytest.raises(ValueError, match="both be"):
         accuracy(pred, coll[:3])
+
+
+def test_compiled_connect_equals_the_op_by_op_connect() -> None:
+    """The learned field's ``connect_ends`` (one compiled call for the end values, ball
+    scans and traced links of a PBRM query) answers every query exactly as the planner's
+    op-by-op path: traced ends, hybrid ends (inside the margin, linked by checked segments)
+    and ``checked_ends``; each hybrid end gets its own nearest surfaces (one checker call
+    per end, never one first-free call over both ends' segments)."""
+    from nscdf.plan import PBRMPlanner, build_roadmap
+    from nscdf.plan.ompl_adapters import densify
+
+    obs, slf = _nets(1)
+    lo, hi = -np.ones(3), np.ones(3)
+    rng = np.random.default_rng(2)
+    pts = rng.uniform(-0.95, 0.95, (4000, 3))
+    with torch.no_grad():  # scale and lift the random networks: the obstacles' field
+        # positive on about 60 % of the box (values ~0.5), self-collision nowhere
+        obs.net[-1].weight *= 10.0
+        v = NeuralSCDF(obs, OBSTACLES, None)(pts)
+        obs.net[-1].bias -= float(np.quantile(v, 0.4))
+        slf.net[-1].bias += 10.0
+    f = NeuralSCDF(obs, OBSTACLES, slf, margin=0.03)
+    rm = build_roadmap(f, lo, hi, n_balls=80, rng=0)
+    calls: list[int] = []
+
+    def checker(a, b):  # free where every densified state has a positive field value
+        calls.append(len(a))
+        out = np.zeros(len(a), dtype=bool)
+        for k in range(len(a)):
+            out[k] = bool((f(densify(np.stack([a[k], b[k]]), 0.02)) > 0).all())
+            if out[k]:
+                break  # first free one, nearest first (as the project's checkers do)
+        return out
+
+    v = f(pts)
+    traced, hybrid = pts[v > f.margin + 0.02], pts[(v > 0.005) & (v < f.margin)]
+    assert len(traced) > 20 and len(hybrid) > 10
+    queries = [(traced[i], traced[i + 1]) for i in range(0, 20, 2)]
+    queries += [(hybrid[i], traced[i]) for i in range(5)]
+    queries += [(hybrid[i], hybrid[i + 5]) for i in range(5)]
+    n_hybrid_both = n_ok = 0
+    for star in (False, True):
+        planners = [PBRMPlanner(f, lo, hi, rm, star=star, segment_checker=checker,
+                                compiled_connect=c, rrt_time=0.0) for c in (True, False)]
+        assert planners[0]._connect_ends is not None and planners[1]._connect_ends is None
+        for s, g in queries:
+            for checked in (False, True):
+                res, seen = [], []
+                for p in planners:
+                    calls.clear()
+                    res.append(p.plan(s, g, checked_ends=checked))
+                    seen.append(list(calls))
+                a, b = res
+                assert a.success == b.success and a.message == b.message
+                assert a.n_collision_checks == b.n_collision_checks
+                assert seen[0] == seen[1]
+                if a.success:
+                    n_ok += 1
+                    np.testing.assert_array_equal(a.path, b.path)
+                    np.testing.assert_array_equal(a.corridor_radii, b.corridor_radii)
+                assert all(n <= planners[0].k_neighbors for n in seen[0][:2])
+                n_hybrid_both += checked and len(seen[0]) >= 2
+    assert n_hybrid_both > 0 and n_ok > len(queries) * 2, n_ok  # of 4 x 20 answers

@@ -42,6 +42,7 @@ from numba import njit
 
 from nscdf.learn.margin import MarginCalibration, calibrate_margin
 from nscdf.learn.model import SCDFNet, yaw_features
+from nscdf.plan._kernels import ball_scan, nearest_keys
 
 __all__ = ["MarginCalibration", "NeuralSCDF", "SignedDistanceField", "calibrate_margin"]
 
@@ -395,6 +396,96 @@ def _nb_chains(a, u, goal_t, start_r, margin, step_fraction, eps, max_balls,
     return ok, tb, rb, nb
 
 
+@njit(cache=True, nogil=True)
+def _nb_connect(ends, lower, upper, centres, radii, alive, k, tol, checked, margin, eps,
+                max_steps, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two):
+    """The connect step of a PBRM query (:meth:`NeuralSCDF.connect_ends`) in one call:
+    the field at both ends, their effective radii (field - margin, capped by the joint
+    box), the roadmap balls each end's ball intersects (:func:`nscdf.plan._kernels.ball_scan`)
+    and, for an end that intersects none, its ``k`` nearest candidates: for an end of
+    positive radius the live centres, whose segments are sphere traced (:func:`_nb_trace`,
+    both ends in one batch); for a hybrid end (radius <= 0, or ``checked``: ball of radius
+    0) the nearest live ball surfaces, left to the caller's conventional checker.
+
+    Returns ``(values (2,), radii (2,), dist (2, m), links (2, m), n_links (2,),
+    tried (2, k), n_tried (2,), free (S,), field evaluations)``; the rows of ``free`` are
+    the tried centres of the traced ends, the start's first."""
+    d = ends.shape[1]
+    m = centres.shape[0]
+    p = np.empty((2, d), dtype=c1.dtype)
+    for i in range(2):
+        for j in range(d):
+            p[i, j] = ends[i, j]
+    fv = _nb_min(p, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two)
+    r_end = np.empty(2)
+    for i in range(2):
+        r = fv[i] - margin
+        for j in range(d):
+            r = min(r, ends[i, j] - lower[j], upper[j] - ends[i, j])
+        r_end[i] = r
+    dist = np.zeros((2, m))
+    links = np.zeros((2, m), dtype=np.int64)
+    n_links = np.full(2, -1, dtype=np.int64)
+    kk = min(k, m)
+    tried = np.zeros((2, max(kk, 0)), dtype=np.int64)
+    n_tried = np.zeros(2, dtype=np.int64)
+    free = np.zeros(0, dtype=np.bool_)
+    hybrid = np.empty(2, dtype=np.bool_)
+    for i in range(2):
+        hybrid[i] = checked or not r_end[i] > 0
+        di, li = ball_scan(centres, radii, alive, ends[i], 0.0 if hybrid[i] else r_end[i], tol)
+        dist[i] = di
+        n_links[i] = li.shape[0]
+        links[i, : li.shape[0]] = li
+        if li.shape[0] == 0 and kk > 0:
+            key = np.empty(m)
+            for j in range(m):
+                if not alive[j]:
+                    key[j] = np.inf
+                elif hybrid[i]:
+                    key[j] = di[j] - radii[j]  # ball surfaces, hybrid vertices included
+                else:
+                    key[j] = di[j] if radii[j] > 0 else np.inf
+            near = nearest_keys(key, kk)
+            n_tried[i] = near.shape[0]
+            tried[i, : near.shape[0]] = near
+    n_rays = (0 if hybrid[0] else n_tried[0]) + (0 if hybrid[1] else n_tried[1])
+    if n_rays == 0:
+        return fv, r_end, dist, links, n_links, tried, n_tried, free, 0
+    a = np.empty((n_rays, d))
+    u = np.empty((n_rays, d))
+    goal_t = np.empty(n_rays)
+    r0 = np.empty(n_rays)
+    active = np.empty(n_rays, dtype=np.int64)
+    na = 0
+    s = 0
+    for i in range(2):
+        for t in range(0 if hybrid[i] else n_tried[i]):
+            c = tried[i, t]
+            inside = True
+            length = 0.0
+            for j in range(d):
+                a[s, j] = ends[i, j]
+                x = centres[c, j] - ends[i, j]
+                u[s, j] = x
+                length += x * x
+                inside = inside and lower[j] <= centres[c, j] <= upper[j]
+            length = math.sqrt(length)
+            scale = length if length > 0 else 1.0
+            for j in range(d):
+                u[s, j] /= scale
+            goal_t[s] = max(length - max(radii[c], 0.0), 0.0)
+            r0[s] = fv[i]
+            if inside:  # the end is inside the box (validated), so is the segment
+                active[na] = s
+                na += 1
+            s += 1
+    free, n_evals = _nb_trace(a, u, goal_t, active[:na], margin, eps, max_steps, r0, True,
+                              a1, c1, w21, b21, w31, b31, w41, b41,
+                              a2, c2, w22, b22, w32, b32, w42, b42, two)
+    return fv, r_end, dist, links, n_links, tried, n_tried, free, n_evals
+
+
 class NeuralSCDF:
     """Learned SCDF of one world: min over obstacle copies and self-collision (eq. 4).
 
@@ -630,6 +721,51 @@ class NeuralSCDF:
             int(max_steps), r0, use_r0, *self._kernel_nets,
         )
         return free, int(n_evals)
+
+    def connect_ends(
+        self,
+        ends: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        centres: np.ndarray,
+        radii: np.ndarray,
+        alive: np.ndarray,
+        k: int,
+        tol: float,
+        eps: float,
+        max_steps: int,
+        checked: bool = False,
+    ) -> tuple | None:
+        """Compiled connect step of a PBRM query (the optional fast path of
+        :meth:`nscdf.plan.PBRMPlanner.plan`): field values and effective radii of the two
+        ends, the roadmap balls each end's ball intersects and, for an end that meets none,
+        its ``k`` nearest candidates (live centres, whose segments are sphere traced; for a
+        hybrid end the nearest ball surfaces), with the same values, batches and steps as
+        the planner's op-by-op path, in one call.
+
+        Args:
+            ends: (2, D) start and goal (inside the limits, finite: validated by the caller).
+            lower, upper: (D,) joint limits.
+            centres, radii, alive: the roadmap's (m, D) centres, (m,) radii, (m,) live mask.
+            k: nearest centres tried per end; tol: ball-overlap tolerance.
+            eps, max_steps: sphere-tracing failure radius and step limit.
+            checked: both ends are hybrid (linked by the caller's conventional checker).
+
+        Returns:
+            ``(values, radii, dist, links, n_links, tried, n_tried, free, n_evals)`` as
+            :func:`_nb_connect`, or None when this field does not run its small batches in
+            numba (the caller then works op by op).
+        """
+        if self.small_batch != "numba" or 2 * k >= self.torch_threshold:
+            return None
+        ends = np.ascontiguousarray(ends, dtype=np.float64)
+        if ends.shape != (2, self.dim):
+            raise ValueError(f"ends must have shape (2, {self.dim}), got {ends.shape}")
+        return _nb_connect(
+            ends, np.ascontiguousarray(lower, dtype=np.float64),
+            np.ascontiguousarray(upper, dtype=np.float64), centres, radii, alive, int(k),
+            float(tol), bool(checked), self.margin, float(eps), int(max_steps), *self._kernel_nets,
+        )
 
     def trace_chains(
         self,

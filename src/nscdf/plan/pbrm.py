@@ -100,6 +100,9 @@ class PBRMPlanner:
             path is shortened greedily by straight segments between its vertices that the
             conventional checker proves free (:meth:`_shortcut`); the result then leaves the
             ball corridor where a shortcut was taken. Off by default (the paper's PBRM*).
+        compiled_connect: use the field's ``connect_ends`` (the learned field's compiled
+            connect step: end values, ball scans and traced links in one call) when it has
+            one; the same results as the op-by-op path, which False forces.
     """
 
     def __init__(
@@ -120,11 +123,13 @@ class PBRMPlanner:
         shortcut: bool = False,
         rrt_time: float = 0.1,
         rrt_bridge_time: float = 0.0,
+        compiled_connect: bool = True,
     ) -> None:
         if shortcut and segment_checker is None:
             raise ValueError("shortcut needs a segment_checker (the conventional checker)")
         self.shortcut = bool(shortcut)
         self.field = field
+        self._connect_ends = getattr(field, "connect_ends", None) if compiled_connect else None
         self.cover_segments = bool(cover_segments)
         self.segment_checker = segment_checker
         self.dim = int(field.dim)
@@ -363,13 +368,22 @@ class PBRMPlanner:
         start = self._validate(start, "start")
         goal = self._validate(goal, "goal")
         ends = np.stack([start, goal])
-        # effective radius (tracing.effective_radius) of the two ends, in plain floats
-        fv = np.asarray(self.field(ends), dtype=float).tolist()
-        r_ends = [
-            min(f - self.field.margin, *(x - lo for x, lo in zip(q.tolist(), self._lower_list)),
-                *(hi - x for x, hi in zip(q.tolist(), self._upper_list)))
-            for f, q in zip(fv, ends)
-        ]
+        fused = None
+        if self._connect_ends is not None:
+            fused = self._connect_ends(
+                ends, self.lower, self.upper, self._centres, self._radii, self._alive,
+                self.k_neighbors, OVERLAP_TOL, self.trace_eps, self.trace_max_steps,
+                checked=checked_ends)
+        if fused is not None:
+            fv, r_ends = fused[0].tolist(), fused[1].tolist()
+        else:
+            # effective radius (tracing.effective_radius) of the two ends, in plain floats
+            fv = np.asarray(self.field(ends), dtype=float).tolist()
+            r_ends = [
+                min(f - self.field.margin, *(x - lo for x, lo in zip(q.tolist(), self._lower_list)),
+                    *(hi - x for x, hi in zip(q.tolist(), self._upper_list)))
+                for f, q in zip(fv, ends)
+            ]
         n_checks = 2
         if checked_ends and self.segment_checker is None:
             raise ValueError("checked_ends needs a segment_checker (the conventional checker)")
@@ -383,16 +397,45 @@ class PBRMPlanner:
 
         # ---- connect
         m = self._centres.shape[0]
-        if m:
+        s_kind, g_kind = _BALL, _BALL
+        waypoints: list[np.ndarray | None] = [None, None]  # hybrid: where the segment enters a ball
+        if fused is not None:  # scans and traced links done by the compiled step
+            _, _, dist, links, n_links, tried, n_tried, free, n_ev = fused
+            n_checks += int(n_ev)
+            end_nodes, kinds, off = [], [_BALL, _BALL], 0
+            for i in range(2):
+                if n_links[i] or not m:
+                    end_nodes.append(links[i, : n_links[i]])
+                    continue
+                t = tried[i, : n_tried[i]]
+                kinds[i] = _SEGMENT
+                if hybrid[i]:  # checked segments into the nearest surfaces, nearest first
+                    c, r = self._centres[t], self._radii[t]
+                    u = (ends[i] - c) / np.maximum(dist[i][t], 1e-12)[:, None]
+                    targets = c + (HYBRID_ENTRY * r)[:, None] * u
+                    ok = self.segment_checker(np.repeat(ends[i : i + 1], len(t), axis=0), targets)
+                    n_checks += len(t)
+                    nodes = t[ok][:1]
+                    if nodes.size:
+                        waypoints[i] = targets[int(np.flatnonzero(ok)[0])]
+                else:
+                    nodes = t[free[off : off + len(t)]]
+                    off += len(t)
+                if nodes.size == 0 and self.segment_checker is not None:
+                    nodes, n = self._link_fallback(i, ends[i], dist[i], hybrid, waypoints)
+                    n_checks += n
+                end_nodes.append(nodes)
+            (s_nodes, g_nodes), (s_kind, g_kind) = end_nodes, kinds
+            need = []
+        elif m:
             (d_s, s_nodes), (d_g, g_nodes) = self._scan(start, r_s), self._scan(goal, r_g)
             dist = (d_s, d_g)
+            need = [i for i, nodes in enumerate((s_nodes, g_nodes)) if nodes.size == 0]
         else:
             dist = np.zeros((2, 0))
             s_nodes = g_nodes = np.zeros(0, dtype=np.int64)
-        s_kind, g_kind = _BALL, _BALL
-        waypoints: list[np.ndarray | None] = [None, None]  # hybrid: where the segment enters a ball
-        need = [i for i, nodes in enumerate((s_nodes, g_nodes)) if nodes.size == 0]
-        if need and m:
+            need = []
+        if need:
             k = min(self.k_neighbors, m)
             tried, targets, target_r = [], [], []
             for i in need:
@@ -430,9 +473,13 @@ class PBRMPlanner:
                 )
                 free[by_field] = f
                 n_checks += n
-            if (~by_field).any():
-                free[~by_field] = self.segment_checker(a[~by_field], b[~by_field])
-                n_checks += int((~by_field).sum())
+            off = 0
+            for i, t in zip(need, tried):  # checked segments, one call per hybrid end (the
+                if hybrid[i]:  # checker stops at the first free one: nearest first)
+                    sl = slice(off, off + len(t))
+                    free[sl] = self.segment_checker(a[sl], b[sl])
+                    n_checks += len(t)
+                off += len(t)
             off = 0
             for i, t in zip(need, tried):
                 ok = free[off : off + len(t)]
@@ -442,18 +489,8 @@ class PBRMPlanner:
                     waypoints[i] = b[off + int(np.flatnonzero(ok)[0])]
                 off += len(t)
                 if nodes.size == 0 and self.segment_checker is not None:
-                    # the field could not prove a link (traced end blocked inside the
-                    # margin, or hybrid end without a free nearest segment): checked
-                    # segments to more ball surfaces, nearest first
-                    nodes, wpt, n = self._checked_link(ends[i], dist[i], surfaces_tried=hybrid[i])
+                    nodes, n = self._link_fallback(i, ends[i], dist[i], hybrid, waypoints)
                     n_checks += n
-                    if nodes.size:
-                        waypoints[i], hybrid[i] = wpt, True
-                    elif self.rrt_time > 0:  # no straight way out: OMPL's RRT into a ball
-                        nodes, pts, n = self._rrt_link(ends[i], dist[i], self.rrt_time)
-                        n_checks += n
-                        if nodes.size:
-                            waypoints[i], hybrid[i] = pts, True
                 if i == 0:
                     s_nodes, s_kind = nodes, _SEGMENT
                 else:
@@ -574,6 +611,26 @@ class PBRMPlanner:
             corridor_radii=radii,
             n_collision_checks=n_checks,
         )
+
+    def _link_fallback(self, i: int, end: np.ndarray, dist: np.ndarray, hybrid: list[bool],
+                       waypoints: list) -> tuple[np.ndarray, int]:
+        """An end the field could not link (traced end blocked inside the margin, or a
+        hybrid end without a free nearest segment): checked segments to more ball surfaces,
+        nearest first, then OMPL's RRT into a ball. Marks the end hybrid and stores its
+        waypoint(s) on success.
+
+        Returns:
+            ``(roadmap vertices reached, segments or motions checked)``.
+        """
+        nodes, wpt, n = self._checked_link(end, dist, surfaces_tried=hybrid[i])
+        if nodes.size:
+            waypoints[i], hybrid[i] = wpt, True
+        elif self.rrt_time > 0:  # no straight way out: OMPL's RRT into a ball
+            nodes, pts, n_rrt = self._rrt_link(end, dist, self.rrt_time)
+            n += n_rrt
+            if nodes.size:
+                waypoints[i], hybrid[i] = pts, True
+        return nodes, n
 
     def _shortcut(self, path: np.ndarray) -> tuple[np.ndarray, int]:
         """Greedy shortcutting: from each kept vertex, the furthest later vertex that a
