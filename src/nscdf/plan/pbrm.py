@@ -189,6 +189,10 @@ class PBRMPlanner:
         if self._radii[i] > 0:  # one field evaluation each (zero-length segment)
             segments_free(self.field, c, c, self.lower, self.upper, eps=self.trace_eps)
             trace_chains(self.field, c, c)
+            if self._connect_ends is not None:  # both ends at the largest ball's centre
+                self._connect_ends(np.vstack([c, c]), self.lower, self.upper, self._centres,
+                                   self._radii, self._alive, self.k_neighbors, OVERLAP_TOL,
+                                   self.trace_eps, self.trace_max_steps)
         if self.star:
             self.corridor.warm_up(self.dim)
 
