@@ -17,6 +17,8 @@ from nscdf.plan.roadmap import (
     EDGE_HYBRID,
     EDGE_POLYTOPE,
     Roadmap,
+    _component_labels,
+    bridge_components,
     build_roadmap,
     connect_components,
 )
@@ -374,6 +376,30 @@ def test_connect_components_joins_with_checked_free_edges():
     assert len(hybrid) == added and np.all(hybrid[:, 0] < hybrid[:, 1])
     for i, j in hybrid:  # the whole centre segment is free, not only the checked gap
         assert exact(densify(rm.centres[[i, j]], 1e-3)).min() > 0.0
+
+
+def test_bridge_components_joins_with_checked_rrt_paths():
+    # no straight segment tried (connect_components not run): RRT paths, every motion
+    # checked, join the components the margin splits; all new vertices have radius 0
+    _, exact, _, _, rm = _split_roadmap_world()
+    calls = []
+    checker = _exact_checker(exact, calls)
+    n0, _ = _component_labels(rm)
+    assert n0 > 1
+    m0, e0 = rm.n_balls, len(rm.edges)
+    joined = bridge_components(rm, checker, seconds=1.0, max_components=n0, seed=3)
+    n1, lab1 = _component_labels(rm)
+    assert joined > 0 and n1 == n0 - joined and calls
+    assert rm.stats["n_bridges"] == joined and rm.stats["n_bridge_vertices"] == rm.n_balls - m0
+    assert np.all(rm.radii[m0:] == 0) and len(rm.chain_ptr) == len(rm.edges) + 1
+    new = rm.edges[e0:]
+    assert np.all(rm.edge_kinds[e0:] == EDGE_HYBRID) and np.all(new[:, 0] < new[:, 1])
+    for i, j in new:  # every bridge segment is free in the exact geometry
+        assert exact(densify(rm.centres[[i, j]], 1e-3)).min() > 0.0
+    # the largest component absorbed the bridged ones: old labels map onto fewer new ones
+    assert len(np.unique(lab1[:m0])) == n1
+    with pytest.raises(ValueError, match="seconds"):
+        bridge_components(rm, checker, seconds=0.0)
 
 
 def test_roadmap_saturation_is_reported(caplog):

@@ -70,7 +70,13 @@ from nscdf.plan.field import DistanceField
 from nscdf.plan.ompl_adapters import DEFAULT_RESOLUTION, PRMBaseline, PRMStarBaseline, densify
 from nscdf.plan.pbrm import PBRMPlanner
 from nscdf.plan.result import PlanResult, failure
-from nscdf.plan.roadmap import Roadmap, add_hybrid_vertices, build_roadmap, connect_components
+from nscdf.plan.roadmap import (
+    Roadmap,
+    add_hybrid_vertices,
+    bridge_components,
+    build_roadmap,
+    connect_components,
+)
 from nscdf.systems.registry import System
 from nscdf.world import World
 
@@ -117,6 +123,10 @@ class PlannerSettings:
             goal's roadmap component when the roadmap holds them apart; 0 (default): off.
             In the cluttered benchmark (sc3, 10 x 10) 0.1 s answered no additional query
             and made the 24 unsolvable ones (for PRM and PRM* too) cost 0.1 s each.
+        bridge_time: with ``hybrid``, seconds of OMPL's RRT per roadmap component that no
+            straight checked segment joins to the largest one, spent once when the roadmap
+            is built (:func:`~nscdf.plan.roadmap.bridge_components`); 0: off.
+        bridge_components: at most this many such components are bridged (largest first).
     """
 
     n_balls: int = 250
@@ -133,6 +143,8 @@ class PlannerSettings:
     max_repairs: int = 10
     rrt_time: float = 0.1
     rrt_bridge_time: float = 0.0
+    bridge_time: float = 0.1
+    bridge_components: int = 8
 
 
 def _fcl_validity(system: System, world: World) -> Callable[[np.ndarray], np.ndarray]:
@@ -192,6 +204,11 @@ class _PBRMBackend:
                     )
                     logger.info("PBRM roadmap: %d hybrid vertices", nv)
                 n = connect_components(p.roadmap, self._segments_free_all)
+                if p.settings.bridge_time > 0 and p.settings.bridge_components > 0:
+                    bridge_components(p.roadmap, self._segments_free_all,
+                                      seconds=p.settings.bridge_time,
+                                      max_components=p.settings.bridge_components,
+                                      k=p.settings.k_neighbors, seed=p.settings.seed)
                 p.roadmap.stats["time_hybrid_s"] = time.perf_counter() - t1
                 p.roadmap.stats["time_total_s"] = p.roadmap.stats.get("time_total_s", 0.0) + (
                     time.perf_counter() - t1)
@@ -357,11 +374,11 @@ class Planner:
             if getattr(settings, what) not in CHECKERS:
                 raise ValueError(f"unknown {what} {getattr(settings, what)!r}; valid: "
                                  f"{', '.join(CHECKERS)}")
-        for what in ("hybrid_vertices", "max_repairs"):
+        for what in ("hybrid_vertices", "max_repairs", "bridge_components"):
             v = getattr(settings, what)
             if not (isinstance(v, (int, np.integer)) and v >= 0):
                 raise ValueError(f"{what} must be an integer >= 0, got {v!r}")
-        for what in ("rrt_time", "rrt_bridge_time"):
+        for what in ("rrt_time", "rrt_bridge_time", "bridge_time"):
             v = getattr(settings, what)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{what} must be a number of seconds >= 0, got {v!r}")

@@ -43,17 +43,17 @@ from nscdf.plan.tracing import (
     trace_chains,
 )
 
-__all__ = ["EDGE_BALL", "EDGE_HYBRID", "EDGE_POLYTOPE", "Roadmap", "add_hybrid_vertices", "balls_overlap", "build_roadmap",
-           "connect_components"]
+__all__ = ["EDGE_BALL", "EDGE_HYBRID", "EDGE_POLYTOPE", "Roadmap", "add_hybrid_vertices", "balls_overlap",
+           "bridge_components", "build_roadmap", "connect_components"]
 
 logger = logging.getLogger(__name__)
 
 EDGE_BALL = 0
 """Edge kind: the two balls intersect (the centre segment is covered by their union)."""
 EDGE_POLYTOPE = 1
-#: edge proven free by a conventional collision checker (hybrid roadmap repair)
-EDGE_HYBRID = 2
 """Edge kind: found through the approximate free polytope, segment proven by tracing."""
+EDGE_HYBRID = 2
+"""Edge kind: segment proven free by a conventional collision checker (hybrid roadmap)."""
 
 OVERLAP_TOL = 1e-6
 """Balls count as intersecting only if ``|c_i - c_j| < r_i + r_j - OVERLAP_TOL``."""
@@ -623,3 +623,101 @@ def add_hybrid_vertices(
     roadmap.stats["n_hybrid_vertices"] = int(roadmap.stats.get("n_hybrid_vertices", 0)) + len(used)
     roadmap.stats["n_hybrid_vertex_edges"] = int(roadmap.stats.get("n_hybrid_vertex_edges", 0)) + len(edges)
     return len(used)
+
+
+def _component_labels(roadmap: Roadmap) -> tuple[int, np.ndarray]:
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    m = roadmap.n_balls
+    e = roadmap.edges.reshape(-1, 2)
+    adj = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(m, m))
+    return connected_components(adj, directed=False)
+
+
+def bridge_components(
+    roadmap: Roadmap,
+    segments_free,
+    seconds: float = 0.1,
+    max_components: int = 8,
+    k: int = 10,
+    seed: int | None = 0,
+    entry: float = 0.9,
+    reach_hybrid: float = 0.05,
+) -> int:
+    """Join components that no straight checked segment joins (:func:`connect_components`
+    ran first) by paths of OMPL's RRT, offline.
+
+    In cluttered worlds a component can sit behind an obstacle: every straight segment to
+    the rest of the roadmap collides, while a bent path around the obstacle is free (PRM
+    finds it, since its vertices need no clearance). For up to ``max_components``
+    components other than the largest, largest first, OMPL's RRT
+    (:class:`~nscdf.plan.ompl_adapters.BallRegionRRT`, every motion checked by
+    ``segments_free(a (S, D), b (S, D)) -> (S,) bool``, at most ``seconds`` each) grows from
+    the component's vertex nearest to the largest component until a state enters one of
+    its balls (``entry`` of the radius from the centre) or comes within ``reach_hybrid``
+    of one of its radius-0 vertices. The RRT's states become radius-0 vertices joined in
+    order by :data:`EDGE_HYBRID` edges: from the component's vertex through the states to
+    the reached vertex (that last segment is checked too). A PBRM path along them is
+    sampled by the final exact check where the RRT checked it.
+
+    Determinism: with ``seed`` OMPL's process-wide seed is set first (see
+    :mod:`nscdf.plan.ompl_adapters`), so the same roadmap gives the same bridges unless a
+    search ends at its time limit.
+
+    Returns:
+        Number of components joined (``roadmap`` is updated in place; ``stats`` records the
+        bridges, their vertices and the time spent).
+    """
+    from nscdf.plan.ompl_adapters import BallRegionRRT, _seed_ompl
+
+    if not (seconds > 0 and np.isfinite(seconds)):
+        raise ValueError(f"seconds must be a positive number, got {seconds}")
+    t0 = time.perf_counter()
+    joined = n_states = 0
+    rrt = None
+    tried: set[int] = set()  # a vertex of each component tried (labels change as we join)
+    for attempt in range(max(int(max_components), 0)):
+        n_comp, label = _component_labels(roadmap)
+        if n_comp <= 1:
+            break
+        sizes = np.bincount(label)
+        main = int(np.argmax(sizes))
+        order = [int(c) for c in np.argsort(-sizes, kind="stable") if c != main
+                 and not tried.intersection(np.flatnonzero(label == c).tolist())]
+        if not order:
+            break
+        comp = np.flatnonzero(label == order[0])
+        tried.add(int(comp[0]))
+        c_all, r_all = roadmap.centres, roadmap.radii
+        main_ids = np.flatnonzero(label == main)
+        tree = cKDTree(c_all[main_ids])
+        d, _ = tree.query(c_all[comp], k=1)
+        v0 = int(comp[int(np.argmin(np.asarray(d) - r_all[comp]))])
+        gap = np.linalg.norm(c_all[main_ids] - c_all[v0], axis=1) - r_all[main_ids]
+        near = np.argsort(gap, kind="stable")[:k]
+        reach = np.where(r_all[main_ids] > 0, entry * r_all[main_ids], reach_hybrid)
+        if rrt is None:
+            rrt = BallRegionRRT(roadmap.lower, roadmap.upper, segments_free)
+            if seed is not None:
+                _seed_ompl(int(seed) + 1)
+        pts, j, _ = rrt.plan(c_all[v0], c_all[main_ids], reach, sample_ids=near,
+                             seconds=seconds, seed=(0 if seed is None else int(seed)) + attempt)
+        if pts is None:
+            continue
+        target = int(main_ids[j])
+        if not bool(np.asarray(segments_free(pts[-1:], c_all[target][None]), dtype=bool)[0]):
+            continue
+        ids = roadmap.add_vertices(pts, np.zeros(len(pts)))
+        chain = np.concatenate([[v0], ids, [target]])
+        roadmap.add_edges(np.sort(np.stack([chain[:-1], chain[1:]], axis=1), axis=1), EDGE_HYBRID)
+        joined += 1
+        n_states += len(pts)
+    st = roadmap.stats
+    st["n_bridges"] = int(st.get("n_bridges", 0)) + joined
+    st["n_bridge_vertices"] = int(st.get("n_bridge_vertices", 0)) + n_states
+    st["time_bridge_s"] = float(st.get("time_bridge_s", 0.0)) + time.perf_counter() - t0
+    if joined:
+        logger.info("PBRM roadmap: %d components joined by RRT bridges (%d checked states)",
+                    joined, n_states)
+    return joined
