@@ -402,6 +402,23 @@ def test_bridge_components_joins_with_checked_rrt_paths():
         bridge_components(rm, checker, seconds=0.0)
 
 
+def test_bridge_components_never_grows_from_a_rejected_vertex(capfd):
+    # a checker that rejects every vertex (a field wrong everywhere): no RRT is started
+    # (OMPL would report "no valid initial states"), no motion is checked, and the roadmap
+    # is unchanged
+    _, _, _, _, rm = _split_roadmap_world()
+    motions = []
+
+    def reject_states(a, b):
+        motions.extend(np.flatnonzero(np.any(a != b, axis=1)))
+        return np.zeros(len(a), dtype=bool)
+
+    m0, e0 = rm.n_balls, len(rm.edges)
+    assert bridge_components(rm, reject_states, seconds=0.2, seed=0) == 0
+    assert not motions and rm.n_balls == m0 and len(rm.edges) == e0
+    assert "valid initial states" not in capfd.readouterr().err
+
+
 def test_roadmap_saturation_is_reported(caplog):
     field = SphereWorldField(np.array([[0.0, 0.0]]), np.array([0.2]))
     rm = build_roadmap(field, *BOX, n_balls=500, rng=0, max_attempts=300, grow_steps=0)

@@ -654,7 +654,8 @@ def bridge_components(
     components other than the largest, largest first, OMPL's RRT
     (:class:`~nscdf.plan.ompl_adapters.BallRegionRRT`, every motion checked by
     ``segments_free(a (S, D), b (S, D)) -> (S,) bool``, at most ``seconds`` each) grows from
-    the component's vertex nearest to the largest component until a state enters one of
+    the component's vertex nearest to the largest component (the nearest one the checker
+    finds free: a zero-length segment checks one configuration) until a state enters one of
     its balls (``entry`` of the radius from the centre) or comes within ``reach_hybrid``
     of one of its radius-0 vertices. The RRT's states become radius-0 vertices joined in
     order by :data:`EDGE_HYBRID` edges: from the component's vertex through the states to
@@ -693,7 +694,13 @@ def bridge_components(
         main_ids = np.flatnonzero(label == main)
         tree = cKDTree(c_all[main_ids])
         d, _ = tree.query(c_all[comp], k=1)
-        v0 = int(comp[int(np.argmin(np.asarray(d) - r_all[comp]))])
+        # the vertices nearest to the largest component; the first one the checker finds
+        # free starts the tree (a ball centre can collide where the learned field is wrong)
+        cand = comp[np.argsort(np.asarray(d) - r_all[comp], kind="stable")[:k]]
+        valid = np.flatnonzero(np.asarray(segments_free(c_all[cand], c_all[cand]), dtype=bool))
+        if valid.size == 0:
+            continue
+        v0 = int(cand[valid[0]])
         gap = np.linalg.norm(c_all[main_ids] - c_all[v0], axis=1) - r_all[main_ids]
         near = np.argsort(gap, kind="stable")[:k]
         reach = np.where(r_all[main_ids] > 0, entry * r_all[main_ids], reach_hybrid)
