@@ -396,7 +396,7 @@ def test_bridge_components_joins_with_checked_rrt_paths():
     assert np.all(rm.edge_kinds[e0:] == EDGE_HYBRID) and np.all(new[:, 0] < new[:, 1])
     for i, j in new:  # every bridge segment is free in the exact geometry
         assert exact(densify(rm.centres[[i, j]], 1e-3)).min() > 0.0
-    # the largest component absorbed the bridged ones: old labels map onto fewer new ones
+    # bridge states never form a component of their own: each one holds an original vertex
     assert len(np.unique(lab1[:m0])) == n1
     with pytest.raises(ValueError, match="seconds"):
         bridge_components(rm, checker, seconds=0.0)
