@@ -189,3 +189,63 @@ def test_compiled_equals_batched_exactly(sid):
         g[3:] = 0.02
         np.testing.assert_array_equal(comp.collide_obstacles(q[:50], g), np.ones((50, 1), bool))
         assert comp.in_collision(q[:50], World(s.id, [Obstacle(s.family, g)])).all()
+
+
+def _variant(system_id, edit):
+    """A copy of a system whose robot model is edited by ``edit(model) -> model``."""
+    import copy
+    import dataclasses
+
+    s = copy.deepcopy(systems.get(system_id))
+    model = edit(s.model)
+    try:
+        s.model = model
+    except dataclasses.FrozenInstanceError:
+        object.__setattr__(s, "model", model)
+    return s
+
+
+def test_unsupported_geometry_is_an_error_not_a_wrong_verdict():
+    # the closed-form tests assume vertical cylinders (SCARA columns and links); a tilted one
+    # must stop both fast checkers instead of giving verdicts python-fcl would not
+    import dataclasses
+
+    from nscdf.collision.primitives import check_vertical
+
+    def tilt_first_cylinder(model):
+        i = next(k for k, p in enumerate(model.primitives) if p.kind == "cylinder")
+        rx = np.eye(4)
+        rx[1:3, 1:3] = [[0.0, -1.0], [1.0, 0.0]]  # local z -> world y
+        prims = list(model.primitives)
+        prims[i] = dataclasses.replace(prims[i], origin=prims[i].origin @ rx)
+        return dataclasses.replace(model, primitives=prims)
+
+    s = _variant("sc3", tilt_first_cylinder)
+    rng = np.random.default_rng(5)
+    world = _world(s, rng)
+    q = s.sample_uniform(64, rng)
+    with pytest.raises(NotImplementedError, match="batched checker supports cylinders"):
+        BatchedChecker(s).in_collision(q, world)
+    with pytest.raises(NotImplementedError, match="compiled checker supports cylinder"):
+        CompiledChecker(s).in_collision(q, world)
+    # the unmodified system passes the same guard
+    ok = systems.get("sc3")
+    assert BatchedChecker(ok).in_collision(q, world).shape == (64,)
+    check_vertical(np.eye(3)[None], "upright")  # no error
+    tilted = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    with pytest.raises(NotImplementedError, match="tilted"):
+        check_vertical(tilted[None], "tilted")
+
+
+def test_compiled_checker_rejects_unknown_joint_types():
+    import dataclasses
+
+    def planar_joint(model):
+        first = model.movable_joints[0].name
+        joints = [dataclasses.replace(j, type="planar") if j.name == first else j
+                  for j in model.joints]
+        return dataclasses.replace(model, joints=joints)
+
+    s = _variant("sc3", planar_joint)
+    with pytest.raises(NotImplementedError, match="joint type 'planar' is not supported"):
+        CompiledChecker(s)

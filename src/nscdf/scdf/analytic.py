@@ -13,6 +13,7 @@ attributes), so their bound methods can be handed to a process pool.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,7 +24,7 @@ __all__ = ["BallCObstacle", "BoxCObstacle", "NoCObstacle"]
 
 
 @dataclass
-class _Base:
+class _Base(ABC):
     """Common part: the C-space box and the labelling grid size.
 
     Attributes:
@@ -53,9 +54,10 @@ class _Base:
         pts = grid_points(self.lower, self.upper, self.n)
         return self.label_points(pts, g).reshape((self.n,) * self.dim)
 
-    def exact(self, q: np.ndarray, g: np.ndarray) -> np.ndarray:  # pragma: no cover
-        """(B, D), (G,) -> (B,) exact signed distance, negative inside."""
-        raise NotImplementedError
+    @abstractmethod
+    def exact(self, q: np.ndarray, g: np.ndarray) -> np.ndarray:
+        """(B, D), (G,) -> (B,) exact signed distance, negative inside (each C-obstacle
+        kind defines it; ``_Base`` itself cannot be instantiated)."""
 
 
 @dataclass
