@@ -28,7 +28,11 @@ stages:
       cmd: python stages/generate.py system=${item.system} family=${item.family}
       deps:
         - stages/generate.py
-        - src/nscdf/scdf
+        # the modules generation runs (analytic fields and the SLURM launcher are not among them)
+        - src/nscdf/scdf/__init__.py
+        - src/nscdf/scdf/dataset.py
+        - src/nscdf/scdf/labelling.py
+        - src/nscdf/scdf/numerical.py
         - src/nscdf/systems
         - src/nscdf/collision
         - src/nscdf/learn/training_stage.py
