@@ -210,14 +210,19 @@ def test_field_protocol_min_and_paths_agree() -> None:
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_compiled_small_batch_path_equals_numpy_path(dtype) -> None:
     """The numba small-batch kernels evaluate the numpy path's algebra: same values, same
-    minimising component's gradient, for batch 1, small batches and an obstacle-free field."""
+    minimising component's gradient, for batch 1, small batches (the kernel's own loops up to
+    ``_SMALL_ROWS`` rows, BLAS beyond) and an obstacle-free field."""
+    from nscdf.learn.field import _SMALL_ROWS
+
     obs, slf = _nets()
     q = np.random.default_rng(7).uniform(-1, 1, size=(300, 3))
     tol = 1e-5 if dtype == np.float32 else 1e-12
     for obstacles, o in ((OBSTACLES, obs), (None, None)):
         nb = NeuralSCDF(o, obstacles, slf, dtype=dtype)
         ref = NeuralSCDF(o, obstacles, slf, dtype=dtype, small_batch="numpy")
-        for rows in (q[:1], q[:2], q[:37], q):
+        k = nb.n_components
+        assert 10 * k <= _SMALL_ROWS < 37 * k  # both branches of _nb_values
+        for rows in (q[:1], q[:2], q[:10], q[:37], q):
             v, g = nb.value_and_grad(rows)
             vr, gr = ref.value_and_grad(rows)
             assert v.dtype == dtype and g.dtype == dtype and g.shape == rows.shape

@@ -219,13 +219,72 @@ _PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16}
 _SMALL_BATCH = ("numba", "numpy")
 
 
+#: rows (configurations x components) up to which :func:`_nb_values` runs its own loops
+#: instead of BLAS: OpenBLAS packs the whole 128 x 128 weight matrix on every sgemm call,
+#: which made two rows cost 29 us against 5 us for one (gemv) and 2 us per row at 20
+#: (measured, sc4 network); the loops skip the inputs the ReLU zeroed
+_SMALL_ROWS = 32
+
+
+@njit(cache=True, nogil=True)
+def _nb_dense_relu(z, wt, b, out):
+    """``out = max(z @ wt + b, 0)`` row by row for a few rows ``z`` (R, H_in) >= 0 (ReLU
+    outputs): the inner loop runs over the contiguous output columns of ``wt`` (H_in, H_out)
+    and rows of ``wt`` whose input is zero are skipped."""
+    R, Hi = z.shape
+    Ho = wt.shape[1]
+    for r in range(R):
+        for j in range(Ho):
+            out[r, j] = b[j]
+        for h in range(Hi):
+            x = z[r, h]
+            if x > 0:
+                for j in range(Ho):
+                    out[r, j] += x * wt[h, j]
+        for j in range(Ho):
+            if out[r, j] < 0:
+                out[r, j] = 0
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def _nb_dot(x, w):
+    """``x @ w`` for two vectors, reassociated so that the sum is vectorised."""
+    v = x.dtype.type(0)
+    for h in range(x.shape[0]):
+        v += x[h] * w[h]
+    return v
+
+
 @njit(cache=True, nogil=True)
 def _nb_values(q, a_qt, c, w2t, b2, w3t, b3, w4, b4, out, col0):
     """Values of every (configuration, component) of one network into ``out[:, col0:col0+K]``
-    (the algebra of :meth:`_NumpyNet.forward`)."""
+    (the algebra of :meth:`_NumpyNet.forward`; BLAS from :data:`_SMALL_ROWS` rows on,
+    loops below)."""
     B, K, H = q.shape[0], c.shape[0], c.shape[1]
+    D = q.shape[1]
+    R = B * K
+    z = np.empty((R, H), dtype=c.dtype)
+    if R <= _SMALL_ROWS:
+        qa = np.zeros(H, dtype=c.dtype)
+        for b in range(B):
+            for h in range(H):
+                qa[h] = 0
+            for d in range(D):  # inner loops over contiguous columns (vectorised)
+                x = q[b, d]
+                for h in range(H):
+                    qa[h] += x * a_qt[d, h]
+            for k in range(K):
+                for h in range(H):
+                    z[b * K + k, h] = max(qa[h] + c[k, h], 0.0)
+        z2 = np.empty((R, w2t.shape[1]), dtype=c.dtype)
+        _nb_dense_relu(z, w2t, b2, z2)
+        z3 = np.empty((R, w3t.shape[1]), dtype=c.dtype)
+        _nb_dense_relu(z2, w3t, b3, z3)
+        for b in range(B):
+            for k in range(K):
+                out[b, col0 + k] = _nb_dot(z3[b * K + k], w4) + b4
+        return
     qa = np.dot(q, a_qt)
-    z = np.empty((B * K, H), dtype=c.dtype)
     for b in range(B):
         for k in range(K):
             for h in range(H):
