@@ -359,6 +359,82 @@ def _nb_min(p, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32,
 
 
 @njit(cache=True, nogil=True)
+def _nb_backprop_row(x, k, a_qt, c, w2t, b2, w3t, b3, w2, w3, w4, grad_row):
+    """Input gradient of component ``k`` of one network at one configuration ``x`` (D,)
+    into ``grad_row``: the forward pass again (pre-activations kept), then the ReLU
+    back-propagation, each product a loop over contiguous weight rows that skips the
+    zero inputs (as :func:`_nb_dense_relu`)."""
+    D, H = a_qt.shape
+    H2, H3 = w2t.shape[1], w3t.shape[1]
+    z1 = np.empty(H, dtype=c.dtype)
+    for h in range(H):
+        z1[h] = c[k, h]
+    for d in range(D):
+        xd = x[d]
+        for h in range(H):
+            z1[h] += xd * a_qt[d, h]
+    z2 = b2.copy()
+    for h in range(H):
+        if z1[h] > 0:
+            v = z1[h]
+            for j in range(H2):
+                z2[j] += v * w2t[h, j]
+    z3 = b3.copy()
+    for h in range(H2):
+        if z2[h] > 0:
+            v = z2[h]
+            for j in range(H3):
+                z3[j] += v * w3t[h, j]
+    g2 = np.zeros(H2, dtype=c.dtype)
+    for j in range(H3):  # d value / d z3 = w4 where z3 > 0
+        if z3[j] > 0:
+            v = w4[j]
+            for h in range(H2):
+                g2[h] += v * w3[j, h]
+    g1 = np.zeros(H, dtype=c.dtype)
+    for j in range(H2):
+        if z2[j] > 0:
+            v = g2[j]
+            for h in range(H):
+                g1[h] += v * w2[j, h]
+    for d in range(D):
+        v = c.dtype.type(0)
+        for h in range(H):
+            if z1[h] > 0:
+                v += g1[h] * a_qt[d, h]
+        grad_row[d] = v
+
+
+@njit(cache=True, nogil=True)
+def _nb_value_grad(q, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42,
+                   b42, two, w21f, w31f, w22f, w32f):
+    """Small batches (B, D): the combined value (min over the components of one or two
+    networks) and the gradient of each row's minimising component, in one call;
+    ``w2*f``, ``w3*f`` are the hidden weights in (out, in) layout. Returns ``(values (B,),
+    gradients (B, D))`` in the networks' dtype."""
+    B, D = q.shape
+    k1 = c1.shape[0]
+    m = k1 + (c2.shape[0] if two else 0)
+    vals = np.empty((B, m), dtype=c1.dtype)
+    _nb_values(q, a1, c1, w21, b21, w31, b31, w41, b41, vals, 0)
+    if two:
+        _nb_values(q, a2, c2, w22, b22, w32, b32, w42, b42, vals, k1)
+    out = np.empty(B, dtype=c1.dtype)
+    grad = np.empty((B, D), dtype=c1.dtype)
+    for b in range(B):
+        j = 0
+        for i in range(1, m):
+            if vals[b, i] < vals[b, j]:
+                j = i
+        out[b] = vals[b, j]
+        if j < k1:
+            _nb_backprop_row(q[b], j, a1, c1, w21, b21, w31, b31, w21f, w31f, w41, grad[b])
+        else:
+            _nb_backprop_row(q[b], j - k1, a2, c2, w22, b22, w32, b32, w22f, w32f, w42, grad[b])
+    return out, grad
+
+
+@njit(cache=True, nogil=True)
 def _nb_on_rays(a, u, t, act, na, a1, c1, w21, b21, w31, b31, w41, b41,
                 a2, c2, w22, b22, w32, b32, w42, b42, two):
     """Field values (float64) at ``a[i] + t[i] u[i]`` for the rays ``i = act[:na]``, the
@@ -638,6 +714,7 @@ class NeuralSCDF:
         self._kernel_nets = tuple(
             x for n in pair for x in (n.a_qt, n.c, n.w2t, n.b2, n.w3t, n.b3, n.w4, n.b4)
         ) + (len(self._nets) == 2,)
+        self._kernel_hidden = tuple(x for n in pair for x in (n.w2, n.w3))  # (out, in) layout
 
     # ------------------------------------------------------------------ evaluation
 
@@ -693,7 +770,11 @@ class NeuralSCDF:
         return out
 
     def _value_and_grad_numba(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Values of all components, gradients of each row's minimiser only."""
+        """Values of all components, gradients of each row's minimiser only (one fused
+        call for a few rows, else a values call and a gradients call per network)."""
+        if q.shape[0] * self.n_components <= _SMALL_ROWS:
+            (w21, w31, w22, w32) = self._kernel_hidden
+            return _nb_value_grad(q, *self._kernel_nets, w21, w31, w22, w32)
         vals = self._numba_values(q)
         win = vals.argmin(axis=1)
         grad = np.empty(q.shape, dtype=self.dtype)
@@ -879,7 +960,7 @@ class NeuralSCDF:
         """(B, D) -> (B,) combined signed distance (min over components)."""
         q = self._check(q)
         if q.shape[0] < self.torch_threshold and self.small_batch == "numba":
-            return self._numba_values(q).min(axis=1)
+            return _nb_min(q, *self._kernel_nets).astype(self.dtype)  # one call, min inside
         if q.shape[0] == 1:
             return np.array([min(net.forward_single(q[0])[0].min() for net in self._nets)])
         vals, _ = self._components(q, grad=False)
