@@ -142,6 +142,7 @@ stages:
         - benchmark.n_balls
         - benchmark.field
         - benchmark.cluttered_obstacles
+        - benchmark.pbrm
       outs:
         - results/${item.system}/roadmaps/${item.setting}
 

@@ -91,6 +91,15 @@ benchmark:
   k_neighbors: 10            # online neighbours, all planners
   prm_star_time: 1.0         # PRM* online budget per query (s)
   cluttered_obstacles: 5     # obstacles per world in the cluttered setting
+  pbrm:                      # PBRM / PBRM* beyond the paper (nscdf.plan.PlannerSettings)
+    hybrid: true             # ends inside the margin linked by exact-equivalent checked segments
+    hybrid_checker: fastest  # checker of those segments, hybrid edges, RRTs and shortcuts
+    hybrid_vertices: 200     # checked radius-0 vertices where the field leaves no ball (0: none)
+    bridge_time: 0.1         # offline RRT per roadmap component left apart (s; 0: off)
+    bridge_components: 8     # at most this many components bridged, largest first
+    rrt_time: 0.1            # online RRT from a query end nothing else links (s; 0: off)
+    rrt_bridge_time: 0.0     # online RRT from the start into the goal's component (s; 0: off)
+    max_repairs: 10          # lazy repairs of a path python-fcl rejects (0: return it as is)
 
 validate:
   n_obstacles: ${scales.${scale}.validate.n_obstacles}   # unseen geometry vectors (App. C: 10)

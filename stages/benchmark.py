@@ -29,6 +29,7 @@ def main(argv: list[str]) -> None:
         n_obstacles=int(b.cluttered_obstacles), mcap_dir=Path(f"results/{system}/runs/{setting}"),
         metadata_params=OmegaConf.to_container(cfg, resolve=True),
         roadmap_dir=Path(f"results/{system}/roadmaps/{setting}"),
+        planner_options=OmegaConf.to_container(b.pbrm, resolve=True),
     )
     atomic_write_json(Path(f"results/{system}/bench_{setting}.json"),
                       {"config": result["config"], "summary": result["summary"]})

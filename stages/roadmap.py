@@ -7,6 +7,8 @@ import logging
 import sys
 from pathlib import Path
 
+from omegaconf import OmegaConf
+
 from nscdf.bench.plan_bench import build_roadmaps
 from nscdf.config import load_params, split_stage_args
 
@@ -19,7 +21,8 @@ def main(argv: list[str]) -> None:
     sc = cfg.scales[cfg.scale].benchmark
     build_roadmaps(system, n_worlds=int(sc.n_worlds), setting=setting, seed=int(cfg.seed),
                    n_balls=int(b.n_balls), field=str(b.field), models_dir=Path(f"results/{system}/models"),
-                   out_dir=Path(f"results/{system}/roadmaps/{setting}"), n_obstacles=int(b.cluttered_obstacles))
+                   out_dir=Path(f"results/{system}/roadmaps/{setting}"), n_obstacles=int(b.cluttered_obstacles),
+                   planner_options=OmegaConf.to_container(b.pbrm, resolve=True))
 
 
 if __name__ == "__main__":

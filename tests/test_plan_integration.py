@@ -13,7 +13,7 @@ from nscdf.bench.log import read_queries, read_worlds
 from nscdf.bench.worlds import make_queries, make_worlds
 from nscdf.cli import main
 from nscdf.collision import ExactChecker
-from nscdf.plan.api import PLANNERS, make_planner, verify_path
+from nscdf.plan.api import PLANNERS, PlannerSettings, make_planner, verify_path
 from nscdf.plan.clearance_field import ClearanceField, lipschitz_bounds
 from nscdf.plan.field import DistanceField
 from nscdf.plan.ompl_adapters import densify
@@ -153,6 +153,38 @@ def test_invalid_inputs(sc3, sc3_pbrm, sc3_queries):
     assert set(PLANNERS) == {"pbrm", "pbrm_star", "pbrm_star_shortcut", "prm", "prm_star"}
     with pytest.raises(ValueError, match="needs hybrid=True"):
         make_planner("pbrm_star_shortcut", sc3, SC3_WORLD, hybrid=False, n_balls=20)
+
+
+@pytest.mark.parametrize(("options", "match"), [
+    ({"bridge_tme": 0.1}, r"unknown planner setting\(s\) \['bridge_tme'\]; valid: .*bridge_time"),
+    ({"rrt_time": -1.0}, "rrt_time must be a number of seconds >= 0"),
+    ({"bridge_time": float("nan")}, "bridge_time must be"),
+    ({"max_repairs": 1.5}, "max_repairs must be an integer >= 0"),
+    ({"n_balls": 0}, "n_balls must be an integer >= 1"),
+    ({"hybrid": True, "hybrid_checker": "bullet"}, "unknown hybrid_checker 'bullet'"),
+    ({"resolution": 0.5}, r"resolution must be in \(0, 0.02\]"),
+])
+def test_planner_settings_reject_bad_options(options, match):
+    """Every planner setting is validated where it is made (params.yaml's benchmark.pbrm
+    section goes through ``with_options``), naming the setting."""
+    with pytest.raises(ValueError, match=match):
+        PlannerSettings.with_options(options, n_balls=20)
+
+
+def test_planner_settings_options_and_overrides_do_not_touch_the_callers_object(sc3):
+    base = PlannerSettings(n_balls=30, bridge_time=0.0)
+    s = PlannerSettings.with_options({"rrt_time": 0.0, "hybrid_vertices": 5}, **vars(base))
+    assert (s.n_balls, s.rrt_time, s.hybrid_vertices, s.bridge_time) == (30, 0.0, 5, 0.0)
+    p = make_planner("pbrm", sc3, SC3_WORLD, settings=base, build=False, n_balls=20)
+    assert p.settings.n_balls == 20 and base.n_balls == 30
+
+
+def test_bench_plan_rejects_an_unknown_planner_option_before_any_work():
+    from nscdf.bench.plan_bench import run_plan_benchmark
+
+    with pytest.raises(ValueError, match="rrt_tim"):
+        run_plan_benchmark("sc3", 1, 1, planners=["pbrm"], checkers=["fastest"],
+                           planner_options={"rrt_tim": 0.1})
 
 
 def test_saved_roadmap_answers_identically(sc3, sc3_pbrm, sc3_queries, tmp_path):

@@ -78,6 +78,7 @@ def run_plan_benchmark(
     mcap_dir: str | Path | None = None,
     metadata_params: dict | None = None,
     roadmap_dir: str | Path | None = None,
+    planner_options: dict | None = None,
 ) -> dict:
     """Run the benchmark; returns a JSON-ready dict ``{"config", "summary", "queries"}``.
 
@@ -99,6 +100,9 @@ def run_plan_benchmark(
         roadmap_dir: prebuilt PBRM roadmaps ``world_<i>.npz`` (the ``roadmap`` stage, see
             :func:`build_roadmaps`); their recorded build times are reported. Built here
             when absent.
+        planner_options: further :class:`~nscdf.plan.api.PlannerSettings` fields (hybrid
+            connections, RRT budgets, bridges, repairs), e.g. params.yaml's
+            ``benchmark.pbrm``; an unknown name is a ``ValueError``.
 
     ``summary[label]``: ``n_queries``, ``success_rate``, ``median_ms``, ``p95_ms``,
     ``mean_length_common`` (over the ``n_common`` queries every configuration solved),
@@ -120,7 +124,9 @@ def run_plan_benchmark(
         "planners": list(planners), "checkers": list(checkers), "prm_star_time": prm_star_time,
         "n_balls": n_balls, "prm_vertices": prm_vertices, "k_neighbors": k_neighbors,
         "field": field, "seed": seed, "n_obstacles": n_obstacles, "resolution": resolution,
+        "planner_options": dict(planner_options or {}),
     }
+    PlannerSettings.with_options(planner_options)  # a bad option fails before any work
     writers = {}
     if mcap_dir is not None:
         from nscdf.bench.log import RunLogWriter, run_metadata
@@ -146,9 +152,9 @@ def run_plan_benchmark(
                 lab = _label(p, c)
                 if p.startswith("pbrm") and fobj is None:
                     fobj, field_name = load_field(field, system, world, models_dir)
-                settings = PlannerSettings(
-                    n_balls=n_balls, prm_vertices=prm_vertices, k_neighbors=k_neighbors,
-                    prm_star_time=prm_star_time, resolution=resolution,
+                settings = PlannerSettings.with_options(
+                    planner_options, n_balls=n_balls, prm_vertices=prm_vertices,
+                    k_neighbors=k_neighbors, prm_star_time=prm_star_time, resolution=resolution,
                     checker=c or "batched", seed=seed + wi,
                 )
                 shared = p.startswith("pbrm") and roadmap is not None
@@ -203,9 +209,11 @@ def load_world_roadmap(roadmap_dir: Path, world_id: int, world) -> Roadmap:
 
 def build_roadmaps(system_id: str, n_worlds: int, setting: str, seed: int, n_balls: int,
                    field: str, models_dir: str | Path | None, out_dir: str | Path,
-                   n_obstacles: int = 5) -> dict:
+                   n_obstacles: int = 5, planner_options: dict | None = None) -> dict:
     """The ``roadmap`` stage: one PBRM roadmap per benchmark world (same worlds as
-    :func:`run_plan_benchmark` with the same seed), saved as ``world_<i>.npz``."""
+    :func:`run_plan_benchmark` with the same seed), saved as ``world_<i>.npz``;
+    ``planner_options`` as in :func:`run_plan_benchmark` (the offline ones, hybrid vertices
+    and bridges, shape the roadmap)."""
     from nscdf.io import atomic_write_json
     from nscdf.plan.cli import load_field
 
@@ -217,7 +225,8 @@ def build_roadmaps(system_id: str, n_worlds: int, setting: str, seed: int, n_bal
     stats = []
     for wi, world in enumerate(worlds):
         fobj, field_name = load_field(field, system, world, models_dir)
-        planner = Planner("pbrm", system, world, field=fobj, settings=PlannerSettings(n_balls=n_balls, seed=seed + wi))
+        settings = PlannerSettings.with_options(planner_options, n_balls=n_balls, seed=seed + wi)
+        planner = Planner("pbrm", system, world, field=fobj, settings=settings)
         rm = planner.roadmap
         rm.stats["world"] = world.to_dict()
         rm.stats["field"] = field_name

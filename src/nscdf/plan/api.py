@@ -58,8 +58,8 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
 from dataclasses import field as dc_field
 from pathlib import Path
 
@@ -145,6 +145,45 @@ class PlannerSettings:
     rrt_bridge_time: float = 0.0
     bridge_time: float = 0.1
     bridge_components: int = 8
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` naming the first invalid setting."""
+        for what in ("checker", "hybrid_checker"):
+            if getattr(self, what) not in CHECKERS:
+                raise ValueError(f"unknown {what} {getattr(self, what)!r}; valid: "
+                                 f"{', '.join(CHECKERS)}")
+        for what, low in (("n_balls", 1), ("prm_vertices", 1), ("k_neighbors", 1),
+                          ("hybrid_vertices", 0), ("max_repairs", 0), ("bridge_components", 0)):
+            v = getattr(self, what)
+            if isinstance(v, bool) or not (isinstance(v, (int, np.integer)) and v >= low):
+                raise ValueError(f"{what} must be an integer >= {low}, got {v!r}")
+        for what in ("prm_star_time", "rrt_time", "rrt_bridge_time", "bridge_time"):
+            v = getattr(self, what)
+            if isinstance(v, bool) or not (isinstance(v, (int, float, np.integer, np.floating))
+                                           and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{what} must be a number of seconds >= 0, got {v!r}")
+        r = self.resolution
+        if isinstance(r, bool) or not (isinstance(r, (int, float, np.integer, np.floating))
+                                       and 0 < r <= DEFAULT_RESOLUTION):
+            raise ValueError(
+                f"resolution must be in (0, {DEFAULT_RESOLUTION}] (no coarser than the OMPL "
+                f"adapters' motion validation), got {r!r}"
+            )
+
+    @classmethod
+    def with_options(cls, options: Mapping | None = None, **base) -> PlannerSettings:
+        """Settings from ``base`` keyword arguments updated by ``options`` (e.g. the
+        ``benchmark.pbrm`` section of params.yaml); an unknown key is a ``ValueError`` that
+        lists the valid ones."""
+        opts = dict(options or {})
+        valid = {f.name for f in fields(cls)}
+        unknown = sorted(set(opts) - valid)
+        if unknown:
+            raise ValueError(f"unknown planner setting(s) {unknown}; valid: {sorted(valid)}")
+        return cls(**{**base, **opts})  # __post_init__ validates
 
 
 def _fcl_validity(system: System, world: World) -> Callable[[np.ndarray], np.ndarray]:
@@ -364,29 +403,8 @@ class Planner:
         if name not in PLANNERS:
             raise ValueError(f"unknown planner {name!r}; valid: {', '.join(PLANNERS)}")
         system.check_world(world)
-        settings = settings or PlannerSettings()
-        unknown = set(overrides) - set(PlannerSettings.__dataclass_fields__)
-        if unknown:
-            raise ValueError(f"unknown planner setting(s) {sorted(unknown)}")
-        for k, v in overrides.items():
-            setattr(settings, k, v)
-        for what in ("checker", "hybrid_checker"):
-            if getattr(settings, what) not in CHECKERS:
-                raise ValueError(f"unknown {what} {getattr(settings, what)!r}; valid: "
-                                 f"{', '.join(CHECKERS)}")
-        for what in ("hybrid_vertices", "max_repairs", "bridge_components"):
-            v = getattr(settings, what)
-            if not (isinstance(v, (int, np.integer)) and v >= 0):
-                raise ValueError(f"{what} must be an integer >= 0, got {v!r}")
-        for what in ("rrt_time", "rrt_bridge_time", "bridge_time"):
-            v = getattr(settings, what)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{what} must be a number of seconds >= 0, got {v!r}")
-        if not (settings.resolution > 0 and settings.resolution <= DEFAULT_RESOLUTION):
-            raise ValueError(
-                f"resolution must be in (0, {DEFAULT_RESOLUTION}] (no coarser than the OMPL "
-                f"adapters' motion validation), got {settings.resolution}"
-            )
+        # the caller's settings object is not modified; the copy is validated
+        settings = PlannerSettings.with_options(overrides, **vars(settings or PlannerSettings()))
         self.name, self.system, self.world, self.settings = name, system, world, settings
         self.exact = ExactChecker(system)
         self.roadmap = roadmap
