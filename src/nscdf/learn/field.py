@@ -13,10 +13,12 @@ Evaluation has two paths, both without autograd:
   first layer (``W1_g g_k + b1``) precomputed, so a forward pass is three matmuls per
   network; the input gradient is a hand-written ReLU backprop
   (``dpsi/dq = A_q^T (m1 * W2^T (m2 * W3^T (m3 * w4))))`` with ``m_i`` the ReLU masks),
-  computed only for each configuration's minimising component. The algebra runs in one
-  compiled numba call per network (BLAS products, no numpy temporaries), which is what a
-  planner's one- and two-configuration queries need; ``small_batch="numpy"`` keeps the
-  same algebra in plain numpy (the reference the tests compare with);
+  computed only for each configuration's minimising component. The algebra runs compiled
+  in numba: values, argmin and gradient of a few configurations in one call, the products
+  of up to ``_SMALL_ROWS`` rows per network in the kernel's own loops (skipping the inputs
+  the ReLU zeroed; BLAS sgemm repacks the weights on every call) and BLAS beyond, which is
+  what a planner's one- and two-configuration queries need; ``small_batch="numpy"`` keeps
+  the same algebra in plain numpy (the reference the tests compare with);
 * large batches: the same algebra in torch (float32, chunked, ``inference_mode``), with
   an optional intra-op thread count applied only during the call.
 
