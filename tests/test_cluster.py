@@ -40,7 +40,7 @@ def test_submitit_local_shards_equal_stage_shards(tmp_path):
         f"params={params}", f"data_root={tmp_path / 'cluster'}", "system=sc3", "family=sphere",
         "shard=0,1",
     ]
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=280, cwd=tmp_path)
+    out = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=280, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]
     cl = tmp_path / "cluster" / "sc3" / "sphere"
     assert sorted(p.name for p in cl.glob("shard-*.parquet")) == ["shard-00000.parquet", "shard-00001.parquet"]

@@ -246,8 +246,7 @@ def _nb_dense_relu(z, wt, b, out):
                 for j in range(Ho):
                     out[r, j] += x * wt[h, j]
         for j in range(Ho):
-            if out[r, j] < 0:
-                out[r, j] = 0
+            out[r, j] = max(out[r, j], out.dtype.type(0))
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
