@@ -263,6 +263,22 @@ def test_cli_bench_plan_writes_mcap(tmp_path, capsys):
     assert sm["pbrm_star_shortcut"]["mean_length_common"] <= sm["pbrm_star"]["mean_length_common"] + 1e-9
 
 
+def test_cli_bench_plan_passes_pbrm_options(capsys):
+    base = ["bench", "plan", "--system", "sc3", "--worlds", "1", "--queries", "2", "--planners",
+            "pbrm", "--checker", "fastest", "--balls", "40", "--json"]
+    assert main([*base, "--pbrm", "bridge_time=0", "--pbrm", "hybrid_checker=compiled"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["config"]["planner_options"] == {"bridge_time": 0, "hybrid_checker": "compiled"}
+    assert res["summary"]["pbrm"]["n_queries"] == 2
+    assert main([*base, "--pbrm", "bridge_tim=0"]) == 2
+    assert "unknown planner setting(s) ['bridge_tim']" in capsys.readouterr().err
+    assert main([*base, "--pbrm", "rrt_time=-1"]) == 2
+    assert "rrt_time must be a number of seconds >= 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([*base, "--pbrm", "bridge_time"])
+    assert "expected KEY=VALUE" in capsys.readouterr().err
+
+
 def test_cli_bench_cluttered_mr_rejected(capsys):
     assert main(["bench", "plan", "--system", "mr", "--setting", "cluttered", "--worlds", "1"]) == 2
     assert "mr" in capsys.readouterr().err

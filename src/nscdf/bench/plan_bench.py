@@ -301,6 +301,22 @@ def _csv(text: str) -> list[str]:
     return [v.strip() for v in text.split(",") if v.strip()]
 
 
+def _option(text: str) -> tuple[str, object]:
+    """``KEY=VALUE`` of ``--pbrm``, the value typed as in a Hydra override (``0.1``, ``true``,
+    ``fastest``)."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    key, sep, _ = text.partition("=")
+    key = key.strip()
+    if not sep or not key or "." in key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (a PlannerSettings field), got {text!r}")
+    try:
+        return key, OmegaConf.to_container(OmegaConf.from_dotlist([text.strip()]))[key]
+    except OmegaConfBaseException as exc:  # e.g. a malformed interpolation
+        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--system", required=True)
     p.add_argument("--worlds", type=int, default=10)
@@ -316,6 +332,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--models", type=Path, default=None)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--mcap-dir", type=Path, default=None, help="write <DIR>/<planner>.mcap")
+    p.add_argument("--pbrm", type=_option, action="append", default=[], metavar="KEY=VALUE",
+                   help="a PBRM setting of params.yaml's benchmark.pbrm (PlannerSettings), e.g. "
+                        "--pbrm bridge_time=0 --pbrm rrt_time=0.05; repeatable")
     p.add_argument("--json", action="store_true", help="print the full result as JSON")
 
 
@@ -326,6 +345,7 @@ def run(args: argparse.Namespace) -> int:
         planners=args.planners, checkers=args.checker, prm_star_time=args.prm_star_time,
         n_balls=args.balls, prm_vertices=args.prm_vertices, field=args.field,
         models_dir=args.models, seed=args.seed, n_obstacles=args.obstacles, mcap_dir=args.mcap_dir,
+        planner_options=dict(args.pbrm),
     )
     res["config"]["wall_s"] = time.perf_counter() - t0
     if args.json:
