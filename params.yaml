@@ -91,7 +91,7 @@ benchmark:
   k_neighbors: 10            # online neighbours, all planners
   prm_star_time: 1.0         # PRM* online budget per query (s)
   cluttered_obstacles: 5     # obstacles per world in the cluttered setting
-  pbrm:                      # PBRM / PBRM* beyond the paper (nscdf.plan.PlannerSettings)
+  pbrm:                      # PBRM / PBRM* beyond the paper (nscdf.plan.api.PlannerSettings)
     hybrid: true             # ends inside the margin linked by exact-equivalent checked segments
     hybrid_checker: fastest  # checker of those segments, hybrid edges, RRTs and shortcuts
     hybrid_vertices: 200     # checked radius-0 vertices where the field leaves no ball (0: none)
