@@ -362,44 +362,35 @@ def _nb_min(p, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32,
 
 
 @njit(cache=True, nogil=True)
+def _nb_add_rows(coef, mask, w, out):
+    """``out += sum_j coef[j] * w[j, :]`` over the rows with ``mask[j] > 0`` (a ReLU's
+    active units): each added row is contiguous, and inactive rows are skipped."""
+    for j in range(w.shape[0]):
+        if mask[j] > 0:
+            v = coef[j]
+            for h in range(w.shape[1]):
+                out[h] += v * w[j, h]
+
+
+@njit(cache=True, nogil=True)
 def _nb_backprop_row(x, k, a_qt, c, w2t, b2, w3t, b3, w2, w3, w4, grad_row):
     """Input gradient of component ``k`` of one network at one configuration ``x`` (D,)
     into ``grad_row``: the forward pass again (pre-activations kept), then the ReLU
-    back-propagation, each product a loop over contiguous weight rows that skips the
-    zero inputs (as :func:`_nb_dense_relu`)."""
+    back-propagation, every product over the active units only (:func:`_nb_add_rows`)."""
     D, H = a_qt.shape
-    H2, H3 = w2t.shape[1], w3t.shape[1]
-    z1 = np.empty(H, dtype=c.dtype)
-    for h in range(H):
-        z1[h] = c[k, h]
+    z1 = c[k].copy()
     for d in range(D):
         xd = x[d]
         for h in range(H):
             z1[h] += xd * a_qt[d, h]
     z2 = b2.copy()
-    for h in range(H):
-        if z1[h] > 0:
-            v = z1[h]
-            for j in range(H2):
-                z2[j] += v * w2t[h, j]
+    _nb_add_rows(z1, z1, w2t, z2)  # forward: the inputs are the active pre-activations
     z3 = b3.copy()
-    for h in range(H2):
-        if z2[h] > 0:
-            v = z2[h]
-            for j in range(H3):
-                z3[j] += v * w3t[h, j]
-    g2 = np.zeros(H2, dtype=c.dtype)
-    for j in range(H3):  # d value / d z3 = w4 where z3 > 0
-        if z3[j] > 0:
-            v = w4[j]
-            for h in range(H2):
-                g2[h] += v * w3[j, h]
+    _nb_add_rows(z2, z2, w3t, z3)
+    g2 = np.zeros(w2t.shape[1], dtype=c.dtype)
+    _nb_add_rows(w4, z3, w3, g2)  # backward: d value / d z3 = w4 where z3 > 0
     g1 = np.zeros(H, dtype=c.dtype)
-    for j in range(H2):
-        if z2[j] > 0:
-            v = g2[j]
-            for h in range(H):
-                g1[h] += v * w2[j, h]
+    _nb_add_rows(g2, z2, w2, g1)
     for d in range(D):
         v = c.dtype.type(0)
         for h in range(H):
