@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -398,7 +399,8 @@ def test_compiled_connect_equals_the_op_by_op_connect() -> None:
     scans and traced links of a PBRM query) answers every query exactly as the planner's
     op-by-op path: traced ends, hybrid ends (inside the margin, linked by checked segments)
     and ``checked_ends``; each hybrid end gets its own nearest surfaces (one checker call
-    per end, never one first-free call over both ends' segments)."""
+    per end, never one first-free call over both ends' segments); with lazy and with
+    eager link tracing."""
     from nscdf.plan import PBRMPlanner, build_roadmap
     from nscdf.plan.ompl_adapters import densify
 
@@ -432,9 +434,10 @@ def test_compiled_connect_equals_the_op_by_op_connect() -> None:
     queries += [(hybrid[i], traced[i]) for i in range(5)]
     queries += [(hybrid[i], hybrid[i + 5]) for i in range(5)]
     n_hybrid_both = n_ok = 0
-    for star in (False, True):
+    for star, lazy in itertools.product((False, True), (True, False)):
         planners = [PBRMPlanner(f, lo, hi, rm, star=star, segment_checker=checker,
-                                compiled_connect=c, rrt_time=0.0) for c in (True, False)]
+                                compiled_connect=c, rrt_time=0.0, lazy_links=lazy)
+                    for c in (True, False)]
         assert planners[0]._connect_ends is not None and planners[1]._connect_ends is None
         for s, g in queries:
             for checked in (False, True):
@@ -453,4 +456,4 @@ def test_compiled_connect_equals_the_op_by_op_connect() -> None:
                     np.testing.assert_array_equal(a.corridor_radii, b.corridor_radii)
                 assert all(n <= planners[0].k_neighbors for n in seen[0][:2])
                 n_hybrid_both += checked and len(seen[0]) >= 2
-    assert n_hybrid_both > 0 and n_ok > len(queries) * 2, n_ok  # of 4 x 20 answers
+    assert n_hybrid_both > 0 and n_ok > len(queries) * 4, n_ok  # of 8 x 20 answers

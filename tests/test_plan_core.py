@@ -490,6 +490,32 @@ def test_pbrm_star_paths_are_free_and_not_longer(dim):
     assert n_success >= 20
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_lazy_links_answer_as_eager_tracing_with_fewer_evaluations(dim):
+    """Lazy link validation (trace a query end's candidate links only as the search needs
+    them) gives the eager answer (every candidate traced first) on every query, and traces
+    less: a sparse roadmap leaves most query balls meeting no roadmap ball, so the ends are
+    linked by traced segments (and in 2-D some candidates are blocked by the obstacles)."""
+    field = sphere_world(dim, 6, seed=40 + dim)
+    lower, upper = -np.ones(dim), np.ones(dim)
+    rm = build_roadmap(field, lower, upper, n_balls=15, rng=dim, grow_steps=0)
+    for star in (False, True):
+        lazy = PBRMPlanner(field, lower, upper, rm, star=star)
+        eager = PBRMPlanner(field, lower, upper, rm, star=star, lazy_links=False)
+        assert lazy.lazy_links and not eager.lazy_links
+        n_traced = n_fewer = 0
+        for s, g in free_queries(field, lower, upper, 40, np.random.default_rng(dim)):
+            a, b = lazy.plan(s, g), eager.plan(s, g)
+            assert a.success == b.success and a.message == b.message
+            if a.success:
+                np.testing.assert_array_equal(a.path, b.path)
+                np.testing.assert_array_equal(a.corridor_radii, b.corridor_radii)
+            assert a.n_collision_checks <= b.n_collision_checks
+            n_traced += b.n_collision_checks > 2
+            n_fewer += a.n_collision_checks < b.n_collision_checks
+        assert n_traced >= 20 and n_fewer >= 15, (n_traced, n_fewer)
+
+
 # ----------------------------------------------------------------------------- corridor
 def random_corridor(rng, n, dim):
     """Chain of overlapping balls with start/goal inside the first/last ball."""

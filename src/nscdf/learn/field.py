@@ -526,14 +526,123 @@ def _nb_chains(a, u, goal_t, start_r, margin, step_fraction, eps, max_balls,
 
 
 @njit(cache=True, nogil=True)
-def _nb_connect(ends, lower, upper, centres, radii, alive, k, tol, checked, margin, eps,
+def _nb_trace_links(ends, fv, which, ids, centres, radii, lower, upper, margin, eps, max_steps,
+                    a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two):
+    """Sphere trace the query links ``ends[which[s]] -> centres[ids[s]]`` in one batch, as
+    :func:`nscdf.plan.tracing.segments_free` with ``end_radius = radii[ids]`` (tracing stops
+    at the target ball) and ``start_value = fv[which]`` (the ends' field values); a centre
+    outside the limits fails (the ends are inside, validated). Returns ``(free (S,), field
+    evaluations)``."""
+    n, d = ids.shape[0], ends.shape[1]
+    a = np.empty((n, d))
+    u = np.empty((n, d))
+    goal_t = np.empty(n)
+    r0 = np.empty(n)
+    active = np.empty(n, dtype=np.int64)
+    na = 0
+    for s in range(n):
+        i, c = which[s], ids[s]
+        inside = True
+        length = 0.0
+        for j in range(d):
+            a[s, j] = ends[i, j]
+            x = centres[c, j] - ends[i, j]
+            u[s, j] = x
+            length += x * x
+            inside = inside and lower[j] <= centres[c, j] <= upper[j]
+        length = math.sqrt(length)
+        scale = length if length > 0 else 1.0
+        for j in range(d):
+            u[s, j] /= scale
+        goal_t[s] = max(length - max(radii[c], 0.0), 0.0)
+        r0[s] = fv[i]
+        if inside:  # the end is inside the box, so is the segment
+            active[na] = s
+            na += 1
+    return _nb_trace(a, u, goal_t, active[:na], margin, eps, max_steps, r0, True,
+                     a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two)
+
+
+@njit(cache=True, nogil=True)
+def _nb_lazy_links(ends, fv, table, cand, n_cand, deferred, w, bound, centres, radii, lower,
+                   upper, margin, eps, max_steps, a1, c1, w21, b21, w31, b31, w41, b41,
+                   a2, c2, w22, b22, w32, b32, w42, b42, two):
+    """The lazy link search of a PBRM query in one call (the loop of
+    :meth:`nscdf.plan.PBRMPlanner._lazy_links`): ``cand[i, :n_cand[i]]`` are end i's
+    candidate vertices with link lengths ``w``, untested where ``deferred[i]`` (else known
+    free); ``table`` the all-pairs distances; ``bound`` the direct link's length (inf:
+    none). Returns ``(status (2, K) int8: 1 free, -1 blocked, 0 untested; field
+    evaluations)``."""
+    K = cand.shape[1]
+    status = np.zeros((2, K), dtype=np.int8)
+    for i in range(2):
+        if not deferred[i]:
+            status[i, : n_cand[i]] = 1
+    n_evals = 0
+    which = np.empty(2, dtype=np.int64)
+    ids = np.empty(2, dtype=np.int64)
+    pos = np.empty(2, dtype=np.int64)
+    while True:
+        best, bs, bg = np.inf, -1, -1
+        for a in range(n_cand[0]):
+            if status[0, a] < 0:
+                continue
+            row = table[cand[0, a]]
+            for b in range(n_cand[1]):
+                if status[1, b] < 0:
+                    continue
+                c = row[cand[1, b]] + w[0, a] + w[1, b]
+                if c < best:
+                    best, bs, bg = c, a, b
+        if bs < 0 or not best < bound:
+            break
+        n = 0
+        for i, j in ((0, bs), (1, bg)):
+            if status[i, j] == 0:
+                which[n], ids[n], pos[n] = i, cand[i, j], j
+                n += 1
+        if n == 0:  # both links of the cheapest combination are free: decided
+            return status, n_evals
+        free, ne = _nb_trace_links(ends, fv, which[:n], ids[:n], centres, radii, lower, upper,
+                                   margin, eps, max_steps, a1, c1, w21, b21, w31, b31, w41,
+                                   b41, a2, c2, w22, b22, w32, b32, w42, b42, two)
+        n_evals += ne
+        for t in range(n):
+            status[which[t], pos[t]] = 1 if free[t] else -1
+    if bound == np.inf:  # undecided: every remaining link, for the caller's fall-backs
+        n = 0
+        for i in range(2):
+            for j in range(n_cand[i]):
+                n += status[i, j] == 0
+        if n:
+            wh = np.empty(n, dtype=np.int64)
+            idn = np.empty(n, dtype=np.int64)
+            ps = np.empty(n, dtype=np.int64)
+            n = 0
+            for i in range(2):
+                for j in range(n_cand[i]):
+                    if status[i, j] == 0:
+                        wh[n], idn[n], ps[n] = i, cand[i, j], j
+                        n += 1
+            free, ne = _nb_trace_links(ends, fv, wh, idn, centres, radii, lower, upper, margin,
+                                       eps, max_steps, a1, c1, w21, b21, w31, b31, w41, b41,
+                                       a2, c2, w22, b22, w32, b32, w42, b42, two)
+            n_evals += ne
+            for t in range(n):
+                status[wh[t], ps[t]] = 1 if free[t] else -1
+    return status, n_evals
+
+
+@njit(cache=True, nogil=True)
+def _nb_connect(ends, lower, upper, centres, radii, alive, k, tol, checked, trace, margin, eps,
                 max_steps, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two):
     """The connect step of a PBRM query (:meth:`NeuralSCDF.connect_ends`) in one call:
     the field at both ends, their effective radii (field - margin, capped by the joint
     box), the roadmap balls each end's ball intersects (:func:`nscdf.plan._kernels.ball_scan`)
     and, for an end that intersects none, its ``k`` nearest candidates: for an end of
     positive radius the live centres, whose segments are sphere traced (:func:`_nb_trace`,
-    both ends in one batch); for a hybrid end (radius <= 0, or ``checked``: ball of radius
+    both ends in one batch, unless ``trace`` is False: the caller's lazy search then traces
+    only the links it needs); for a hybrid end (radius <= 0, or ``checked``: ball of radius
     0) the nearest live ball surfaces, left to the caller's conventional checker.
 
     Returns ``(values (2,), radii (2,), dist (2, m), links (2, m), n_links (2,),
@@ -579,39 +688,19 @@ def _nb_connect(ends, lower, upper, centres, radii, alive, k, tol, checked, marg
             n_tried[i] = near.shape[0]
             tried[i, : near.shape[0]] = near
     n_rays = (0 if hybrid[0] else n_tried[0]) + (0 if hybrid[1] else n_tried[1])
-    if n_rays == 0:
+    if n_rays == 0 or not trace:
         return fv, r_end, dist, links, n_links, tried, n_tried, free, 0
-    a = np.empty((n_rays, d))
-    u = np.empty((n_rays, d))
-    goal_t = np.empty(n_rays)
-    r0 = np.empty(n_rays)
-    active = np.empty(n_rays, dtype=np.int64)
-    na = 0
+    which = np.empty(n_rays, dtype=np.int64)
+    ids = np.empty(n_rays, dtype=np.int64)
     s = 0
     for i in range(2):
         for t in range(0 if hybrid[i] else n_tried[i]):
-            c = tried[i, t]
-            inside = True
-            length = 0.0
-            for j in range(d):
-                a[s, j] = ends[i, j]
-                x = centres[c, j] - ends[i, j]
-                u[s, j] = x
-                length += x * x
-                inside = inside and lower[j] <= centres[c, j] <= upper[j]
-            length = math.sqrt(length)
-            scale = length if length > 0 else 1.0
-            for j in range(d):
-                u[s, j] /= scale
-            goal_t[s] = max(length - max(radii[c], 0.0), 0.0)
-            r0[s] = fv[i]
-            if inside:  # the end is inside the box (validated), so is the segment
-                active[na] = s
-                na += 1
+            which[s] = i
+            ids[s] = tried[i, t]
             s += 1
-    free, n_evals = _nb_trace(a, u, goal_t, active[:na], margin, eps, max_steps, r0, True,
-                              a1, c1, w21, b21, w31, b31, w41, b41,
-                              a2, c2, w22, b22, w32, b32, w42, b42, two)
+    free, n_evals = _nb_trace_links(ends, fv, which, ids, centres, radii, lower, upper, margin,
+                                    eps, max_steps, a1, c1, w21, b21, w31, b31, w41, b41,
+                                    a2, c2, w22, b22, w32, b32, w42, b42, two)
     return fv, r_end, dist, links, n_links, tried, n_tried, free, n_evals
 
 
@@ -873,6 +962,7 @@ class NeuralSCDF:
         eps: float,
         max_steps: int,
         checked: bool = False,
+        trace: bool = True,
     ) -> tuple | None:
         """Compiled connect step of a PBRM query (the optional fast path of
         :meth:`nscdf.plan.PBRMPlanner.plan`): field values and effective radii of the two
@@ -888,6 +978,8 @@ class NeuralSCDF:
             k: nearest centres tried per end; tol: ball-overlap tolerance.
             eps, max_steps: sphere-tracing failure radius and step limit.
             checked: both ends are hybrid (linked by the caller's conventional checker).
+            trace: trace the candidates' segments; False leaves ``free`` empty (the
+                planner's lazy link search traces the few it needs).
 
         Returns:
             ``(values, radii, dist, links, n_links, tried, n_tried, free, n_evals)`` as
@@ -902,7 +994,52 @@ class NeuralSCDF:
         return _nb_connect(
             ends, np.ascontiguousarray(lower, dtype=np.float64),
             np.ascontiguousarray(upper, dtype=np.float64), centres, radii, alive, int(k),
-            float(tol), bool(checked), self.margin, float(eps), int(max_steps), *self._kernel_nets,
+            float(tol), bool(checked), bool(trace), self.margin, float(eps), int(max_steps),
+            *self._kernel_nets,
+        )
+
+    def trace_links(
+        self, ends: np.ndarray, values: np.ndarray, which: np.ndarray, ids: np.ndarray,
+        centres: np.ndarray, radii: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+        eps: float, max_steps: int,
+    ) -> tuple[np.ndarray, int] | None:
+        """Compiled tracing of PBRM query links (the lazy link search of
+        :class:`nscdf.plan.PBRMPlanner`): segments ``ends[which] -> centres[ids]``, stopping
+        at the target ball (``radii[ids]``), the first step from the ends' field
+        ``values``; the links :meth:`connect_ends` traces, one call. None when this field
+        does not run its small batches in numba.
+
+        Returns:
+            ``(free (S,) bool, field evaluations)``.
+        """
+        if self.small_batch != "numba" or len(ids) >= self.torch_threshold:
+            return None
+        return _nb_trace_links(
+            np.ascontiguousarray(ends, dtype=np.float64),
+            np.ascontiguousarray(values, dtype=np.float64),
+            np.ascontiguousarray(which, dtype=np.int64), np.ascontiguousarray(ids, dtype=np.int64),
+            centres, radii, np.ascontiguousarray(lower, dtype=np.float64),
+            np.ascontiguousarray(upper, dtype=np.float64), self.margin, float(eps),
+            int(max_steps), *self._kernel_nets,
+        )
+
+    def lazy_links(
+        self, ends: np.ndarray, values: np.ndarray, table: np.ndarray, cand: np.ndarray,
+        n_cand: np.ndarray, deferred: np.ndarray, weights: np.ndarray, bound: float,
+        centres: np.ndarray, radii: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+        eps: float, max_steps: int,
+    ) -> tuple[np.ndarray, int] | None:
+        """Compiled lazy link search of a PBRM query (:func:`_nb_lazy_links`; the
+        algorithm is :meth:`nscdf.plan.PBRMPlanner._lazy_links`), tracing with
+        :meth:`trace_links`; None when this field does not run small batches in numba."""
+        if self.small_batch != "numba" or 2 * cand.shape[1] >= self.torch_threshold:
+            return None
+        return _nb_lazy_links(
+            np.ascontiguousarray(ends, dtype=np.float64),
+            np.ascontiguousarray(values, dtype=np.float64), table, cand, n_cand, deferred,
+            weights, float(bound), centres, radii, np.ascontiguousarray(lower, dtype=np.float64),
+            np.ascontiguousarray(upper, dtype=np.float64), self.margin, float(eps),
+            int(max_steps), *self._kernel_nets,
         )
 
     def trace_chains(

@@ -127,6 +127,9 @@ class PlannerSettings:
             straight checked segment joins to the largest one, spent once when the roadmap
             is built (:func:`~nscdf.plan.roadmap.bridge_components`); 0: off.
         bridge_components: at most this many such components are bridged (largest first).
+        lazy_links: PBRM/PBRM* trace a query end's candidate links only as the search needs
+            them (:class:`~nscdf.plan.pbrm.PBRMPlanner`, ``lazy_links``): the same paths as
+            tracing every candidate first, with fewer field evaluations. False: eager.
     """
 
     n_balls: int = 250
@@ -145,6 +148,7 @@ class PlannerSettings:
     rrt_bridge_time: float = 0.0
     bridge_time: float = 0.1
     bridge_components: int = 8
+    lazy_links: bool = True
 
     def __post_init__(self) -> None:
         self.validate()
@@ -155,6 +159,9 @@ class PlannerSettings:
             if getattr(self, what) not in CHECKERS:
                 raise ValueError(f"unknown {what} {getattr(self, what)!r}; valid: "
                                  f"{', '.join(CHECKERS)}")
+        for what in ("hybrid", "lazy_links"):
+            if not isinstance(getattr(self, what), (bool, np.bool_)):
+                raise ValueError(f"{what} must be true or false, got {getattr(self, what)!r}")
         for what, low in (("n_balls", 1), ("prm_vertices", 1), ("k_neighbors", 1),
                           ("hybrid_vertices", 0), ("max_repairs", 0), ("bridge_components", 0)):
             v = getattr(self, what)
@@ -266,7 +273,7 @@ class _PBRMBackend:
             k_neighbors=p.settings.k_neighbors, star=self.star,
             segment_checker=self._segments_free if p.settings.hybrid else None,
             shortcut=self.shortcut, rrt_time=p.settings.rrt_time,
-            rrt_bridge_time=p.settings.rrt_bridge_time,
+            rrt_bridge_time=p.settings.rrt_bridge_time, lazy_links=p.settings.lazy_links,
         )
         return {"build_s": time.perf_counter() - t0, **{
             k: v for k, v in p.roadmap.stats.items() if isinstance(v, (int, float, bool))

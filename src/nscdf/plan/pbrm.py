@@ -5,11 +5,15 @@ A query (paper "Query phase"):
 
 1. *connect*: compute the start and goal balls (one batched field call); link each to every
    roadmap ball it intersects; if there is none, link it to those of its ``k_neighbors``
-   nearest centres whose straight segment is proven free by sphere tracing (one batched
-   trace for start and goal together); link start and goal directly if their balls
-   intersect;
+   nearest centres whose straight segment is proven free by sphere tracing; link start and
+   goal directly if their balls intersect;
 2. *search*: shortest path over ball centres (all-pairs table or A*, see
-   :mod:`nscdf.plan.query`), giving the corridor ``[B(start), B_1..B_k, B(goal)]``;
+   :mod:`nscdf.plan.query`), giving the corridor ``[B(start), B_1..B_k, B(goal)]``. With
+   the all-pairs table the traced links are validated lazily (``lazy_links``, default):
+   the best start-goal combination over the untested links is found first and only its
+   links are traced; a blocked link is dropped and the next best combination tried. The
+   answer is the eager one (the cheapest combination of links that are all free), for a
+   fraction of the tracing: one or two segments instead of up to ``2 k_neighbors``;
 3. PBRM returns the centre path ``start -> c_1 .. c_k -> goal``; PBRM* additionally solves
    the corridor program (Appendix E) and returns the shorter, verified path (the centre
    path is kept if the program fails or is not shorter).
@@ -43,7 +47,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from nscdf.plan._kernels import ball_scan, corridor_of, lens_inside, nearest_keys, prune_corridor
+from nscdf.plan._kernels import (
+    ball_scan,
+    best_pair,
+    corridor_of,
+    lens_inside,
+    nearest_keys,
+    prune_corridor,
+)
 from nscdf.plan.corridor import CorridorSolver
 from nscdf.plan.field import DistanceField
 from nscdf.plan.query import RoadmapGraph
@@ -103,6 +114,9 @@ class PBRMPlanner:
         compiled_connect: use the field's ``connect_ends`` (the learned field's compiled
             connect step: end values, ball scans and traced links in one call) when it has
             one; the same results as the op-by-op path, which False forces.
+        lazy_links: trace a query end's candidate links only as the search needs them
+            (see the module docstring; needs ``search="apsp"``, otherwise every candidate
+            is traced first). The same paths as eager tracing, which False forces.
     """
 
     def __init__(
@@ -124,12 +138,16 @@ class PBRMPlanner:
         rrt_time: float = 0.1,
         rrt_bridge_time: float = 0.0,
         compiled_connect: bool = True,
+        lazy_links: bool = True,
     ) -> None:
         if shortcut and segment_checker is None:
             raise ValueError("shortcut needs a segment_checker (the conventional checker)")
         self.shortcut = bool(shortcut)
+        self.lazy_links = bool(lazy_links)
         self.field = field
         self._connect_ends = getattr(field, "connect_ends", None) if compiled_connect else None
+        self._trace_links_compiled = getattr(field, "trace_links", None) if compiled_connect else None
+        self._lazy_compiled = getattr(field, "lazy_links", None) if compiled_connect else None
         self.cover_segments = bool(cover_segments)
         self.segment_checker = segment_checker
         self.dim = int(field.dim)
@@ -193,6 +211,17 @@ class PBRMPlanner:
                 self._connect_ends(np.vstack([c, c]), self.lower, self.upper, self._centres,
                                    self._radii, self._alive, self.k_neighbors, OVERLAP_TOL,
                                    self.trace_eps, self.trace_max_steps)
+            if self._trace_links_compiled is not None:  # the lazy search's tracer
+                self._trace_links_compiled(c, self.field(c), np.zeros(1, dtype=np.int64),
+                                           np.array([i]), self._centres, self._radii,
+                                           self.lower, self.upper, self.trace_eps,
+                                           self.trace_max_steps)
+            if self._lazy_compiled is not None and self.graph.has_apsp:
+                one = np.array([[i], [i]], dtype=np.int64)
+                self._lazy_compiled(np.vstack([c, c]), np.ones(2), self.graph.dist, one,
+                                    np.ones(2, dtype=np.int64), np.ones(2, dtype=np.bool_),
+                                    np.zeros((2, 1)), math.inf, self._centres, self._radii,
+                                    self.lower, self.upper, self.trace_eps, self.trace_max_steps)
         if self.star:
             self.corridor.warm_up(self.dim)
 
@@ -331,6 +360,88 @@ class PBRMPlanner:
             return self.graph.apsp_search(s_nodes, s_w, g_nodes, g_w, direct)
         return self.graph.astar(start, goal, s_nodes, s_w, g_nodes, g_w, direct)
 
+    def _lazy_links(
+        self, ends: np.ndarray, fv: list[float], dist, deferred: dict[int, np.ndarray],
+        nodes: list[np.ndarray], direct: float | None,
+    ) -> tuple[dict[int, np.ndarray], int]:
+        """Lazy validation of the traced links of the ends in ``deferred`` (end index ->
+        its candidate roadmap vertices), against the all-pairs table.
+
+        Repeatedly: the cheapest start-goal combination ``|start - c_s| + D[s, g] +
+        |c_g - goal|`` over the candidates not known to be blocked (the other end's links
+        ``nodes`` are known) is found; its untested links are traced (one call); a
+        blocked one is dropped. When both links of the cheapest combination are free it is
+        the cheapest combination of free links, i.e. what tracing every candidate first
+        would give. When no combination is connected, the remaining candidates are traced
+        after all, so that the caller's fall-backs see the eager links; when the direct
+        start-goal link is shorter than every combination, nothing more is traced.
+
+        Returns:
+            ``({end: linked vertices (free links; for a decided search a subset that holds
+            the chosen one)}, field evaluations)``.
+        """
+        bound = math.inf if direct is None else direct
+        table = self.graph.dist
+        if self._lazy_compiled is not None:  # the same loop in one compiled call
+            k = max(len(deferred[i]) if i in deferred else len(nodes[i]) for i in (0, 1))
+            cand = np.zeros((2, k), dtype=np.int64)
+            w = np.zeros((2, k))
+            n_cand = np.zeros(2, dtype=np.int64)
+            for i in (0, 1):
+                c = deferred[i] if i in deferred else nodes[i]
+                cand[i, : len(c)], w[i, : len(c)], n_cand[i] = c, dist[i][c], len(c)
+            out = self._lazy_compiled(
+                ends, np.array(fv, dtype=float), table, cand, n_cand,
+                np.array([0 in deferred, 1 in deferred]), w, bound, self._centres,
+                self._radii, self.lower, self.upper, self.trace_eps, self.trace_max_steps)
+            if out is not None:
+                st, n_evals = out
+                return {i: deferred[i][st[i, : len(deferred[i])] == 1] for i in deferred}, int(n_evals)
+        status = {i: np.zeros(len(t), dtype=np.int8) for i, t in deferred.items()}  # 1 free, -1 blocked
+        n_evals = 0
+        while True:
+            idx = [np.flatnonzero(status[i] >= 0) if i in deferred else None for i in (0, 1)]
+            cand = [deferred[i][idx[i]] if i in deferred else nodes[i] for i in (0, 1)]
+            if cand[0].size == 0 or cand[1].size == 0:
+                break
+            cost, a, b = best_pair(table, cand[0], dist[0][cand[0]], cand[1], dist[1][cand[1]])
+            if not cost < bound:
+                break
+            todo = [(i, int(idx[i][a if i == 0 else b])) for i in deferred]
+            todo = [(i, j) for i, j in todo if status[i][j] == 0]
+            if not todo:  # both links of the cheapest combination are free
+                return {i: deferred[i][status[i] == 1] for i in deferred}, n_evals
+            free, n = self._trace_links(ends, fv, todo, deferred)
+            n_evals += n
+            for (i, j), f in zip(todo, free.tolist()):
+                status[i][j] = 1 if f else -1
+        if direct is None:  # undecided: the eager links, for the fall-backs
+            todo = [(i, int(j)) for i in deferred for j in np.flatnonzero(status[i] == 0)]
+            if todo:
+                free, n = self._trace_links(ends, fv, todo, deferred)
+                n_evals += n
+                for (i, j), f in zip(todo, free.tolist()):
+                    status[i][j] = 1 if f else -1
+        return {i: deferred[i][status[i] == 1] for i in deferred}, n_evals
+
+    def _trace_links(self, ends, fv, todo, deferred) -> tuple[np.ndarray, int]:
+        """Sphere trace the links ``(end, candidate position)`` of ``todo`` in one batch
+        (tracing stops at the target ball's surface; the end's field value is known)."""
+        ids = np.array([deferred[i][j] for i, j in todo], dtype=np.int64)
+        which = [i for i, _ in todo]
+        if self._trace_links_compiled is not None:
+            out = self._trace_links_compiled(
+                ends, np.array(fv, dtype=float), np.array(which, dtype=np.int64), ids,
+                self._centres, self._radii, self.lower, self.upper, self.trace_eps,
+                self.trace_max_steps)
+            if out is not None:
+                return out
+        return segments_free(
+            self.field, ends[which], self._centres[ids], self.lower, self.upper,
+            eps=self.trace_eps, max_steps=self.trace_max_steps, end_radius=self._radii[ids],
+            start_value=np.array([fv[i] for i in which], dtype=float),
+        )
+
     def _rrt_link(self, q: np.ndarray, dist: np.ndarray, seconds: float,
                   mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None, int]:
         """Connect ``q`` by OMPL's RRT into a live roadmap ball (of ``mask`` if given; goal
@@ -372,12 +483,13 @@ class PBRMPlanner:
         start = self._validate(start, "start")
         goal = self._validate(goal, "goal")
         ends = np.stack([start, goal])
+        lazy = self.lazy_links and self.search == "apsp"
         fused = None
         if self._connect_ends is not None:
             fused = self._connect_ends(
                 ends, self.lower, self.upper, self._centres, self._radii, self._alive,
                 self.k_neighbors, OVERLAP_TOL, self.trace_eps, self.trace_max_steps,
-                checked=checked_ends)
+                checked=checked_ends, trace=not lazy)
         if fused is not None:
             fv, r_ends = fused[0].tolist(), fused[1].tolist()
         else:
@@ -398,6 +510,9 @@ class PBRMPlanner:
                     raise ValueError(f"{what} in collision (effective radius {r_ends[i]:.3g} <= 0)")
                 hybrid[i] = True  # connect with the conventional checker
         r_s, r_g = (0.0 if h else max(float(r), 0.0) for h, r in zip(hybrid, r_ends))
+        d_sg = math.dist(start.tolist(), goal.tolist())
+        direct = d_sg if d_sg < r_s + r_g - OVERLAP_TOL else None
+        deferred: dict[int, np.ndarray] = {}  # traced ends' candidates, for the lazy search
 
         # ---- connect
         m = self._centres.shape[0]
@@ -422,6 +537,10 @@ class PBRMPlanner:
                     nodes = t[ok][:1]
                     if nodes.size:
                         waypoints[i] = targets[int(np.flatnonzero(ok)[0])]
+                elif lazy:
+                    deferred[i] = t
+                    end_nodes.append(t[:0])
+                    continue
                 else:
                     nodes = t[free[off : off + len(t)]]
                     off += len(t)
@@ -456,6 +575,18 @@ class PBRMPlanner:
                 else:
                     targets.append(c)
                     target_r.append(r)  # tracing may stop at the ball's surface
+            if lazy:  # traced ends: the lazy search traces their links
+                for i, t in zip(need, tried):
+                    if not hybrid[i]:
+                        deferred[i] = t
+                        if i == 0:
+                            s_nodes, s_kind = t[:0], _SEGMENT
+                        else:
+                            g_nodes, g_kind = t[:0], _SEGMENT
+                keep = [j for j, i in enumerate(need) if i not in deferred]
+                need = [need[j] for j in keep]
+                tried, targets, target_r = ([x[j] for j in keep] for x in (tried, targets, target_r))
+        if need:
             a = np.concatenate(
                 [np.repeat(ends[i : i + 1], len(t), axis=0) for i, t in zip(need, tried)]
             )
@@ -499,8 +630,17 @@ class PBRMPlanner:
                     s_nodes, s_kind = nodes, _SEGMENT
                 else:
                     g_nodes, g_kind = nodes, _SEGMENT
-        d_sg = math.dist(start.tolist(), goal.tolist())
-        direct = d_sg if d_sg < r_s + r_g - OVERLAP_TOL else None
+        if deferred:
+            linked, n = self._lazy_links(ends, fv, dist, deferred, [s_nodes, g_nodes], direct)
+            n_checks += n
+            for i, nodes in linked.items():
+                if nodes.size == 0 and direct is None and self.segment_checker is not None:
+                    nodes, n = self._link_fallback(i, ends[i], dist[i], hybrid, waypoints)
+                    n_checks += n
+                if i == 0:
+                    s_nodes = nodes
+                else:
+                    g_nodes = nodes
         t1 = time.perf_counter()
         phases = {"connect": (t1 - t0) * 1e3}
 
