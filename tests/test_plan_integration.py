@@ -226,6 +226,13 @@ def test_cli_plan_json(sc3, sc3_queries, tmp_path, capsys):
     assert main(argv) == 0  # second run loads the saved roadmap
     again = json.loads(capsys.readouterr().out)
     assert again["path"] == out["path"]
+    # PlannerSettings fields from the command line: eager link tracing, the same answer
+    assert main([*argv, "--pbrm", "lazy_links=false", "--pbrm", "rrt_time=0"]) == 0
+    assert json.loads(capsys.readouterr().out)["path"] == out["path"]
+    assert main([*argv, "--pbrm", "lazy_link=false"]) == 2
+    assert "unknown planner setting(s) ['lazy_link']" in capsys.readouterr().err
+    assert main([*argv, "--pbrm", "lazy_links=maybe"]) == 2
+    assert "lazy_links must be true or false" in capsys.readouterr().err
     # learned field without models: clear error, exit code 2
     assert main([*argv[:-1], "--field", "learned", "--models", str(tmp_path / "none")]) == 2
     assert "learned models not found" in capsys.readouterr().err

@@ -31,6 +31,7 @@ import numpy as np
 from nscdf.bench.worlds import SETTINGS, make_queries, make_worlds
 from nscdf.collision import ExactChecker
 from nscdf.plan.api import CHECKERS, PLANNERS, Planner, PlannerSettings
+from nscdf.plan.cli import planner_option
 from nscdf.plan.ompl_adapters import DEFAULT_RESOLUTION
 from nscdf.plan.roadmap import Roadmap
 from nscdf.systems import get
@@ -301,22 +302,6 @@ def _csv(text: str) -> list[str]:
     return [v.strip() for v in text.split(",") if v.strip()]
 
 
-def _option(text: str) -> tuple[str, object]:
-    """``KEY=VALUE`` of ``--pbrm``, the value typed as in a Hydra override (``0.1``, ``true``,
-    ``fastest``)."""
-    from omegaconf import OmegaConf
-    from omegaconf.errors import OmegaConfBaseException
-
-    key, sep, _ = text.partition("=")
-    key = key.strip()
-    if not sep or not key or "." in key:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (a PlannerSettings field), got {text!r}")
-    try:
-        return key, OmegaConf.to_container(OmegaConf.from_dotlist([text.strip()]))[key]
-    except OmegaConfBaseException as exc:  # e.g. a malformed interpolation
-        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--system", required=True)
     p.add_argument("--worlds", type=int, default=10)
@@ -332,7 +317,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--models", type=Path, default=None)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--mcap-dir", type=Path, default=None, help="write <DIR>/<planner>.mcap")
-    p.add_argument("--pbrm", type=_option, action="append", default=[], metavar="KEY=VALUE",
+    p.add_argument("--pbrm", type=planner_option, action="append", default=[], metavar="KEY=VALUE",
                    help="a PBRM setting of params.yaml's benchmark.pbrm (PlannerSettings), e.g. "
                         "--pbrm bridge_time=0 --pbrm rrt_time=0.05; repeatable")
     p.add_argument("--json", action="store_true", help="print the full result as JSON")

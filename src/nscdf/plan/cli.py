@@ -14,7 +14,9 @@ Field (PBRM/PBRM*): ``--field learned`` loads the trained networks through
 exist in the models directory and the loader is available, else clearance; the output says
 which (``"field"``). ``--roadmap FILE.npz``: load the PBRM roadmap from FILE if it exists,
 else build it and save it there. The returned path is re-checked by the exact python-fcl
-checker at the OMPL adapters' resolution (``fcl_collision_free``).
+checker at the OMPL adapters' resolution (``fcl_collision_free``). ``--pbrm KEY=VALUE``
+(repeatable) sets any other :class:`~nscdf.plan.api.PlannerSettings` field, typed as in a
+Hydra override, e.g. ``--pbrm hybrid_vertices=0 --pbrm lazy_links=false``.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nscdf.plan.api import CHECKERS, PLANNERS, make_planner
+from nscdf.plan.api import CHECKERS, PLANNERS, PlannerSettings, make_planner
 from nscdf.plan.ompl_adapters import DEFAULT_RESOLUTION
 from nscdf.plan.roadmap import Roadmap
 from nscdf.systems import get
@@ -85,6 +87,23 @@ def load_field(kind: str | None, system, world: World, models_dir: str | Path | 
     return loader(system.id, world, models), "learned"
 
 
+def planner_option(text: str) -> tuple[str, object]:
+    """``KEY=VALUE`` of ``--pbrm`` (``nscdf plan`` and ``nscdf bench plan``), the value typed
+    as in a Hydra override (``0.1``, ``true``, ``fastest``); the key is checked against
+    :class:`~nscdf.plan.api.PlannerSettings` by the caller."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    key, sep, _ = text.partition("=")
+    key = key.strip()
+    if not sep or not key or "." in key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (a PlannerSettings field), got {text!r}")
+    try:
+        return key, OmegaConf.to_container(OmegaConf.from_dotlist([text.strip()]))[key]
+    except OmegaConfBaseException as exc:  # e.g. a malformed interpolation
+        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--system", required=True, help="system id (sc3, sc4, mr, wd, arm6)")
     p.add_argument("--world", required=True, type=Path, help="world JSON (World.to_json)")
@@ -100,11 +119,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checker", choices=sorted(CHECKERS), default="batched", help="OMPL validity checker")
     p.add_argument("--resolution", type=float, default=DEFAULT_RESOLUTION, help="motion-validation / re-check resolution")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--pbrm", type=planner_option, action="append", default=[], metavar="KEY=VALUE",
+                   help="another PlannerSettings field, e.g. --pbrm hybrid_vertices=0; repeatable")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
 def run(args: argparse.Namespace) -> int:
     system = get(args.system)
+    settings = PlannerSettings.with_options(  # a bad option fails before any work
+        dict(args.pbrm), n_balls=args.balls, prm_vertices=args.prm_vertices,
+        prm_star_time=args.prm_star_time, checker=args.checker, resolution=args.resolution,
+        seed=args.seed)
     if not args.world.is_file():
         raise ValueError(f"world file {args.world} not found")
     world = World.load(args.world)
@@ -115,11 +140,8 @@ def run(args: argparse.Namespace) -> int:
         field, field_name = load_field(args.field, system, world, args.models)
         if args.roadmap is not None and args.roadmap.is_file():
             roadmap = Roadmap.load(args.roadmap)
-    planner = make_planner(
-        args.planner, system, world, field=field, roadmap=roadmap, n_balls=args.balls,
-        prm_vertices=args.prm_vertices, prm_star_time=args.prm_star_time,
-        checker=args.checker, resolution=args.resolution, seed=args.seed,
-    )
+    planner = make_planner(args.planner, system, world, field=field, roadmap=roadmap,
+                           **vars(settings))
     if args.roadmap is not None and roadmap is None and planner.roadmap is not None:
         args.roadmap.parent.mkdir(parents=True, exist_ok=True)
         planner.save_roadmap(args.roadmap)
