@@ -61,6 +61,10 @@ train:
   patience: 30          # early stopping: epochs without test-loss improvement
   test_fraction: 0.1    # split by obstacle
   margin_confidence: 0.999
+  margin_centres: all   # ball centres of the margin's guarantee: all held-out configurations
+                        # (a colliding one's ball is unsafe if its radius is positive: the
+                        # planners cannot tell) or free (the paper's statement); see
+                        # nscdf.learn.margin.calibrate_margin
   truncate: 1.0         # train on min(sdf, truncate): a truncated SCDF is still a 1-Lipschitz
                         # lower bound of the distance, and the loss stays on the region where
                         # balls and planners need accuracy (planned units, rad)

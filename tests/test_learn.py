@@ -364,19 +364,59 @@ def test_calibrated_margin_covers_999_permille() -> None:
     true = rng.uniform(0.0, 1.0, 20000)
     coll = rng.uniform(size=20000) < 0.2
     pred = true + rng.normal(scale=0.01, size=20000) + 0.005
-    cal = calibrate_margin(pred, true, coll, confidence=0.999)
-    assert cal.exact_guarantee and cal.n_free == int((~coll).sum())
+    cal = calibrate_margin(pred, true, coll, confidence=0.999, centres="free")
+    assert cal.exact_guarantee and cal.n_free == int((~coll).sum()) and cal.n_colliding == 0
     assert 0.005 + 0.01 * 2.9 < cal.margin < 0.005 + 0.01 * 3.5  # ~ 3.09 sigma quantile
     fresh = rng.uniform(0.0, 1.0, 200000)
     fresh_pred = fresh + rng.normal(scale=0.01, size=200000) + 0.005
     assert np.mean(fresh_pred - cal.margin > fresh) < 0.002
-    small = calibrate_margin(pred[:100], true[:100], coll[:100])
+    small = calibrate_margin(pred[:100], true[:100], coll[:100], centres="free")
     assert not small.exact_guarantee
     assert small.margin == pytest.approx(np.max((pred - true)[:100][~coll[:100]]))
-    conservative = calibrate_margin(true - 0.1, true, coll)
+    conservative = calibrate_margin(true - 0.1, true, coll, centres="free")
     assert conservative.margin == 0.0
     with pytest.raises(ValueError, match="NaN"):
         calibrate_margin(np.array([np.nan]), np.zeros(1), np.zeros(1, bool))
+    with pytest.raises(ValueError, match="centres must be one of"):
+        calibrate_margin(pred, true, coll, centres="colliding")
+
+
+def _mixture(rng, n, missed=0.03):
+    """Held-out-like samples: 80 % free (field = SCDF + noise), 20 % colliding (SCDF < 0),
+    of which ``missed`` read as free: field uniform in (0, 0.3) (a thin obstacle the net
+    smooths away)."""
+    coll = rng.uniform(size=n) < 0.2
+    true = np.where(coll, rng.uniform(-0.5, 0.0, n), rng.uniform(0.0, 1.0, n))
+    pred = true + rng.normal(scale=0.01, size=n) + 0.005
+    miss = coll & (rng.uniform(size=n) < missed)
+    pred[miss] = rng.uniform(0.0, 0.3, int(miss.sum()))
+    return pred, true, coll
+
+
+def test_margin_over_all_centres_bounds_balls_at_colliding_configurations() -> None:
+    """centres='all' (default): the ball psi(c) - delta at a random configuration, free or
+    not, is safe w.p. >= p on fresh samples; the free-only margin of the same data is not
+    (its balls at missed colliding configurations are unsafe), and the colliding samples
+    the field reads as free with the margin are at most (1 - p) / P(colliding)."""
+    rng = np.random.default_rng(1)
+    pred, true, coll = _mixture(rng, 40000)
+    cal = calibrate_margin(pred, true, coll, confidence=0.999)
+    free_only = calibrate_margin(pred, true, coll, confidence=0.999, centres="free")
+    assert cal.centres == "all" and cal.exact_guarantee
+    assert cal.n_colliding == int(coll.sum()) and cal.n_free == int((~coll).sum())
+    assert free_only.margin < 0.06 < cal.margin < 0.3
+    assert cal.colliding_above_margin <= 0.001 / coll.mean() + 0.002
+    assert free_only.colliding_above_margin > 0.02
+
+    f_pred, f_true, f_coll = _mixture(rng, 400000)
+
+    def unsafe(margin):
+        r = f_pred - margin
+        return np.mean(np.where(f_coll, r > 0, r > f_true))
+
+    assert unsafe(cal.margin) < 0.0015
+    assert unsafe(free_only.margin) > 0.005
+    assert cal.violation_rate <= 0.001
 
 
 def test_metrics_on_a_hand_example() -> None:

@@ -76,3 +76,47 @@ def test_train_settings_of_obstacle_and_self_networks():
     import inspect
 
     assert set(obs) <= set(inspect.signature(train_family).parameters)
+    assert obs["margin_centres"] == slf["margin_centres"] == t.margin_centres == "all"
+
+
+def test_train_family_refuses_an_unknown_margin_centres_before_training(tmp_path):
+    from nscdf.learn.training_stage import train_family
+
+    with pytest.raises(ValueError, match="train.margin_centres must be one of"):
+        train_family("sc3", "sphere", tmp_path / "missing", tmp_path / "m.safetensors",
+                     tmp_path / "h.json", hidden=8, lr=1e-3, batch_size=16, max_epochs=1,
+                     patience=1, seed=0, margin_centres="colliding")
+
+
+def test_margin_cli_recalibrates_a_trained_network(tmp_path, capsys):
+    """`nscdf margin` on a small real sc3 dataset and network: the free-centres margin is
+    the one training calibrated with margin_centres=free, the all-centres margin counts
+    colliding held-out samples, --write stores it in the card; bad input exits with 2."""
+    from nscdf.cli import main
+    from nscdf.learn.model import load_model
+    from nscdf.learn.training_stage import generate_family, train_family
+
+    data, models = tmp_path / "data", tmp_path / "models"
+    generate_family("sc3", "sphere", data, n_obstacles=40, n_samples=256, grid=8, shard_size=20,
+                    seed=3, n_workers=1)
+    card = train_family("sc3", "sphere", data, models / "sphere.safetensors", tmp_path / "h.json",
+                        hidden=16, lr=3e-3, batch_size=256, max_epochs=3, patience=3, seed=0,
+                        test_fraction=0.2, margin_centres="free")
+    args = ["margin", "--system", "sc3", "--family", "sphere", "--models", str(models),
+            "--data", str(data), "--json"]
+    assert main(args + ["--centres", "free"]) == 0
+    free = json.loads(capsys.readouterr().out)
+    assert free["margin"] == card["margin"] and free["margin_calibration"]["n_colliding"] == 0
+    assert main(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    cal = out["margin_calibration"]
+    assert cal["centres"] == "all" and cal["n_colliding"] > 0 and cal["n_free"] == free["margin_calibration"]["n_free"]
+    assert out["previous_margin"] == card["margin"] and not out["written"]
+    assert load_model(models / "sphere.safetensors")[1]["margin"] == card["margin"]  # unchanged
+    assert main(args + ["--write", "--confidence", "0.99"]) == 0
+    written = json.loads(capsys.readouterr().out)
+    new_card = load_model(models / "sphere.safetensors")[1]
+    assert new_card["margin"] == written["margin"] and new_card["margin_calibration"]["confidence"] == 0.99
+    assert main(["margin", "--system", "sc3", "--family", "box", "--models", str(models)]) == 2
+    assert "families" in capsys.readouterr().err
+    assert main(args + ["--confidence", "1.5"]) == 2

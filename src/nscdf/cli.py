@@ -22,6 +22,7 @@ COMMANDS: list[tuple[tuple[str, ...], str]] = [
     (("plan",), "nscdf.plan.cli"),
     (("bench", "plan"), "nscdf.bench.plan_bench"),
     (("bench", "field"), "nscdf.bench.field_bench"),
+    (("margin",), "nscdf.learn.margin_cli"),
 ]
 
 

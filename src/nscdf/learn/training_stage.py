@@ -16,6 +16,7 @@ import torch
 
 from nscdf.io import atomic_write_json
 from nscdf.learn.field import calibrate_margin
+from nscdf.learn.margin import CENTRES, MarginCalibration
 from nscdf.learn.model import save_model
 from nscdf.learn.train import split_by_obstacle, train_model
 from nscdf.scdf.dataset import generate_dataset, load_dataset
@@ -73,6 +74,7 @@ def train_settings(cfg, family: str, system_id: str | None = None) -> dict:
         "seed": int(cfg.seed),
         "test_fraction": float(t.test_fraction),
         "confidence": float(t.margin_confidence),
+        "margin_centres": str(t.get("margin_centres", "all")),
         "device": t.device or None,
         "num_threads": int(t.num_threads) if t.num_threads else None,
         "truncate": float(t.truncate) if t.truncate else None,
@@ -95,11 +97,37 @@ def base_yaw_sign(system) -> float:
     return 1.0 if turn > 0 else -1.0
 
 
+def held_out_margin(model, df, dof: int, n_geom: int, test_fraction: float, seed: int,
+                    confidence: float, centres: str = "all") -> MarginCalibration:
+    """The margin of a trained network (:func:`~nscdf.learn.margin.calibrate_margin`) on the
+    held-out obstacles of its dataset ``df`` (the split of training: same ``test_fraction``
+    and ``seed``), on the uniformly drawn rows only (the guarantee is for uniformly random
+    configurations; near-boundary rows are left out). ``df["sdf"]`` is the training truth
+    (truncated as in training)."""
+    _, test_rows = split_by_obstacle(df["obstacle_id"].to_numpy(), test_fraction, seed)
+    test = df.iloc[test_rows]
+    if "near_boundary" in test.columns:
+        test = test[~test["near_boundary"].to_numpy(dtype=bool)]
+    cols = [f"q{j}" for j in range(dof)] + [f"g{j}" for j in range(n_geom)]
+    x = torch.as_tensor(np.ascontiguousarray(test[cols].to_numpy(np.float32)).copy())
+    with torch.no_grad():
+        pred = np.concatenate([model(x[i : i + 65536]).numpy().ravel() for i in range(0, len(x), 65536)])
+    return calibrate_margin(pred, test["sdf"].to_numpy(), test["in_collision"].to_numpy(), confidence,
+                            centres=centres)
+
+
+def calibration_entry(cal: MarginCalibration) -> dict:
+    """The card's ``margin_calibration`` entry (JSON numbers and strings)."""
+    return {k: float(v) if isinstance(v, (float, np.floating)) else v
+            for k, v in vars(cal).items()}
+
+
 def train_family(system_id: str, family: str, data_dir: Path, model_path: Path, history_path: Path,
                  hidden: int, lr: float, batch_size: int, max_epochs: int, patience: int, seed: int,
                  test_fraction: float = 0.1, confidence: float = 0.999, device: str | None = None,
                  num_threads: int | None = None, truncate: float | None = None,
-                 overestimate_weight: float = 1.0, features: str = "raw") -> dict:
+                 overestimate_weight: float = 1.0, features: str = "raw",
+                 margin_centres: str = "all") -> dict:
     """Train the nSCDF of one (system, family), calibrate its margin, save it.
 
     Writes ``model_path`` (safetensors + JSON card with the calibrated ``margin``) and
@@ -110,9 +138,12 @@ def train_family(system_id: str, family: str, data_dir: Path, model_path: Path, 
     the loss concentrates where accuracy matters (near obstacles); the margin is calibrated
     against the same truncated truth. ``features`` picks the network's input features
     (:class:`~nscdf.learn.model.SCDFNet`; ``base_yaw`` measures the joint's turning
-    direction with :func:`base_yaw_sign`).
+    direction with :func:`base_yaw_sign`). ``margin_centres`` picks the configurations the
+    margin's guarantee covers (:func:`~nscdf.learn.margin.calibrate_margin`).
     """
     s = get(system_id)
+    if margin_centres not in CENTRES:  # before hours of training, not after
+        raise ValueError(f"train.margin_centres must be one of {CENTRES}, got {margin_centres!r}")
     df = load_dataset(data_dir)
     if truncate is not None and truncate > 0:
         df["sdf"] = np.minimum(df["sdf"].to_numpy(), np.float32(truncate))
@@ -133,28 +164,19 @@ def train_family(system_id: str, family: str, data_dir: Path, model_path: Path, 
         overestimate_weight=overestimate_weight, features=features,
         yaw_sign=base_yaw_sign(s) if features == "base_yaw" else 1.0,
     )
-    # margin on the held-out obstacles (the same split as training)
-    _, test_rows = split_by_obstacle(df["obstacle_id"].to_numpy(), test_fraction, seed)
-    test = df.iloc[test_rows]
-    if "near_boundary" in test.columns:  # the guarantee is for uniformly drawn configurations
-        test = test[~test["near_boundary"].to_numpy(dtype=bool)]
-    cols = [f"q{j}" for j in range(s.dof)] + [f"g{j}" for j in range(n_geom)]
-    x = torch.as_tensor(np.ascontiguousarray(test[cols].to_numpy(np.float32)).copy())
     model = model.cpu().eval()
-    with torch.no_grad():
-        pred = np.concatenate([model(x[i : i + 65536]).numpy().ravel() for i in range(0, len(x), 65536)])
-    cal = calibrate_margin(pred, test["sdf"].to_numpy(), test["in_collision"].to_numpy(), confidence)
+    cal = held_out_margin(model, df, s.dof, n_geom, test_fraction, seed, confidence, margin_centres)
     card = {
         "system": system_id,
         "family": family,
         **hist.card(),
         "margin": float(cal.margin),
-        "margin_calibration": {k: (float(v) if isinstance(v, (int, float, np.floating)) else v)
-                               for k, v in vars(cal).items()},
+        "margin_calibration": calibration_entry(cal),
         "lr": lr,
         "batch_size": batch_size,
         "patience": patience,
         "seed": seed,
+        "test_fraction": test_fraction,
         "dataset_rows": len(df),
         "truncate": truncate,
         "overestimate_weight": overestimate_weight,
