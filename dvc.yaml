@@ -35,7 +35,7 @@ stages:
         - src/nscdf/scdf/numerical.py
         - src/nscdf/systems
         - src/nscdf/collision
-        - src/nscdf/learn/training_stage.py
+        - src/nscdf/scdf/generation.py
       params:
         - seed
         - scale

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from nscdf.config import load_params, split_stage_args
-from nscdf.learn.training_stage import generate_family
+from nscdf.scdf.generation import generate_family
 
 
 def main(argv: list[str]) -> None:

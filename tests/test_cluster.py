@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from nscdf.learn.training_stage import generate_family
+from nscdf.scdf.generation import generate_family
 
 PARAMS = """
 seed: 3

@@ -94,7 +94,8 @@ def test_margin_cli_recalibrates_a_trained_network(tmp_path, capsys):
     colliding held-out samples, --write stores it in the card; bad input exits with 2."""
     from nscdf.cli import main
     from nscdf.learn.model import load_model
-    from nscdf.learn.training_stage import generate_family, train_family
+    from nscdf.learn.training_stage import train_family
+    from nscdf.scdf.generation import generate_family
 
     data, models = tmp_path / "data", tmp_path / "models"
     generate_family("sc3", "sphere", data, n_obstacles=40, n_samples=256, grid=8, shard_size=20,
