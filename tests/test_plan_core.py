@@ -18,6 +18,7 @@ from nscdf.plan.roadmap import (
     EDGE_POLYTOPE,
     Roadmap,
     _component_labels,
+    add_hybrid_vertices,
     bridge_components,
     build_roadmap,
     connect_components,
@@ -706,6 +707,73 @@ def test_shortcut_pbrm_star_is_checked_free_and_never_longer():
     assert n_shorter >= 5 and calls
     with pytest.raises(ValueError, match="segment_checker"):
         PBRMPlanner(field, lower, upper, rm, star=True, shortcut=True)
+
+
+def test_hybrid_shortcut_shortens_only_the_checked_pieces():
+    """PBRM* with hybrid_shortcut on a roadmap with radius-0 hybrid vertices: same ends and
+    success, never longer, free for the (exact) checker, strictly shorter on some queries,
+    and only vertices between two checked segments leave the path: the ends and every
+    vertex of a ball piece (the corridor program's) are kept in order. Without radius-0
+    vertices it changes nothing."""
+    dim = 2
+    field = sphere_world(dim, 6, seed=4)
+    lower, upper = -np.ones(dim), np.ones(dim)
+
+    def checker_all(a, b):
+        return np.array([field(densify(np.stack([x, y]), 1e-3)).min() > 0 for x, y in zip(a, b)])
+
+    def checker(a, b):  # first free segment only, in order (the hybrid checker's contract)
+        out = np.zeros(len(a), dtype=bool)
+        for k in range(len(a)):
+            if checker_all(a[k : k + 1], b[k : k + 1])[0]:
+                out[k] = True
+                break
+        return out
+
+    rng = np.random.default_rng(1)
+
+    def sample_free(count):
+        q = rng.uniform(lower, upper, (4 * count, dim))
+        return q[field(q) > 0][:count]
+
+    rm = build_roadmap(field, lower, upper, n_balls=25, rng=3)
+    plain = PBRMPlanner(field, lower, upper, rm, star=True, segment_checker=checker)
+    plain_h = PBRMPlanner(field, lower, upper, rm, star=True, segment_checker=checker,
+                          hybrid_shortcut=True)
+    queries = free_queries(field, lower, upper, 30, np.random.default_rng(7))
+    for s, g in queries[:10]:  # no radius-0 vertex yet: identical answers
+        a, b = plain.plan(s, g), plain_h.plan(s, g)
+        assert a.success == b.success
+        if a.success and not (a.corridor_radii <= 0).any():
+            np.testing.assert_array_equal(a.path, b.path)
+    assert add_hybrid_vertices(rm, sample_free, checker_all, n=80, k=6) > 20
+    assert (rm.radii == 0).sum() > 20
+    star = PBRMPlanner(field, lower, upper, rm, star=True, segment_checker=checker)
+    hyb = PBRMPlanner(field, lower, upper, rm, star=True, segment_checker=checker,
+                      hybrid_shortcut=True)
+    n_shorter = n_hybrid = 0
+    for s, g in queries:
+        a, b = star.plan(s, g), hyb.plan(s, g)
+        assert a.success == b.success
+        if not a.success:
+            continue
+        np.testing.assert_array_equal(b.path[0], s)
+        np.testing.assert_array_equal(b.path[-1], g)
+        assert b.length <= a.length + 1e-12
+        assert field(densify(b.path, 1e-3)).min() > -1e-9
+        zero = a.corridor_centres[a.corridor_radii <= 0]
+        on_zero = (a.path[:, None] == zero[None]).all(axis=2).any(axis=1)
+        checked = on_zero[:-1] | on_zero[1:]  # segments with a radius-0 end
+        between = np.concatenate([[False], checked[:-1] & checked[1:], [False]])
+        kept = [tuple(p) for p in a.path[~between]]  # ends and points with a ball segment
+        got = [tuple(p) for p in b.path]
+        assert [p for p in got if p in set(kept)] == kept  # all of them, in order
+        assert {p for p in got} <= {tuple(p) for p in a.path}  # the rest: dropped ones only
+        n_hybrid += bool(on_zero.any())
+        n_shorter += b.length < a.length - 1e-6
+    assert n_hybrid >= 5 and n_shorter >= 3, (n_hybrid, n_shorter)
+    with pytest.raises(ValueError, match="hybrid_shortcut needs a segment_checker"):
+        PBRMPlanner(field, lower, upper, rm, star=True, hybrid_shortcut=True)
 
 
 def test_corridor_warm_up_builds_every_length_once():

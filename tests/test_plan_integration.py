@@ -164,6 +164,7 @@ def test_invalid_inputs(sc3, sc3_pbrm, sc3_queries):
     ({"hybrid": True, "hybrid_checker": "bullet"}, "unknown hybrid_checker 'bullet'"),
     ({"resolution": 0.5}, r"resolution must be in \(0, 0.02\]"),
     ({"lazy_links": "yes"}, "lazy_links must be true or false, got 'yes'"),
+    ({"hybrid_shortcut": 1}, "hybrid_shortcut must be true or false, got 1"),
 ])
 def test_planner_settings_reject_bad_options(options, match):
     """Every planner setting is validated where it is made (params.yaml's benchmark.pbrm

@@ -130,6 +130,12 @@ class PlannerSettings:
         lazy_links: PBRM/PBRM* trace a query end's candidate links only as the search needs
             them (:class:`~nscdf.plan.pbrm.PBRMPlanner`, ``lazy_links``): the same paths as
             tracing every candidate first, with fewer field evaluations. False: eager.
+        hybrid_shortcut: with ``hybrid``, PBRM* shortens the checked pieces of its path (the
+            segments through radius-0 hybrid vertices, RRT states and hybrid ends, which the
+            corridor program cannot move) by greedy shortcuts checked by the hybrid checker
+            (:meth:`~nscdf.plan.pbrm.PBRMPlanner._shortcut_hybrid`, phase ``shortcut``); the
+            pieces inside balls stay the corridor program's. False: the corridor program
+            only (the paper's PBRM*, which has no hybrid vertices).
     """
 
     n_balls: int = 250
@@ -149,6 +155,7 @@ class PlannerSettings:
     bridge_time: float = 0.1
     bridge_components: int = 8
     lazy_links: bool = True
+    hybrid_shortcut: bool = True
 
     def __post_init__(self) -> None:
         self.validate()
@@ -159,7 +166,7 @@ class PlannerSettings:
             if getattr(self, what) not in CHECKERS:
                 raise ValueError(f"unknown {what} {getattr(self, what)!r}; valid: "
                                  f"{', '.join(CHECKERS)}")
-        for what in ("hybrid", "lazy_links"):
+        for what in ("hybrid", "lazy_links", "hybrid_shortcut"):
             if not isinstance(getattr(self, what), (bool, np.bool_)):
                 raise ValueError(f"{what} must be true or false, got {getattr(self, what)!r}")
         for what, low in (("n_balls", 1), ("prm_vertices", 1), ("k_neighbors", 1),
@@ -273,6 +280,7 @@ class _PBRMBackend:
             k_neighbors=p.settings.k_neighbors, star=self.star,
             segment_checker=self._segments_free if p.settings.hybrid else None,
             shortcut=self.shortcut, rrt_time=p.settings.rrt_time,
+            hybrid_shortcut=self.star and p.settings.hybrid and p.settings.hybrid_shortcut,
             rrt_bridge_time=p.settings.rrt_bridge_time, lazy_links=p.settings.lazy_links,
         )
         return {"build_s": time.perf_counter() - t0, **{

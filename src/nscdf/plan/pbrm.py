@@ -111,6 +111,12 @@ class PBRMPlanner:
             path is shortened greedily by straight segments between its vertices that the
             conventional checker proves free (:meth:`_shortcut`); the result then leaves the
             ball corridor where a shortcut was taken. Off by default (the paper's PBRM*).
+        hybrid_shortcut: PBRM* only, needs ``segment_checker``: after the corridor program,
+            greedy checked shortcuts on the path's hybrid pieces only (:meth:`_shortcut_hybrid`:
+            the runs of checked segments through radius-0 corridor points, i.e. hybrid
+            vertices, RRT states and hybrid ends), which the corridor program cannot shorten;
+            the pieces inside balls are the program's. Implied by ``shortcut``. Off by default
+            here; :class:`~nscdf.plan.api.PlannerSettings` turns it on.
         compiled_connect: use the field's ``connect_ends`` (the learned field's compiled
             connect step: end values, ball scans and traced links in one call) when it has
             one; the same results as the op-by-op path, which False forces.
@@ -135,6 +141,7 @@ class PBRMPlanner:
         cover_segments: bool = True,
         k_fallback: int = 50,
         shortcut: bool = False,
+        hybrid_shortcut: bool = False,
         rrt_time: float = 0.1,
         rrt_bridge_time: float = 0.0,
         compiled_connect: bool = True,
@@ -142,7 +149,10 @@ class PBRMPlanner:
     ) -> None:
         if shortcut and segment_checker is None:
             raise ValueError("shortcut needs a segment_checker (the conventional checker)")
+        if hybrid_shortcut and segment_checker is None:
+            raise ValueError("hybrid_shortcut needs a segment_checker (the conventional checker)")
         self.shortcut = bool(shortcut)
+        self.hybrid_shortcut = bool(hybrid_shortcut) and not self.shortcut
         self.lazy_links = bool(lazy_links)
         self.field = field
         self._connect_ends = getattr(field, "connect_ends", None) if compiled_connect else None
@@ -742,8 +752,13 @@ class PBRMPlanner:
             path, n = self._shortcut(path)
             length = path_length(path)
             n_checks += n
+        elif star and self.hybrid_shortcut:
+            path, n = self._shortcut_hybrid(path, centres, radii)
+            if n:
+                length = path_length(path)
+            n_checks += n
         t4 = time.perf_counter()
-        phases["shortcut"] = (t4 - t3) * 1e3 if star and self.shortcut else 0.0
+        phases["shortcut"] = (t4 - t3) * 1e3 if star and (self.shortcut or self.hybrid_shortcut) else 0.0
         return PlanResult(
             success=True,
             path=path,
@@ -798,6 +813,41 @@ class PBRMPlanner:
         if keep[-1] != n - 1:
             keep.append(n - 1)
         return path[keep], checked
+
+    def _shortcut_hybrid(self, path: np.ndarray, centres: np.ndarray,
+                         radii: np.ndarray) -> tuple[np.ndarray, int]:
+        """Greedy checked shortcuts (:meth:`_shortcut`) on the hybrid pieces of a PBRM*
+        path only: the maximal runs of segments with an end at a radius-0 corridor point (a
+        hybrid vertex, an RRT state or a hybrid query end; such a segment is a checked one,
+        never inside a ball). Each run, from the path vertex before its first radius-0 point
+        to the one after its last, is shortened on its own; the pieces inside balls stay the
+        corridor program's: the result keeps the path ends and every vertex with a segment
+        inside a ball, and may drop only vertices between two checked segments (radius-0
+        points, or a one-ball run's centre passed by checked segments on both sides). Never
+        longer (triangle inequality).
+
+        Returns:
+            ``(path, segments checked)``; the path unchanged and 0 if it has no hybrid run
+            of three or more vertices.
+        """
+        zero = centres[radii <= 0.0]
+        if len(zero) == 0 or len(path) < 3:
+            return path, 0
+        on_zero = (path[:, None, :] == zero[None]).all(axis=2).any(axis=1)
+        seg = on_zero[:-1] | on_zero[1:]  # segment k: path[k] -> path[k + 1] is checked
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], seg.astype(np.int8), [0]])))
+        pieces, checked, last = [], 0, 0
+        for s, e in zip(edges[::2], edges[1::2]):  # segments s..e-1: vertices s..e
+            if e - s < 2:  # one segment: nothing to skip
+                continue
+            sub, n = self._shortcut(path[s : e + 1])
+            checked += n
+            pieces += [path[last:s], sub]
+            last = e + 1
+        if not pieces:
+            return path, 0
+        pieces.append(path[last:])
+        return np.vstack(pieces), checked
 
     def _optimise(
         self,
