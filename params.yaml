@@ -105,6 +105,7 @@ benchmark:
     rrt_bridge_time: 0.0     # online RRT from the start into the goal's component (s; 0: off)
     max_repairs: 10          # lazy repairs of a path python-fcl rejects (0: return it as is)
     lazy_links: true         # trace query links only as the search needs them (false: all first)
+    hybrid_shortcut: true    # PBRM* shortens its checked (hybrid) path pieces (false: program only)
 
 validate:
   n_obstacles: ${scales.${scale}.validate.n_obstacles}   # unseen geometry vectors (App. C: 10)
