@@ -9,6 +9,7 @@ batch size and with its caches of worlds and fixed-link verdicts.
 
 from __future__ import annotations
 
+import itertools
 import zlib
 
 import fcl
@@ -259,3 +260,45 @@ def test_compiled_segments_equal_densified_exact_checks(sid):
         chk.segments_valid(a, b, world, 0.0)
     with pytest.raises(ValueError, match="same shape"):
         chk.segments_valid(a, b[:3], world, 0.02)
+
+
+@pytest.mark.parametrize("sid", ["sc3", "mr", "wd"])
+def test_compiled_shortcut_equals_the_greedy_loop(sid):
+    """``CompiledChecker.shortcut`` (one kernel call) keeps exactly the vertices of the
+    greedy loop over ``segments_valid(first_only=True)`` (``nscdf.plan.result.greedy_shortcut``)
+    and counts the same segments; every kept segment that skips a vertex is free for
+    python-fcl; the per-segment fallback agrees; bad input is refused."""
+    from nscdf.plan.ompl_adapters import densify
+    from nscdf.plan.result import greedy_shortcut
+
+    rng = np.random.default_rng(_seed(sid, "shortcut"))
+    s = systems.get(sid)
+    world = _world(s, rng, n=5)
+    chk, exact = CompiledChecker(s), ExactChecker(s)
+    n_skips = 0
+    for trial in range(12):
+        n = int(rng.integers(1, 14))
+        q0 = s.sample_free(1, world, rng)[0]
+        steps = 0.25 * (s.sample_uniform(n, rng) - s.sample_uniform(n, rng))
+        path = np.clip(q0 + np.cumsum(steps, axis=0), s.lower, s.upper)
+        keep, checked = chk.shortcut(path, world, 0.02)
+        want, want_checked = greedy_shortcut(
+            path, lambda a, b: chk.segments_valid(a, b, world, 0.02, first_only=True))
+        np.testing.assert_array_equal(keep, want)
+        assert checked == want_checked
+        assert keep[0] == 0 and keep[-1] == n - 1 and np.all(np.diff(keep) > 0)
+        for i, j in itertools.pairwise(keep):
+            if j > i + 1:
+                n_skips += 1
+                seg = densify(np.stack([path[i], path[j]]), 0.02)
+                assert not exact.in_collision(seg, world).any()
+        slow = CompiledChecker(s)
+        slow._seg_feasibility = None
+        k2, c2 = slow.shortcut(path, world, 0.02)
+        np.testing.assert_array_equal(k2, keep)
+        assert c2 == checked
+    assert n_skips > 0
+    with pytest.raises(ValueError, match="resolution"):
+        chk.shortcut(path, world, float("nan"))
+    with pytest.raises(ValueError, match="path"):
+        chk.shortcut(np.full((3, s.dof), np.nan), world, 0.02)

@@ -422,3 +422,31 @@ def test_rejected_end_ball_collisions_are_answered_with_checked_ends(sc3):
         make_planner("pbrm", sc3, world, field=wrong, roadmap=rm, hybrid=False,
                      **kw)._backend.impl.plan(queries[0][0], queries[0][1], checked_ends=True)
     assert impl.segment_checker is not None
+
+
+def test_pbrm_star_hybrid_shortcut_in_one_checker_call_matches_the_loop():
+    """pbrm_star's hybrid-piece shortcuts (and pbrm_star_shortcut's full ones) run as one
+    compiled checker call per run (``CompiledChecker.shortcut``); the paths equal those of
+    the per-vertex loop over the hybrid checker, are fcl-free, and are never longer than
+    with ``hybrid_shortcut=false``, strictly shorter somewhere in a cluttered sc3 world."""
+    sc3 = systems.get("sc3")
+    world = make_worlds(sc3, 1, "cluttered", np.random.default_rng(4))[0]
+    queries = make_queries(sc3, world, 12, np.random.default_rng(5))
+    rm = make_planner("pbrm_star", sc3, world, n_balls=120, seed=2).roadmap
+    n_shorter = 0
+    for name in ("pbrm_star", "pbrm_star_shortcut"):
+        p = make_planner(name, sc3, world, roadmap=rm)
+        loop = make_planner(name, sc3, world, roadmap=rm)
+        loop._backend.impl.path_shortcut = None  # the loop over segment checks
+        assert p._backend.impl.path_shortcut is not None
+        plain = make_planner("pbrm_star", sc3, world, roadmap=rm, hybrid_shortcut=False)
+        for a, b in queries:
+            r, r_loop, r0 = p.plan(a, b), loop.plan(a, b), plain.plan(a, b)
+            assert r.success == r_loop.success == r0.success
+            if not r.success:
+                continue
+            np.testing.assert_array_equal(r.path, r_loop.path)
+            assert r.fcl_collision_free is True
+            assert r.length <= r0.length + 1e-9
+            n_shorter += name == "pbrm_star" and r.length < r0.length - 1e-6
+    assert n_shorter > 0

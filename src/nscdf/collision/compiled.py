@@ -535,6 +535,46 @@ def _segments_kernel(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robo
             return
 
 
+@njit(**_JIT)
+def _shortcut_kernel(P, res, fmask, flo, fhi, G, family, M, robot, fixed_hit, err, keep):
+    """:func:`nscdf.plan.result.greedy_shortcut` of the polyline ``P`` (n, D) in the kernel: from each kept
+    vertex ``i`` the furthest later vertex ``j >= i + 2`` whose segment
+    :func:`_segments_kernel` proves free (candidates furthest first, the check ends at the
+    first free one), else ``i + 1``.
+    Writes the kept indices to ``keep`` (first 0, last n - 1) and returns ``(number kept,
+    segments checked)``; stops early if ``err`` is set."""
+    n, D = P.shape
+    keep[0] = 0
+    nk, checked, i = 1, 0, 0
+    A = np.empty((max(n - 2, 1), D))
+    B = np.empty((max(n - 2, 1), D))
+    free = np.zeros(max(n - 2, 1), dtype=np.bool_)
+    while i < n - 2:
+        cnt = n - 2 - i  # candidates j = n - 1, n - 2, ..., i + 2
+        for r in range(cnt):
+            for d in range(D):
+                A[r, d] = P[i, d]
+                B[r, d] = P[n - 1 - r, d]
+            free[r] = False
+        _segments_kernel(A[:cnt], B[:cnt], res, True, fmask, flo, fhi, G, family, M, robot,
+                         fixed_hit, err, free[:cnt])
+        if err[0]:
+            return nk, checked
+        nxt, used = i + 1, cnt
+        for r in range(cnt):
+            if free[r]:
+                nxt, used = n - 1 - r, r + 1
+                break
+        checked += used
+        i = nxt
+        keep[nk] = i
+        nk += 1
+    if keep[nk - 1] != n - 1:
+        keep[nk] = n - 1
+        nk += 1
+    return nk, checked
+
+
 # -------------------------------------------------------------------------- class
 class CompiledChecker:
     """Fused, compiled verdicts of one system (same geometry and pairs as the other checkers).
@@ -790,6 +830,42 @@ class CompiledChecker:
                          self._model, self._moving_links, fixed, err, free)
         self._raise_on(err)
         return free
+
+    def shortcut(self, path, world: World, resolution: float) -> tuple[np.ndarray, int]:
+        """Greedy shortcuts of a polyline in one call: from each kept vertex, the furthest
+        later vertex whose straight segment is free at the states of :meth:`segments_valid`
+        (candidates furthest first, each check ending at the first free one), else the next
+        vertex. The same result as :func:`nscdf.plan.result.greedy_shortcut` over :meth:`segments_valid` with
+        ``first_only``, without a Python call per kept vertex.
+
+        Args:
+            path: (n, D) vertices inside the joint limits.
+            world: the world.
+            resolution: largest distance between checked states (planned units).
+
+        Returns:
+            ``(kept vertex indices, increasing, first 0 and last n - 1; segments checked)``.
+        """
+        P = np.ascontiguousarray(self.system.check_q(path, "path"), dtype=float)
+        if not (resolution > 0 and math.isfinite(resolution)):
+            raise ValueError(f"resolution must be a positive finite number, got {resolution}")
+        n = len(P)
+        if n < 3:
+            return np.arange(n, dtype=np.int64), 0
+        if self._seg_feasibility is None:  # states go through system.to_urdf: Python loop
+            from nscdf.plan.result import greedy_shortcut
+
+            return greedy_shortcut(P, lambda a, b: self.segments_valid(a, b, world, resolution,
+                                                                        first_only=True))
+        G = self._world_G(world)
+        err = np.zeros(1, dtype=np.int64)
+        fixed = self._fixed_hit(G, err)
+        fmask, flo, fhi = self._seg_feasibility
+        keep = np.empty(n, dtype=np.int64)
+        nk, checked = _shortcut_kernel(P, float(resolution), fmask, flo, fhi, G, self._family,
+                                       self._model, self._moving_links, fixed, err, keep)
+        self._raise_on(err)
+        return keep[:nk], int(checked)
 
     def collide_self(self, q) -> np.ndarray:
         """(B, D) -> (B,) self-collision or kinematic infeasibility."""

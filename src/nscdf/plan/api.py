@@ -281,6 +281,8 @@ class _PBRMBackend:
             segment_checker=self._segments_free if p.settings.hybrid else None,
             shortcut=self.shortcut, rrt_time=p.settings.rrt_time,
             hybrid_shortcut=self.star and p.settings.hybrid and p.settings.hybrid_shortcut,
+            path_shortcut=(self._path_shortcut if p.settings.hybrid
+                           and p.settings.hybrid_checker in _SEGMENT_CHECKERS else None),
             rrt_bridge_time=p.settings.rrt_bridge_time, lazy_links=p.settings.lazy_links,
         )
         return {"build_s": time.perf_counter() - t0, **{
@@ -290,17 +292,28 @@ class _PBRMBackend:
     def plan(self, start: np.ndarray, goal: np.ndarray) -> PlanResult:
         return self.impl.plan(start, goal)
 
-    def _segments_valid(self, a: np.ndarray, b: np.ndarray, first_only: bool) -> np.ndarray:
-        """(S,) True where the straight segment ``a[k] -> b[k]``, densified at the
-        planner's resolution, is free for the hybrid checker. With ``first_only`` the
-        segments are checked in order, nearest first, and only the first free one is
-        reported (a query end needs one checked connection)."""
+    def _checkers(self) -> None:
+        """Create the hybrid checker (and its whole-segment form) on first use."""
         p = self.p
         if self._valid is None:
             self._valid = CHECKERS[p.settings.hybrid_checker](p.system, p.world)
             self._seg_checker = _SEGMENT_CHECKERS.get(p.settings.hybrid_checker)
             if self._seg_checker is not None:
                 self._seg_checker = self._seg_checker(p.system, n_threads=1)
+
+    def _path_shortcut(self, path: np.ndarray) -> tuple[np.ndarray, int]:
+        """Greedy checked shortcuts of a path (:meth:`PBRMPlanner._shortcut`) in one call
+        of the hybrid checker's whole-segment form (only given to the planner if it has one)."""
+        self._checkers()
+        return self._seg_checker.shortcut(path, self.p.world, self.p.settings.resolution)
+
+    def _segments_valid(self, a: np.ndarray, b: np.ndarray, first_only: bool) -> np.ndarray:
+        """(S,) True where the straight segment ``a[k] -> b[k]``, densified at the
+        planner's resolution, is free for the hybrid checker. With ``first_only`` the
+        segments are checked in order, nearest first, and only the first free one is
+        reported (a query end needs one checked connection)."""
+        p = self.p
+        self._checkers()
         if self._seg_checker is not None and len(a):  # one compiled call for all segments
             return self._seg_checker.segments_valid(a, b, p.world, p.settings.resolution, first_only)
         out = np.zeros(len(a), dtype=bool)

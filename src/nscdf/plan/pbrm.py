@@ -58,7 +58,7 @@ from nscdf.plan._kernels import (
 from nscdf.plan.corridor import CorridorSolver
 from nscdf.plan.field import DistanceField
 from nscdf.plan.query import RoadmapGraph
-from nscdf.plan.result import PlanResult, failure, path_length
+from nscdf.plan.result import PlanResult, failure, greedy_shortcut, path_length
 from nscdf.plan.roadmap import OVERLAP_TOL, Roadmap
 from nscdf.plan.tracing import effective_radius, segments_free, trace_chains
 
@@ -117,6 +117,10 @@ class PBRMPlanner:
             vertices, RRT states and hybrid ends), which the corridor program cannot shorten;
             the pieces inside balls are the program's. Implied by ``shortcut``. Off by default
             here; :class:`~nscdf.plan.api.PlannerSettings` turns it on.
+        path_shortcut: optional ``path (n, D) -> (kept indices, segments checked)``, the
+            greedy shortcut of :meth:`_shortcut` by the same checker in one call (e.g.
+            :meth:`nscdf.collision.CompiledChecker.shortcut`); the same result as the loop
+            over ``segment_checker``, which is used without it.
         compiled_connect: use the field's ``connect_ends`` (the learned field's compiled
             connect step: end values, ball scans and traced links in one call) when it has
             one; the same results as the op-by-op path, which False forces.
@@ -142,6 +146,7 @@ class PBRMPlanner:
         k_fallback: int = 50,
         shortcut: bool = False,
         hybrid_shortcut: bool = False,
+        path_shortcut=None,
         rrt_time: float = 0.1,
         rrt_bridge_time: float = 0.0,
         compiled_connect: bool = True,
@@ -152,6 +157,7 @@ class PBRMPlanner:
         if hybrid_shortcut and segment_checker is None:
             raise ValueError("hybrid_shortcut needs a segment_checker (the conventional checker)")
         self.shortcut = bool(shortcut)
+        self.path_shortcut = path_shortcut
         self.hybrid_shortcut = bool(hybrid_shortcut) and not self.shortcut
         self.lazy_links = bool(lazy_links)
         self.field = field
@@ -794,24 +800,17 @@ class PBRMPlanner:
     def _shortcut(self, path: np.ndarray) -> tuple[np.ndarray, int]:
         """Greedy shortcutting: from each kept vertex, the furthest later vertex that a
         straight segment reaches free for ``segment_checker`` (one call per kept vertex,
-        candidates furthest first, the check ends at the first free one); the next vertex
-        if none is free (that piece is proven by the corridor already). Never longer
-        (triangle inequality).
+        candidates furthest first, the check ends at the first free one; ``path_shortcut``
+        does the same in one call); the next vertex if none is free (that piece is proven
+        by the corridor already). Never longer (triangle inequality).
 
         Returns:
             ``(path, segments checked)``.
         """
-        n = len(path)
-        keep, i, checked = [0], 0, 0
-        while i < n - 2:
-            js = np.arange(n - 1, i + 1, -1)
-            ok = self.segment_checker(np.repeat(path[i : i + 1], len(js), axis=0), path[js])
-            hit = np.flatnonzero(ok)
-            checked += int(hit[0]) + 1 if hit.size else len(js)
-            i = int(js[hit[0]]) if hit.size else i + 1
-            keep.append(i)
-        if keep[-1] != n - 1:
-            keep.append(n - 1)
+        if self.path_shortcut is not None:
+            keep, checked = self.path_shortcut(path)
+            return path[keep], int(checked)
+        keep, checked = greedy_shortcut(path, self.segment_checker)
         return path[keep], checked
 
     def _shortcut_hybrid(self, path: np.ndarray, centres: np.ndarray,

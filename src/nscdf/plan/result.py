@@ -81,3 +81,26 @@ def failure(planner: str, dim: int, time_ms: float, message: str, **kw) -> PlanR
         message=message,
         **kw,
     )
+
+
+def greedy_shortcut(path: np.ndarray, free_first) -> tuple[np.ndarray, int]:
+    """Greedy shortcuts of a polyline (n, D): from each kept vertex ``i``, the furthest later
+    vertex ``j >= i + 2`` whose straight segment ``free_first(a (S, D), b (S, D)) -> (S,)
+    bool`` reports free (one call per kept vertex, candidates furthest first; the checker
+    may stop at the first free one), else ``i + 1``.
+
+    Returns:
+        ``(kept indices, increasing, first 0 and last n - 1; segments checked)``.
+    """
+    n = len(path)
+    keep, i, checked = [0], 0, 0
+    while i < n - 2:
+        js = np.arange(n - 1, i + 1, -1)
+        ok = free_first(np.repeat(path[i : i + 1], len(js), axis=0), path[js])
+        hit = np.flatnonzero(ok)
+        checked += int(hit[0]) + 1 if hit.size else len(js)
+        i = int(js[hit[0]]) if hit.size else i + 1
+        keep.append(i)
+    if n and keep[-1] != n - 1:
+        keep.append(n - 1)
+    return np.asarray(keep[:n], dtype=np.int64), checked
