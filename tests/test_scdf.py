@@ -175,8 +175,10 @@ def test_resumed_generation_is_byte_identical(tmp_path: Path) -> None:
     assert card2["n_generation_runs"] == 2
     assert card2["shard_compute_time_s"] > card2["run_shard_compute_time_s"] > 0
     assert card2["generation_time_s"] > card1["generation_time_s"] > 0
-    card3 = _gen(part, 1, obst)
-    assert card3["n_shards_generated"] == 0 and card3["n_generation_runs"] == 2
+    stored = (part / "card.json").read_bytes()
+    card3 = _gen(part, 1, obst)  # a no-op rerun leaves the card byte-identical (DVC: the
+    assert (part / "card.json").read_bytes() == stored  # training stage stays up to date)
+    assert card3 == card2 and card3["n_generation_runs"] == 2
     assert card3["shard_compute_time_s"] == card2["shard_compute_time_s"]
     assert card3["generation_time_s"] == card2["generation_time_s"]
     (part / TIMINGS_FILE).unlink()

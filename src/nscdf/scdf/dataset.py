@@ -390,6 +390,11 @@ def _library_versions() -> dict[str, str]:
     }
 
 
+#: card fields of one invocation; a rerun that generates nothing leaves a card that agrees on
+#: every other field untouched (byte-identical: a DVC stage downstream stays up to date)
+_RUN_FIELDS = ("n_shards_generated", "run_time_s", "run_shard_compute_time_s", "n_workers")
+
+
 def generate_dataset(
     out_dir: str | os.PathLike,
     n_obstacles: int,
@@ -436,7 +441,8 @@ def generate_dataset(
             parent has torch or OpenMP threads running).
 
     Returns:
-        The card written to ``out_dir/card.json``.
+        The card written to ``out_dir/card.json`` (a rerun that generates nothing keeps
+        and returns the stored card when it agrees on everything but the run fields).
 
     Raises:
         ValueError: on invalid sizes.
@@ -548,6 +554,15 @@ def generate_dataset(
         "n_workers": workers,
         "library_versions": _library_versions(),
     }
+    if not todo:  # nothing generated: keep the card of the run that did, if it still holds
+        try:
+            old = json.loads((out / "card.json").read_text())
+        except (OSError, ValueError):
+            old = None
+        if isinstance(old, dict) and all(old.get(k) == v for k, v in card.items()
+                                         if k not in _RUN_FIELDS):
+            logger.info("%s: complete, card unchanged (%d rows)", out, n_rows)
+            return old
     write_json_atomic(card, out / "card.json")
     logger.info("%s: %d rows, %.1f %% in collision, %.1f s (this run)", out, n_rows,
                 100 * card["fraction_in_collision"], card["run_time_s"])
