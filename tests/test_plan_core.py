@@ -671,6 +671,15 @@ def test_query_kernels_match_numpy():
         assert pj.tolist() == out_j
 
 
+def _assert_shortened(field, a, b, s, g) -> None:
+    """``b`` answers ``a``'s query (s, g) with a shortened path: the same ends, never longer,
+    free in the analytic world (densified finely)."""
+    np.testing.assert_array_equal(b.path[0], s)
+    np.testing.assert_array_equal(b.path[-1], g)
+    assert b.length <= a.length + 1e-12
+    assert field(densify(b.path, 1e-3)).min() > -1e-9
+
+
 def test_shortcut_pbrm_star_is_checked_free_and_never_longer():
     """PBRM* with checked shortcuts: same ends, every shortcut segment free for the checker
     (here exact: the analytic sphere world densified finely), never longer than PBRM*,
@@ -698,10 +707,8 @@ def test_shortcut_pbrm_star_is_checked_free_and_never_longer():
         assert a.success == b.success
         if not a.success:
             continue
-        np.testing.assert_array_equal(b.path[0], s)
-        np.testing.assert_array_equal(b.path[-1], g)
-        assert b.length <= a.length + 1e-12 and len(b.path) <= len(a.path)
-        assert field(densify(b.path, 1e-3)).min() > -1e-9
+        _assert_shortened(field, a, b, s, g)
+        assert len(b.path) <= len(a.path)
         assert b.phases_ms["shortcut"] > 0 and a.phases_ms["shortcut"] == 0
         n_shorter += b.length < a.length - 1e-6
     assert n_shorter >= 5 and calls
@@ -757,10 +764,7 @@ def test_hybrid_shortcut_shortens_only_the_checked_pieces():
         assert a.success == b.success
         if not a.success:
             continue
-        np.testing.assert_array_equal(b.path[0], s)
-        np.testing.assert_array_equal(b.path[-1], g)
-        assert b.length <= a.length + 1e-12
-        assert field(densify(b.path, 1e-3)).min() > -1e-9
+        _assert_shortened(field, a, b, s, g)
         zero = a.corridor_centres[a.corridor_radii <= 0]
         on_zero = (a.path[:, None] == zero[None]).all(axis=2).any(axis=1)
         checked = on_zero[:-1] | on_zero[1:]  # segments with a radius-0 end
