@@ -18,6 +18,9 @@ prm_star            none                                                        
 segment checked by the hybrid checker (:meth:`PBRMPlanner._shortcut
 <nscdf.plan.pbrm.PBRMPlanner._shortcut>`): shorter paths that leave the ball corridor
 where a shortcut is taken, for a few hundred microseconds more (phase ``shortcut``).
+``pbrm_star`` itself shortens only the checked pieces of its path, those through radius-0
+hybrid vertices, RRT states and hybrid ends, which the corridor program cannot move
+(``PlannerSettings.hybrid_shortcut``, on by default; off: the corridor program alone).
 
 PBRM/PBRM* use a distance field (``DistanceField`` protocol): the learned field, or by
 default the certified :class:`~nscdf.plan.clearance_field.ClearanceField`. The OMPL
