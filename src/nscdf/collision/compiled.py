@@ -200,14 +200,25 @@ def _pair(
 
 # --------------------------------------------------------------------- kinematics
 @njit(**_JIT)
-def _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, tmp):
-    """Link frames for URDF joint values ``jv`` (J,) (root frame preset to the identity)."""
+def _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, jaxis, jrid, LR, Lt, tmp):
+    """Link frames for URDF joint values ``jv`` (J,) (root frame preset to the identity).
+
+    ``jrid[k]``: joint k's origin rotation is the identity (its frame product is a copy);
+    ``jaxis[k]``: 0, 1 or 2 for a revolute joint about +-x, +-y or +-z (the rotation's
+    product touches two columns), -1 for a general axis. The special cases add and
+    multiply the same nonzero terms as the general formulas."""
     for k in range(jpar.shape[0]):
         p, ch = jpar[k], jchild[k]
         for a in range(3):
             Lt[ch, a] = Lt[p, a] + LR[p, a, 0] * jT[k, 0] + LR[p, a, 1] * jT[k, 1] + LR[p, a, 2] * jT[k, 2]
-            for c in range(3):
-                tmp[a, c] = LR[p, a, 0] * jR[k, 0, c] + LR[p, a, 1] * jR[k, 1, c] + LR[p, a, 2] * jR[k, 2, c]
+        if jrid[k]:
+            for a in range(3):
+                for c in range(3):
+                    tmp[a, c] = LR[p, a, c]
+        else:
+            for a in range(3):
+                for c in range(3):
+                    tmp[a, c] = LR[p, a, 0] * jR[k, 0, c] + LR[p, a, 1] * jR[k, 1, c] + LR[p, a, 2] * jR[k, 2, c]
         ty = jtype[k]
         if ty == 2:  # prismatic: translate along the rotated axis
             x = jv[jq[k]]
@@ -220,8 +231,18 @@ def _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, tmp):
             continue
         # revolute: R_joint @ Rodrigues(axis, x)
         x = jv[jq[k]]
-        ux, uy, uz = jax[k, 0], jax[k, 1], jax[k, 2]
         cs, sn = math.cos(x), math.sin(x)
+        ax = jaxis[k]
+        if ax >= 0:  # about a coordinate axis u = +-e_ax: the other two columns rotate
+            sn *= jax[k, ax]
+            i, j = (ax + 1) % 3, (ax + 2) % 3
+            for a in range(3):
+                ti, tj = tmp[a, i], tmp[a, j]
+                LR[ch, a, ax] = tmp[a, ax]
+                LR[ch, a, i] = ti * cs + tj * sn
+                LR[ch, a, j] = tj * cs - ti * sn
+            continue
+        ux, uy, uz = jax[k, 0], jax[k, 1], jax[k, 2]
         C = 1.0 - cs
         A00, A01, A02 = cs + ux * ux * C, ux * uy * C - uz * sn, ux * uz * C + uy * sn
         A10, A11, A12 = uy * ux * C + uz * sn, cs + uy * uy * C, uy * uz * C - ux * sn
@@ -256,7 +277,7 @@ def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err, stop_fi
     ``robot`` are the links tested against the obstacles (sphere and box families);
     ``fixed_hit`` (N,) marks obstacles already known to touch a link that never moves."""
     (jpar, jchild, jtype, jR, jT, jax, jq, root, lc, lrad, lps, lpe,
-     K, pl, pR, pT, S, pbound, _, other, sa, sb, Aq, cq) = M
+     K, pl, pR, pT, S, pbound, _, other, sa, sb, Aq, cq, jaxis, jrid) = M
     B = q.shape[0]
     J, D = Aq.shape
     jv = np.zeros(J)
@@ -292,7 +313,7 @@ def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err, stop_fi
             for d in range(D):
                 v += Aq[j, d] * q[b, d]
             jv[j] = v
-        _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, tmp)
+        _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, jaxis, jrid, LR, Lt, tmp)
         for lk in range(L):
             if lpe[lk] == lps[lk]:
                 continue
@@ -347,18 +368,25 @@ def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err, stop_fi
                 lx, ly, lz, lr = cw[lk, 0], cw[lk, 1], cw[lk, 2], lrad[lk]
                 # pass 1, branch-free over contiguous columns (SIMD): how far each
                 # obstacle is inside the link's bounding sphere (>= 0: they meet)
+                n_near = 0
                 if family == 0:
                     for n in range(N):
                         dx, dy, dz = lx - gx[n], ly - gy[n], lz - gz[n]
                         rr = lr + gr[n]
-                        near[n] = rr * rr + _EPS_CULL - (dx * dx + dy * dy + dz * dz)
+                        v = rr * rr + _EPS_CULL - (dx * dx + dy * dy + dz * dz)
+                        near[n] = v
+                        n_near += v >= 0.0
                 else:  # the link's bounding sphere against the box itself
                     lim = lr * lr + _EPS_CULL
                     for n in range(N):
                         dx = max(abs(lx - gx[n]) - ghx[n], 0.0)
                         dy = max(abs(ly - gy[n]) - ghy[n], 0.0)
                         dz = max(abs(lz - gz[n]) - ghz[n], 0.0)
-                        near[n] = lim - (dx * dx + dy * dy + dz * dz)
+                        v = lim - (dx * dx + dy * dy + dz * dz)
+                        near[n] = v
+                        n_near += v >= 0.0
+                if n_near == 0:  # the link meets no obstacle (the common case): no compaction
+                    continue
                 # compact the obstacles that meet the link and are not decided yet
                 nc = 0
                 for n in range(N):
@@ -575,6 +603,14 @@ def _shortcut_kernel(P, res, fmask, flo, fhi, G, family, M, robot, fixed_hit, er
     return nk, checked
 
 
+def _coordinate_axis(axis: np.ndarray) -> int:
+    """0, 1 or 2 if ``axis`` is exactly +-e_0, +-e_1 or +-e_2 (the URDF's own numbers), else -1."""
+    for i in range(3):
+        if abs(axis[i]) == 1.0 and not np.any(np.delete(axis, i)):
+            return i
+    return -1
+
+
 # -------------------------------------------------------------------------- class
 class CompiledChecker:
     """Fused, compiled verdicts of one system (same geometry and pairs as the other checkers).
@@ -659,6 +695,8 @@ class CompiledChecker:
             np.array([m.link_index[a] for a, _ in pairs], dtype=i64),
             np.array([m.link_index[b] for _, b in pairs], dtype=i64),
             Aq, cq,
+            np.array([_coordinate_axis(jax[k]) if jtype[k] == 1 else -1 for k in range(len(order))], dtype=i64),
+            np.array([bool(np.array_equal(R, np.eye(3))) for R in jR], dtype=np.bool_),
         )
         self._family = _FAMILY[system.family]
         self._empty_G = np.zeros((0, system.geom_dim))
