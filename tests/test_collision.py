@@ -193,25 +193,23 @@ def test_compiled_equals_batched_exactly(sid):
 
 @pytest.mark.parametrize("sid", ALL)
 def test_compiled_forward_kinematics_equals_the_urdf_model(sid, rng):
-    """The kernel's link frames (coordinate-axis joints and identity origins special-cased,
-    and the general Rodrigues path forced on every joint) equal the URDF model's."""
+    """The kernel's link frames (joints the system holds constant folded into fixed
+    origins) equal the URDF model's."""
     from nscdf.collision.compiled import _fk
 
     s = systems.get(sid)
     M = CompiledChecker(s)._model
     jpar, jchild, jtype, jR, jT, jax, jq, root, lc = M[:9]
-    Aq, cq, jaxis, jrid = M[22:26]
-    assert (jaxis >= 0).any() and jrid.any()  # the special cases are exercised
+    Aq, cq = M[22:24]
     q = s.sample_uniform(200, rng)
     Rs, ts = s.model.link_frames(s.to_urdf(q, 0.0))
     L = len(lc)
-    for axis, rid in ((jaxis, jrid), (np.full_like(jaxis, -1), np.zeros_like(jrid))):
-        for b in range(len(q)):
-            LR, Lt = np.zeros((L, 3, 3)), np.zeros((L, 3))
-            LR[root] = np.eye(3)
-            _fk(Aq @ q[b] + cq, jpar, jchild, jtype, jR, jT, jax, jq, axis, rid, LR, Lt, np.zeros((3, 3)))
-            np.testing.assert_allclose(LR, np.stack([R[b] for R in Rs]), rtol=0, atol=1e-12)
-            np.testing.assert_allclose(Lt, np.stack([t[b] for t in ts]), rtol=0, atol=1e-12)
+    for b in range(len(q)):
+        LR, Lt = np.zeros((L, 3, 3)), np.zeros((L, 3))
+        LR[root] = np.eye(3)
+        _fk(Aq @ q[b] + cq, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, np.zeros((3, 3)))
+        np.testing.assert_allclose(LR, np.stack([R[b] for R in Rs]), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(Lt, np.stack([t[b] for t in ts]), rtol=0, atol=1e-12)
 
 
 def _variant(system_id, edit):

@@ -200,25 +200,14 @@ def _pair(
 
 # --------------------------------------------------------------------- kinematics
 @njit(**_JIT)
-def _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, jaxis, jrid, LR, Lt, tmp):
-    """Link frames for URDF joint values ``jv`` (J,) (root frame preset to the identity).
-
-    ``jrid[k]``: joint k's origin rotation is the identity (its frame product is a copy);
-    ``jaxis[k]``: 0, 1 or 2 for a revolute joint about +-x, +-y or +-z (the rotation's
-    product touches two columns), -1 for a general axis. The special cases add and
-    multiply the same nonzero terms as the general formulas."""
+def _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, tmp):
+    """Link frames for URDF joint values ``jv`` (J,) (root frame preset to the identity)."""
     for k in range(jpar.shape[0]):
         p, ch = jpar[k], jchild[k]
         for a in range(3):
             Lt[ch, a] = Lt[p, a] + LR[p, a, 0] * jT[k, 0] + LR[p, a, 1] * jT[k, 1] + LR[p, a, 2] * jT[k, 2]
-        if jrid[k]:
-            for a in range(3):
-                for c in range(3):
-                    tmp[a, c] = LR[p, a, c]
-        else:
-            for a in range(3):
-                for c in range(3):
-                    tmp[a, c] = LR[p, a, 0] * jR[k, 0, c] + LR[p, a, 1] * jR[k, 1, c] + LR[p, a, 2] * jR[k, 2, c]
+            for c in range(3):
+                tmp[a, c] = LR[p, a, 0] * jR[k, 0, c] + LR[p, a, 1] * jR[k, 1, c] + LR[p, a, 2] * jR[k, 2, c]
         ty = jtype[k]
         if ty == 2:  # prismatic: translate along the rotated axis
             x = jv[jq[k]]
@@ -231,18 +220,8 @@ def _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, jaxis, jrid, LR, Lt, tmp):
             continue
         # revolute: R_joint @ Rodrigues(axis, x)
         x = jv[jq[k]]
-        cs, sn = math.cos(x), math.sin(x)
-        ax = jaxis[k]
-        if ax >= 0:  # about a coordinate axis u = +-e_ax: the other two columns rotate
-            sn *= jax[k, ax]
-            i, j = (ax + 1) % 3, (ax + 2) % 3
-            for a in range(3):
-                ti, tj = tmp[a, i], tmp[a, j]
-                LR[ch, a, ax] = tmp[a, ax]
-                LR[ch, a, i] = ti * cs + tj * sn
-                LR[ch, a, j] = tj * cs - ti * sn
-            continue
         ux, uy, uz = jax[k, 0], jax[k, 1], jax[k, 2]
+        cs, sn = math.cos(x), math.sin(x)
         C = 1.0 - cs
         A00, A01, A02 = cs + ux * ux * C, ux * uy * C - uz * sn, ux * uz * C + uy * sn
         A10, A11, A12 = uy * ux * C + uz * sn, cs + uy * uy * C, uy * uz * C - ux * sn
@@ -277,7 +256,7 @@ def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err, stop_fi
     ``robot`` are the links tested against the obstacles (sphere and box families);
     ``fixed_hit`` (N,) marks obstacles already known to touch a link that never moves."""
     (jpar, jchild, jtype, jR, jT, jax, jq, root, lc, lrad, lps, lpe,
-     K, pl, pR, pT, S, pbound, _, other, sa, sb, Aq, cq, jaxis, jrid) = M
+     K, pl, pR, pT, S, pbound, _, other, sa, sb, Aq, cq) = M
     B = q.shape[0]
     J, D = Aq.shape
     jv = np.zeros(J)
@@ -313,7 +292,7 @@ def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err, stop_fi
             for d in range(D):
                 v += Aq[j, d] * q[b, d]
             jv[j] = v
-        _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, jaxis, jrid, LR, Lt, tmp)
+        _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, tmp)
         for lk in range(L):
             if lpe[lk] == lps[lk]:
                 continue
@@ -603,14 +582,6 @@ def _shortcut_kernel(P, res, fmask, flo, fhi, G, family, M, robot, fixed_hit, er
     return nk, checked
 
 
-def _coordinate_axis(axis: np.ndarray) -> int:
-    """0, 1 or 2 if ``axis`` is exactly +-e_0, +-e_1 or +-e_2 (the URDF's own numbers), else -1."""
-    for i in range(3):
-        if abs(axis[i]) == 1.0 and not np.any(np.delete(axis, i)):
-            return i
-    return -1
-
-
 # -------------------------------------------------------------------------- class
 class CompiledChecker:
     """Fused, compiled verdicts of one system (same geometry and pairs as the other checkers).
@@ -695,8 +666,6 @@ class CompiledChecker:
             np.array([m.link_index[a] for a, _ in pairs], dtype=i64),
             np.array([m.link_index[b] for _, b in pairs], dtype=i64),
             Aq, cq,
-            np.array([_coordinate_axis(jax[k]) if jtype[k] == 1 else -1 for k in range(len(order))], dtype=i64),
-            np.array([bool(np.array_equal(R, np.eye(3))) for R in jR], dtype=np.bool_),
         )
         self._family = _FAMILY[system.family]
         self._empty_G = np.zeros((0, system.geom_dim))
