@@ -246,6 +246,27 @@ def test_cli_plan_json(sc3, sc3_queries, tmp_path, capsys):
     assert sc["length"] <= out["length"] + 1e-9 and sc["path"][0] == out["path"][0]
 
 
+def test_blocked_world_fails_fast_with_a_clear_error(sc3, tmp_path, capsys):
+    """A world over the robot's base blocks every configuration: the query is rejected
+    before any offline work, and a planner built on it raises FreeSpaceError (not PRM's
+    60-second time-out, not a traceback)."""
+    blocked = World("sc3", [{"family": "sphere", "g": [0.35, 0.10, 0.30, 0.50]}])
+    for name in ("pbrm", "prm"):
+        with pytest.raises(systems.FreeSpaceError, match="none of 10000 uniformly sampled"):
+            make_planner(name, sc3, blocked)
+    planner = make_planner("prm", sc3, blocked, build=False)
+    with pytest.raises(ValueError, match="start in collision"):
+        planner.check_query([0.5, -1.0, 0.2], [-1.5, 1.2, 1.0])
+    wpath = tmp_path / "blocked.json"
+    blocked.save(wpath)
+    argv = ["plan", "--system", "sc3", "--world", str(wpath), "--start=0.5,-1.0,0.2",
+            "--goal=-1.5,1.2,1.0", "--planner", "prm"]
+    assert main(argv) == 2
+    assert "start in collision" in capsys.readouterr().err
+    with pytest.raises(systems.FreeSpaceError, match="found only 0 of 5 collision-free"):
+        sc3.sample_free(5, blocked, np.random.default_rng(0), max_batches=3)
+
+
 def test_cli_bench_plan_writes_mcap(tmp_path, capsys):
     runs = tmp_path / "runs"
     rc = main(["bench", "plan", "--system", "sc3", "--worlds", "1", "--queries", "3",

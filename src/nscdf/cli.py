@@ -15,6 +15,8 @@ import importlib
 import logging
 import sys
 
+from nscdf.systems.registry import FreeSpaceError
+
 #: (subcommand words, implementing module)
 COMMANDS: list[tuple[tuple[str, ...], str]] = [
     (("systems",), "nscdf.systems.cli"),
@@ -55,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         return int(args._run(args) or 0)
-    except ValueError as exc:  # bad input: a clear message, no traceback
+    except (ValueError, FreeSpaceError) as exc:  # bad input: a clear message, no traceback
         print(f"nscdf: error: {exc}", file=sys.stderr)
         return 2
 

@@ -80,7 +80,7 @@ from nscdf.plan.roadmap import (
     build_roadmap,
     connect_components,
 )
-from nscdf.systems.registry import System
+from nscdf.systems.registry import FreeSpaceError, System
 from nscdf.world import World
 
 logger = logging.getLogger(__name__)
@@ -214,6 +214,9 @@ def _batched_validity(system: System, world: World) -> Callable[[np.ndarray], np
 
 
 #: validity checkers of the OMPL baselines: name -> factory(system, world) -> is_valid
+#: uniform samples of the free-space probe before an offline build (a few milliseconds)
+FREE_PROBE = 10_000
+
 CHECKERS: dict[str, Callable[[System, World], Callable[[np.ndarray], np.ndarray]]] = {
     "fcl": _fcl_validity,
     "batched": _batched_validity,
@@ -463,7 +466,19 @@ class Planner:
         return getattr(self.field, "name", type(self.field).__name__)
 
     def build(self) -> dict:
-        """Build the offline part (PBRM roadmap / PRM roadmap); returns :attr:`build_info`."""
+        """Build the offline part (PBRM roadmap / PRM roadmap); returns :attr:`build_info`.
+
+        Raises:
+            FreeSpaceError: the world leaves (almost) no collision-free configuration to
+                build on: none of :data:`FREE_PROBE` uniform samples is free (decided in
+                milliseconds, before any roadmap work), or the roadmap could not be filled.
+        """
+        if self.roadmap is None:
+            probe = self.system.sample_uniform(FREE_PROBE, np.random.default_rng(self.settings.seed))
+            if self.system.compiled_checker.in_collision(probe, self.world).all():
+                raise FreeSpaceError(
+                    f"none of {FREE_PROBE} uniformly sampled configurations of {self.system.id} is "
+                    f"collision-free in this world (obstacles or self-collision): no roadmap to build")
         self._backend = PLANNERS[self.name](self)
         self.build_info = self._backend.build()
         return self.build_info
@@ -473,6 +488,15 @@ class Planner:
         if self.roadmap is None:
             raise ValueError(f"planner {self.name} has no PBRM roadmap to save")
         self.roadmap.save(path)
+
+    def check_query(self, start, goal) -> tuple[np.ndarray, np.ndarray]:
+        """Validate a query before any offline work: ``(start, goal)`` as float arrays.
+
+        Raises:
+            ValueError: a malformed start or goal (shape, non-finite, outside the limits) or
+                one in collision for the exact checker, named.
+        """
+        return self._check_input(start, "start"), self._check_input(goal, "goal")
 
     def _check_input(self, q, what: str) -> np.ndarray:
         arr = np.asarray(q, dtype=float)
@@ -496,8 +520,7 @@ class Planner:
         """
         if self._backend is None:
             raise RuntimeError("call build() before plan()")
-        start = self._check_input(start, "start")
-        goal = self._check_input(goal, "goal")
+        start, goal = self.check_query(start, goal)
         t0 = time.perf_counter()
         try:
             res = self._backend.plan(start, goal)
@@ -569,9 +592,10 @@ def make_planner(
     world: World,
     field: DistanceField | None = None,
     roadmap: Roadmap | None = None,
+    build: bool = True,
     **settings,
 ) -> Planner:
-    """Build a :class:`Planner` (offline part included); ``settings`` are
+    """A :class:`Planner`, its offline part built unless ``build=False``; ``settings`` are
     :class:`PlannerSettings` fields (``n_balls``, ``prm_vertices``, ``k_neighbors``,
     ``prm_star_time``, ``resolution``, ``checker``, ``seed``, ``roadmap_kwargs``)."""
-    return Planner(name, system, world, field=field, roadmap=roadmap, **settings)
+    return Planner(name, system, world, field=field, roadmap=roadmap, build=build, **settings)

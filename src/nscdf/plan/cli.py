@@ -141,7 +141,9 @@ def run(args: argparse.Namespace) -> int:
         if args.roadmap is not None and args.roadmap.is_file():
             roadmap = Roadmap.load(args.roadmap)
     planner = make_planner(args.planner, system, world, field=field, roadmap=roadmap,
-                           **vars(settings))
+                           build=False, **vars(settings))
+    planner.check_query(start, goal)  # a bad query fails before the offline build
+    planner.build()
     if args.roadmap is not None and roadmap is None and planner.roadmap is not None:
         args.roadmap.parent.mkdir(parents=True, exist_ok=True)
         planner.save_roadmap(args.roadmap)

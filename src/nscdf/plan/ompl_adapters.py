@@ -60,6 +60,7 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from nscdf.plan.result import PlanResult, failure, path_length
+from nscdf.systems.registry import FreeSpaceError
 
 __all__ = [
     "DEFAULT_RESOLUTION",
@@ -390,8 +391,8 @@ class PRMBaseline(_Baseline):
         Args:
             n_vertices: roadmap size (each growth step adds one valid sampled milestone).
             seed: if given, re-seeds OMPL's global RNG first (see module docs).
-            max_seconds: safety limit; ``RuntimeError`` if the roadmap is not complete by
-                then (e.g. almost no free space).
+            max_seconds: safety limit; :class:`~nscdf.systems.FreeSpaceError` if the
+                roadmap is not complete by then (almost no free space).
         """
         n_vertices = int(n_vertices)
         if n_vertices < 1:
@@ -411,7 +412,7 @@ class PRMBaseline(_Baseline):
         )
         planner.growRoadmapPtc(ptc)
         if planner.milestoneCount() < n_vertices:
-            raise RuntimeError(
+            raise FreeSpaceError(
                 f"PRM roadmap reached only {planner.milestoneCount()} of {n_vertices} "
                 f"vertices in {max_seconds} s"
             )

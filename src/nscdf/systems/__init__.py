@@ -6,6 +6,6 @@ Example:
     ['sc3', 'sc4', 'mr', 'wd', 'arm6']
 """
 
-from nscdf.systems.registry import DEFAULT_OBSTACLE_RANGES, System, get, names
+from nscdf.systems.registry import DEFAULT_OBSTACLE_RANGES, FreeSpaceError, System, get, names
 
-__all__ = ["DEFAULT_OBSTACLE_RANGES", "System", "get", "names"]
+__all__ = ["DEFAULT_OBSTACLE_RANGES", "FreeSpaceError", "System", "get", "names"]

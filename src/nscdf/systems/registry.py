@@ -33,7 +33,13 @@ import numpy as np
 from nscdf.systems.urdf import RobotModel, load_robot
 from nscdf.world import FAMILIES, World
 
-__all__ = ["DEFAULT_OBSTACLE_RANGES", "System", "get", "names"]
+__all__ = ["DEFAULT_OBSTACLE_RANGES", "FreeSpaceError", "System", "get", "names"]
+
+
+class FreeSpaceError(RuntimeError):
+    """A world leaves too few collision-free configurations for the requested work (free
+    samples, a roadmap): obstacles over the robot's base, or a world that blocks nearly every
+    configuration. The message names the system and the count."""
 
 ASSETS = Path(__file__).parent / "assets"
 DEG = np.pi / 180.0
@@ -257,8 +263,8 @@ class System:
         (obstacles and self-collision, by the compiled checker).
 
         Raises:
-            RuntimeError: if fewer than n free configurations were found in ``max_batches``
-                batches (the world is (almost) fully blocked).
+            FreeSpaceError: if fewer than n free configurations were found in
+                ``max_batches`` batches (the world is (almost) fully blocked).
         """
         checker = self.compiled_checker
         self.check_world(world)
@@ -272,7 +278,9 @@ class System:
             have += len(free)
             if have >= n:
                 return np.concatenate(out)[:n]
-        raise RuntimeError(f"found only {have} of {n} free configurations for {self.id} in this world")
+        raise FreeSpaceError(
+            f"found only {have} of {n} collision-free configurations for {self.id} in this world "
+            f"({max_batches} batches of {batch} uniform samples): it blocks (almost) every configuration")
 
 
 # ---------------------------------------------------------------- mappings
