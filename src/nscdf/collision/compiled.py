@@ -42,6 +42,7 @@ import numpy as np
 from numba import njit
 
 from nscdf.collision.batched import _pool, check_obstacle_vectors
+from nscdf.collision.bounds import link_capsule
 from nscdf.collision.primitives import VERTICAL_TOL
 from nscdf.systems.registry import System
 from nscdf.systems.urdf import _axis_angle
@@ -168,6 +169,38 @@ def _prim_vs_aabb(k, cx, cy, cz, r00, r01, r02, r10, r11, r12, r20, r21, r22, s0
 
 
 @njit(**_JIT)
+def _segment_gap2(p1x, p1y, p1z, d1x, d1y, d1z, p2x, p2y, p2z, d2x, d2y, d2z):
+    """Squared distance between the segments ``p1 -> p1 + d1`` and ``p2 -> p2 + d2``
+    (scalars only: array arguments cost reference counting in the hot loops)."""
+    rx, ry, rz = p1x - p2x, p1y - p2y, p1z - p2z
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    # closest points p1 + s d1 and p2 + t d2, s and t in [0, 1]
+    if a <= 1e-24 and e <= 1e-24:
+        s = t = 0.0
+    elif a <= 1e-24:
+        s, t = 0.0, min(max(f / e, 0.0), 1.0)
+    else:
+        c = d1x * rx + d1y * ry + d1z * rz
+        if e <= 1e-24:
+            s, t = min(max(-c / a, 0.0), 1.0), 0.0
+        else:
+            bb = d1x * d2x + d1y * d2y + d1z * d2z
+            den = a * e - bb * bb
+            s = min(max((bb * f - c * e) / den, 0.0), 1.0) if den > 1e-24 else 0.0
+            t = (bb * s + f) / e
+            if t < 0.0:
+                s, t = min(max(-c / a, 0.0), 1.0), 0.0
+            elif t > 1.0:
+                s, t = min(max((bb - c) / a, 0.0), 1.0), 1.0
+    dx = rx + s * d1x - t * d2x
+    dy = ry + s * d1y - t * d2y
+    dz = rz + s * d1z - t * d2z
+    return dx * dx + dy * dy + dz * dz
+
+
+@njit(**_JIT)
 def _pair(
     ka, ax, ay, az, a00, a01, a02, a10, a11, a12, a20, a21, a22, sa0, sa1, sa2,
     kb, bx, by, bz, b00, b01, b02, b10, b11, b12, b20, b21, b22, sb0, sb1, sb2,
@@ -244,201 +277,92 @@ def _pose(i, pl, pR, pT, LR, Lt, W):
 
 
 # ------------------------------------------------------------------------- kernel
-@njit(**_JIT)
-def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err, stop_first):
-    """Verdicts of configurations ``q`` (B, D); ``out`` (B, 1) or (B, N). The URDF joint
-    values are the affine map ``Aq q + cq`` of the planned coordinates.
+def _make_kernel(family_id: int):
+    """The kernel with the obstacle family a compile-time constant: each family's machine
+    code carries only its own branches (one shared kernel ran the box family 5-15 % slower
+    once the capsule culls of the other families were added, measured)."""
 
-    With ``stop_first`` (mode ``_IN_COLLISION``) the rows are checked in order up to the
-    first colliding one, whose index is returned (-1: all free; rows after it are not
-    evaluated). Otherwise returns -1.
+    @njit(**_JIT)
+    def kernel(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first):
+        """Verdicts of configurations ``q`` (B, D); ``out`` (B, 1) or (B, N). The URDF joint
+        values are the affine map ``Aq q + cq`` of the planned coordinates.
 
-    ``robot`` are the links tested against the obstacles (sphere and box families);
-    ``fixed_hit`` (N,) marks obstacles already known to touch a link that never moves."""
-    (jpar, jchild, jtype, jR, jT, jax, jq, root, lc, lrad, lps, lpe,
-     K, pl, pR, pT, S, pbound, _, other, sa, sb, Aq, cq) = M
-    B = q.shape[0]
-    J, D = Aq.shape
-    jv = np.zeros(J)
-    N = G.shape[0]
-    L = lc.shape[0]
-    P = K.shape[0]
-    LR = np.zeros((L, 3, 3))
-    Lt = np.zeros((L, 3))
-    for a in range(3):
-        LR[root, a, a] = 1.0
-    cw = np.zeros((L, 3))
-    W = np.zeros((P, 12))
-    have = np.zeros(P, dtype=np.bool_)
-    tmp = np.zeros((3, 3))
-    # obstacle columns: centre, bounding radius, half extents (boxes)
-    hits = np.zeros(N, dtype=np.bool_)
-    near = np.zeros(N)
-    cand = np.zeros(N, dtype=np.int64)
-    gx, gy, gz, gr = np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N)
-    ghx, ghy, ghz = np.zeros(N), np.zeros(N), np.zeros(N)
-    for n in range(N):
-        if family == 0:
-            gx[n], gy[n], gz[n], gr[n] = G[n, 0], G[n, 1], G[n, 2], G[n, 3]
-        elif family == 1:
-            gx[n], gy[n], gz[n] = G[n, 0], G[n, 1], G[n, 2]
-            ghx[n], ghy[n], ghz[n] = 0.5 * G[n, 3], 0.5 * G[n, 4], 0.5 * G[n, 5]
-            gr[n] = math.sqrt(ghx[n] * ghx[n] + ghy[n] * ghy[n] + ghz[n] * ghz[n])
-    for b in range(B):
-        if stop_first and b > 0 and out[b - 1, 0]:
-            return b - 1
-        for j in range(J):
-            v = cq[j]
-            for d in range(D):
-                v += Aq[j, d] * q[b, d]
-            jv[j] = v
-        _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, tmp)
-        for lk in range(L):
-            if lpe[lk] == lps[lk]:
-                continue
-            for a in range(3):
-                cw[lk, a] = LR[lk, a, 0] * lc[lk, 0] + LR[lk, a, 1] * lc[lk, 1] + LR[lk, a, 2] * lc[lk, 2] + Lt[lk, a]
-        for i in range(P):
-            have[i] = False
-        hit_any = False
-        if mode != _PER_OBSTACLE:
-            hit = not feasible[b]
-            for m in range(sa.shape[0]):
-                if hit:
-                    break
-                la, lb = sa[m], sb[m]
-                dx, dy, dz = cw[la, 0] - cw[lb, 0], cw[la, 1] - cw[lb, 1], cw[la, 2] - cw[lb, 2]
-                rr = lrad[la] + lrad[lb]
-                if dx * dx + dy * dy + dz * dz > rr * rr + _EPS_CULL:
+        With ``stop_first`` (mode ``_IN_COLLISION``) the rows are checked in order up to the
+        first colliding one, whose index is returned (-1: all free; rows after it are not
+        evaluated). Otherwise returns -1.
+
+        ``robot`` are the links tested against the obstacles (sphere and box families);
+        ``fixed_hit`` (N,) marks obstacles already known to touch a link that never moves."""
+        family = family_id
+        (jpar, jchild, jtype, jR, jT, jax, jq, root, lc, lrad, lps, lpe,
+         K, pl, pR, pT, S, pbound, _, other, sa, sb, Aq, cq, ce0, ced, crad, cinv) = M
+        B = q.shape[0]
+        J, D = Aq.shape
+        jv = np.zeros(J)
+        N = G.shape[0]
+        L = lc.shape[0]
+        P = K.shape[0]
+        LR = np.zeros((L, 3, 3))
+        Lt = np.zeros((L, 3))
+        for a in range(3):
+            LR[root, a, a] = 1.0
+        cw = np.zeros((L, 3))
+        capw = np.zeros((L, 6))
+        W = np.zeros((P, 12))
+        have = np.zeros(P, dtype=np.bool_)
+        tmp = np.zeros((3, 3))
+        # obstacle columns: centre, bounding radius, half extents (boxes)
+        hits = np.zeros(N, dtype=np.bool_)
+        near = np.zeros(N)
+        cand = np.zeros(N, dtype=np.int64)
+        gx, gy, gz, gr = np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N)
+        ghx, ghy, ghz = np.zeros(N), np.zeros(N), np.zeros(N)
+        for n in range(N):
+            if family == 0:
+                gx[n], gy[n], gz[n], gr[n] = G[n, 0], G[n, 1], G[n, 2], G[n, 3]
+            elif family == 1:
+                gx[n], gy[n], gz[n] = G[n, 0], G[n, 1], G[n, 2]
+                ghx[n], ghy[n], ghz[n] = 0.5 * G[n, 3], 0.5 * G[n, 4], 0.5 * G[n, 5]
+                gr[n] = math.sqrt(ghx[n] * ghx[n] + ghy[n] * ghy[n] + ghz[n] * ghz[n])
+        for b in range(B):
+            if stop_first and b > 0 and out[b - 1, 0]:
+                return b - 1
+            for j in range(J):
+                v = cq[j]
+                for d in range(D):
+                    v += Aq[j, d] * q[b, d]
+                jv[j] = v
+            _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, tmp)
+            for lk in range(L):
+                if lpe[lk] == lps[lk]:
                     continue
-                for i in range(lps[la], lpe[la]):
-                    if not have[i]:
-                        _pose(i, pl, pR, pT, LR, Lt, W)
-                        have[i] = True
-                    for j in range(lps[lb], lpe[lb]):
-                        if not have[j]:
-                            _pose(j, pl, pR, pT, LR, Lt, W)
-                            have[j] = True
-                        s = _pair(
-                            K[i], W[i, 0], W[i, 1], W[i, 2], W[i, 3], W[i, 4], W[i, 5], W[i, 6], W[i, 7],
-                            W[i, 8], W[i, 9], W[i, 10], W[i, 11], S[i, 0], S[i, 1], S[i, 2],
-                            K[j], W[j, 0], W[j, 1], W[j, 2], W[j, 3], W[j, 4], W[j, 5], W[j, 6], W[j, 7],
-                            W[j, 8], W[j, 9], W[j, 10], W[j, 11], S[j, 0], S[j, 1], S[j, 2],
-                        )
-                        if s <= 0.0:
-                            hit = True
-                            break
-                        if math.isnan(s):
-                            err[0] = 1
+                for a in range(3):
+                    cw[lk, a] = LR[lk, a, 0] * lc[lk, 0] + LR[lk, a, 1] * lc[lk, 1] + LR[lk, a, 2] * lc[lk, 2] + Lt[lk, a]
+            if family != 1 and (mode != _PER_OBSTACLE or family == 2):  # self / robot pairs:
+                for lk in range(L):  # every link's capsule in the world (start, direction)
+                    for a in range(3):
+                        capw[lk, a] = (LR[lk, a, 0] * ce0[lk, 0] + LR[lk, a, 1] * ce0[lk, 1]
+                                       + LR[lk, a, 2] * ce0[lk, 2] + Lt[lk, a])
+                        capw[lk, 3 + a] = LR[lk, a, 0] * ced[lk, 0] + LR[lk, a, 1] * ced[lk, 1] + LR[lk, a, 2] * ced[lk, 2]
+            for i in range(P):
+                have[i] = False
+            hit_any = False
+            if mode != _PER_OBSTACLE:
+                hit = not feasible[b]
+                for m in range(sa.shape[0]):
                     if hit:
                         break
-            out[b, 0] = hit
-            if mode == _SELF or hit:
-                continue
-        if family != 2:
-            # link-major: a link's bounding sphere against every obstacle still free (a
-            # tight loop over contiguous obstacle columns), primitives only where it meets
-            n_hit = 0
-            for n in range(N):
-                hits[n] = fixed_hit[n]
-                n_hit += fixed_hit[n]
-            for m in range(robot.shape[0]):
-                lk = robot[m]
-                lx, ly, lz, lr = cw[lk, 0], cw[lk, 1], cw[lk, 2], lrad[lk]
-                # pass 1, branch-free over contiguous columns (SIMD): how far each
-                # obstacle is inside the link's bounding sphere (>= 0: they meet)
-                n_near = 0
-                if family == 0:
-                    for n in range(N):
-                        dx, dy, dz = lx - gx[n], ly - gy[n], lz - gz[n]
-                        rr = lr + gr[n]
-                        v = rr * rr + _EPS_CULL - (dx * dx + dy * dy + dz * dz)
-                        near[n] = v
-                        n_near += v >= 0.0
-                else:  # the link's bounding sphere against the box itself
-                    lim = lr * lr + _EPS_CULL
-                    for n in range(N):
-                        dx = max(abs(lx - gx[n]) - ghx[n], 0.0)
-                        dy = max(abs(ly - gy[n]) - ghy[n], 0.0)
-                        dz = max(abs(lz - gz[n]) - ghz[n], 0.0)
-                        v = lim - (dx * dx + dy * dy + dz * dz)
-                        near[n] = v
-                        n_near += v >= 0.0
-                if n_near == 0:  # the link meets no obstacle (the common case): no compaction
-                    continue
-                # compact the obstacles that meet the link and are not decided yet
-                nc = 0
-                for n in range(N):
-                    cand[nc] = n
-                    nc += (near[n] >= 0.0) & (not hits[n])
-                # pass 2, primitive-major: one primitive's pose in registers against the
-                # candidate obstacles, a touching primitive decides the obstacle
-                for i in range(lps[lk], lpe[lk]):
-                    if nc == 0:
-                        break
-                    if not have[i]:
-                        _pose(i, pl, pR, pT, LR, Lt, W)
-                        have[i] = True
-                    ki, bi = K[i], pbound[i]
-                    cx, cy, cz = W[i, 0], W[i, 1], W[i, 2]
-                    r00, r01, r02, r10, r11, r12 = W[i, 3], W[i, 4], W[i, 5], W[i, 6], W[i, 7], W[i, 8]
-                    r20, r21, r22 = W[i, 9], W[i, 10], W[i, 11]
-                    s0, s1, s2 = S[i, 0], S[i, 1], S[i, 2]
-                    keep = 0
-                    for c in range(nc):
-                        n = cand[c]
-                        x, y, z = gx[n], gy[n], gz[n]
-                        if family == 0:
-                            r = gr[n]
-                            dx, dy, dz = cx - x, cy - y, cz - z
-                            rr = bi + r
-                            if dx * dx + dy * dy + dz * dz > rr * rr + _EPS_CULL:
-                                s = 1.0
-                            else:
-                                s = _prim_vs_sphere(ki, cx, cy, cz, r00, r01, r02, r10, r11, r12, r20, r21, r22, s0, s1, s2, x, y, z, r)
-                        else:
-                            hx, hy, hz = ghx[n], ghy[n], ghz[n]
-                            dx = max(abs(cx - x) - hx, 0.0)
-                            dy = max(abs(cy - y) - hy, 0.0)
-                            dz = max(abs(cz - z) - hz, 0.0)
-                            if dx * dx + dy * dy + dz * dz > bi * bi + _EPS_CULL:
-                                s = 1.0
-                            else:
-                                s = _prim_vs_aabb(ki, cx, cy, cz, r00, r01, r02, r10, r11, r12, r20, r21, r22, s0, s1, s2, x, y, z, hx, hy, hz)
-                                if math.isnan(s):
-                                    err[0] = 1
-                        if s <= 0.0:
-                            hits[n] = True
-                            n_hit += 1
-                        else:
-                            cand[keep] = n
-                            keep += 1
-                    nc = keep
-                    if mode == _IN_COLLISION and n_hit:
-                        break
-                if mode == _IN_COLLISION and n_hit:
-                    break
-            if mode == _PER_OBSTACLE:
-                for n in range(N):
-                    out[b, n] = hits[n]
-            else:
-                out[b, 0] = n_hit > 0
-            continue
-        # system mr: the other robot, shifted by p along x. The primitive-pair loop below
-        # repeats the self-pair loop above with a shift and a primitive cull on purpose:
-        # as a shared numba helper taking the pose arrays it made this loop 3x slower
-        # (118 -> 320-370 ns per configuration x offset pair, measured), the self loop not.
-        for n in range(N):
-            hit = False
-            p = G[n, 0]
-            for m in range(robot.shape[0]):
-                la = robot[m]
-                for m2 in range(other.shape[0]):
-                    lb = other[m2]
-                    dx, dy, dz = cw[la, 0] - cw[lb, 0] - p, cw[la, 1] - cw[lb, 1], cw[la, 2] - cw[lb, 2]
+                    la, lb = sa[m], sb[m]
+                    dx, dy, dz = cw[la, 0] - cw[lb, 0], cw[la, 1] - cw[lb, 1], cw[la, 2] - cw[lb, 2]
                     rr = lrad[la] + lrad[lb]
                     if dx * dx + dy * dy + dz * dz > rr * rr + _EPS_CULL:
                         continue
+                    if family != 1:  # capsules (boxes' robots: no gain, measured)
+                        rr = crad[la] + crad[lb]
+                        if _segment_gap2(capw[la, 0], capw[la, 1], capw[la, 2], capw[la, 3], capw[la, 4], capw[la, 5],
+                                         capw[lb, 0], capw[lb, 1], capw[lb, 2], capw[lb, 3], capw[lb, 4], capw[lb, 5]
+                                         ) > rr * rr + _EPS_CULL:
+                            continue
                     for i in range(lps[la], lpe[la]):
                         if not have[i]:
                             _pose(i, pl, pR, pT, LR, Lt, W)
@@ -447,15 +371,10 @@ def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err, stop_fi
                             if not have[j]:
                                 _pose(j, pl, pR, pT, LR, Lt, W)
                                 have[j] = True
-                            bx, by, bz = W[j, 0] + p, W[j, 1], W[j, 2]
-                            dx, dy, dz = W[i, 0] - bx, W[i, 1] - by, W[i, 2] - bz
-                            rr = pbound[i] + pbound[j]
-                            if dx * dx + dy * dy + dz * dz > rr * rr + _EPS_CULL:
-                                continue
                             s = _pair(
                                 K[i], W[i, 0], W[i, 1], W[i, 2], W[i, 3], W[i, 4], W[i, 5], W[i, 6], W[i, 7],
                                 W[i, 8], W[i, 9], W[i, 10], W[i, 11], S[i, 0], S[i, 1], S[i, 2],
-                                K[j], bx, by, bz, W[j, 3], W[j, 4], W[j, 5], W[j, 6], W[j, 7],
+                                K[j], W[j, 0], W[j, 1], W[j, 2], W[j, 3], W[j, 4], W[j, 5], W[j, 6], W[j, 7],
                                 W[j, 8], W[j, 9], W[j, 10], W[j, 11], S[j, 0], S[j, 1], S[j, 2],
                             )
                             if s <= 0.0:
@@ -465,20 +384,195 @@ def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err, stop_fi
                                 err[0] = 1
                         if hit:
                             break
+                out[b, 0] = hit
+                if mode == _SELF or hit:
+                    continue
+            if family != 2:
+                # link-major: a link's bounding sphere against every obstacle still free (a
+                # tight loop over contiguous obstacle columns), primitives only where it meets
+                n_hit = 0
+                for n in range(N):
+                    hits[n] = fixed_hit[n]
+                    n_hit += fixed_hit[n]
+                for m in range(robot.shape[0]):
+                    lk = robot[m]
+                    lx, ly, lz, lr = cw[lk, 0], cw[lk, 1], cw[lk, 2], lrad[lk]
+                    # pass 1, branch-free over contiguous columns (SIMD): how far each
+                    # obstacle is inside the link's bounding sphere (>= 0: they meet)
+                    n_near = 0
+                    if family == 0:
+                        for n in range(N):
+                            dx, dy, dz = lx - gx[n], ly - gy[n], lz - gz[n]
+                            rr = lr + gr[n]
+                            v = rr * rr + _EPS_CULL - (dx * dx + dy * dy + dz * dz)
+                            near[n] = v
+                            n_near += v >= 0.0
+                    else:  # the link's bounding sphere against the box itself
+                        lim = lr * lr + _EPS_CULL
+                        for n in range(N):
+                            dx = max(abs(lx - gx[n]) - ghx[n], 0.0)
+                            dy = max(abs(ly - gy[n]) - ghy[n], 0.0)
+                            dz = max(abs(lz - gz[n]) - ghz[n], 0.0)
+                            v = lim - (dx * dx + dy * dy + dz * dz)
+                            near[n] = v
+                            n_near += v >= 0.0
+                    if n_near == 0:  # the link meets no obstacle (the common case): no compaction
+                        continue
+                    # compact the obstacles that meet the link and are not decided yet
+                    nc = 0
+                    for n in range(N):
+                        cand[nc] = n
+                        nc += (near[n] >= 0.0) & (not hits[n])
+                    if family == 0:
+                        # pass 1b, the candidates against the link's bounding capsule (several
+                        # times tighter than its sphere for an elongated link): the distance of
+                        # the sphere's centre to the capsule's segment a -> a + e
+                        ax = LR[lk, 0, 0] * ce0[lk, 0] + LR[lk, 0, 1] * ce0[lk, 1] + LR[lk, 0, 2] * ce0[lk, 2] + Lt[lk, 0]
+                        ay = LR[lk, 1, 0] * ce0[lk, 0] + LR[lk, 1, 1] * ce0[lk, 1] + LR[lk, 1, 2] * ce0[lk, 2] + Lt[lk, 1]
+                        az = LR[lk, 2, 0] * ce0[lk, 0] + LR[lk, 2, 1] * ce0[lk, 1] + LR[lk, 2, 2] * ce0[lk, 2] + Lt[lk, 2]
+                        ex = LR[lk, 0, 0] * ced[lk, 0] + LR[lk, 0, 1] * ced[lk, 1] + LR[lk, 0, 2] * ced[lk, 2]
+                        ey = LR[lk, 1, 0] * ced[lk, 0] + LR[lk, 1, 1] * ced[lk, 1] + LR[lk, 1, 2] * ced[lk, 2]
+                        ez = LR[lk, 2, 0] * ced[lk, 0] + LR[lk, 2, 1] * ced[lk, 1] + LR[lk, 2, 2] * ced[lk, 2]
+                        cr, inv = crad[lk], cinv[lk]
+                        keep = 0
+                        for c in range(nc):
+                            n = cand[c]
+                            wx, wy, wz = gx[n] - ax, gy[n] - ay, gz[n] - az
+                            t = min(max((wx * ex + wy * ey + wz * ez) * inv, 0.0), 1.0)
+                            dx, dy, dz = wx - t * ex, wy - t * ey, wz - t * ez
+                            rr = cr + gr[n]
+                            cand[keep] = n
+                            keep += dx * dx + dy * dy + dz * dz <= rr * rr + _EPS_CULL
+                        nc = keep
+                    # pass 2, primitive-major: one primitive's pose in registers against the
+                    # candidate obstacles, a touching primitive decides the obstacle
+                    for i in range(lps[lk], lpe[lk]):
+                        if nc == 0:
+                            break
+                        if not have[i]:
+                            _pose(i, pl, pR, pT, LR, Lt, W)
+                            have[i] = True
+                        ki, bi = K[i], pbound[i]
+                        cx, cy, cz = W[i, 0], W[i, 1], W[i, 2]
+                        r00, r01, r02, r10, r11, r12 = W[i, 3], W[i, 4], W[i, 5], W[i, 6], W[i, 7], W[i, 8]
+                        r20, r21, r22 = W[i, 9], W[i, 10], W[i, 11]
+                        s0, s1, s2 = S[i, 0], S[i, 1], S[i, 2]
+                        keep = 0
+                        for c in range(nc):
+                            n = cand[c]
+                            x, y, z = gx[n], gy[n], gz[n]
+                            if family == 0:
+                                r = gr[n]
+                                dx, dy, dz = cx - x, cy - y, cz - z
+                                rr = bi + r
+                                if dx * dx + dy * dy + dz * dz > rr * rr + _EPS_CULL:
+                                    s = 1.0
+                                else:
+                                    s = _prim_vs_sphere(ki, cx, cy, cz, r00, r01, r02, r10, r11, r12, r20, r21, r22, s0, s1, s2, x, y, z, r)
+                            else:
+                                hx, hy, hz = ghx[n], ghy[n], ghz[n]
+                                dx = max(abs(cx - x) - hx, 0.0)
+                                dy = max(abs(cy - y) - hy, 0.0)
+                                dz = max(abs(cz - z) - hz, 0.0)
+                                if dx * dx + dy * dy + dz * dz > bi * bi + _EPS_CULL:
+                                    s = 1.0
+                                else:
+                                    s = _prim_vs_aabb(ki, cx, cy, cz, r00, r01, r02, r10, r11, r12, r20, r21, r22, s0, s1, s2, x, y, z, hx, hy, hz)
+                                    if math.isnan(s):
+                                        err[0] = 1
+                            if s <= 0.0:
+                                hits[n] = True
+                                n_hit += 1
+                            else:
+                                cand[keep] = n
+                                keep += 1
+                        nc = keep
+                        if mode == _IN_COLLISION and n_hit:
+                            break
+                    if mode == _IN_COLLISION and n_hit:
+                        break
+                if mode == _PER_OBSTACLE:
+                    for n in range(N):
+                        out[b, n] = hits[n]
+                else:
+                    out[b, 0] = n_hit > 0
+                continue
+            # system mr: the other robot, shifted by p along x. The primitive-pair loop below
+            # repeats the self-pair loop above with a shift and a primitive cull on purpose:
+            # as a shared numba helper taking the pose arrays it made this loop 3x slower
+            # (118 -> 320-370 ns per configuration x offset pair, measured), the self loop not.
+            for n in range(N):
+                hit = False
+                p = G[n, 0]
+                for m in range(robot.shape[0]):
+                    la = robot[m]
+                    for m2 in range(other.shape[0]):
+                        lb = other[m2]
+                        dx, dy, dz = cw[la, 0] - cw[lb, 0] - p, cw[la, 1] - cw[lb, 1], cw[la, 2] - cw[lb, 2]
+                        rr = lrad[la] + lrad[lb]
+                        if dx * dx + dy * dy + dz * dz > rr * rr + _EPS_CULL:
+                            continue
+                        rr = crad[la] + crad[lb]
+                        if _segment_gap2(capw[la, 0], capw[la, 1], capw[la, 2], capw[la, 3], capw[la, 4], capw[la, 5],
+                                         capw[lb, 0] + p, capw[lb, 1], capw[lb, 2], capw[lb, 3], capw[lb, 4], capw[lb, 5]
+                                         ) > rr * rr + _EPS_CULL:
+                            continue
+                        for i in range(lps[la], lpe[la]):
+                            if not have[i]:
+                                _pose(i, pl, pR, pT, LR, Lt, W)
+                                have[i] = True
+                            for j in range(lps[lb], lpe[lb]):
+                                if not have[j]:
+                                    _pose(j, pl, pR, pT, LR, Lt, W)
+                                    have[j] = True
+                                bx, by, bz = W[j, 0] + p, W[j, 1], W[j, 2]
+                                dx, dy, dz = W[i, 0] - bx, W[i, 1] - by, W[i, 2] - bz
+                                rr = pbound[i] + pbound[j]
+                                if dx * dx + dy * dy + dz * dz > rr * rr + _EPS_CULL:
+                                    continue
+                                s = _pair(
+                                    K[i], W[i, 0], W[i, 1], W[i, 2], W[i, 3], W[i, 4], W[i, 5], W[i, 6], W[i, 7],
+                                    W[i, 8], W[i, 9], W[i, 10], W[i, 11], S[i, 0], S[i, 1], S[i, 2],
+                                    K[j], bx, by, bz, W[j, 3], W[j, 4], W[j, 5], W[j, 6], W[j, 7],
+                                    W[j, 8], W[j, 9], W[j, 10], W[j, 11], S[j, 0], S[j, 1], S[j, 2],
+                                )
+                                if s <= 0.0:
+                                    hit = True
+                                    break
+                                if math.isnan(s):
+                                    err[0] = 1
+                            if hit:
+                                break
+                        if hit:
+                            break
                     if hit:
                         break
-                if hit:
+                if mode == _PER_OBSTACLE:
+                    out[b, n] = hit
+                elif hit:
+                    hit_any = True
                     break
-            if mode == _PER_OBSTACLE:
-                out[b, n] = hit
-            elif hit:
-                hit_any = True
-                break
-        if mode == _IN_COLLISION:
-            out[b, 0] = hit_any
-    if stop_first and B > 0 and out[B - 1, 0]:
-        return B - 1
-    return -1
+            if mode == _IN_COLLISION:
+                out[b, 0] = hit_any
+        if stop_first and B > 0 and out[B - 1, 0]:
+            return B - 1
+        return -1
+
+    return kernel
+
+
+_KERNELS = tuple(_make_kernel(f) for f in range(3))
+_kernel_sphere, _kernel_box, _kernel_offset = _KERNELS
+
+
+@njit(**_JIT)
+def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err, stop_first):
+    """Verdicts of configurations ``q`` for the obstacle ``family`` (see :func:`_make_kernel`)."""
+    if family == 0:
+        return _kernel_sphere(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first)
+    if family == 1:
+        return _kernel_box(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first)
+    return _kernel_offset(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first)
 
 
 @njit(**_JIT)
@@ -649,6 +743,16 @@ class CompiledChecker:
                 centre = (c.min(0) + c.max(0)) / 2
                 lc[lk] = centre
                 lrad[lk] = max(np.linalg.norm(c - centre, axis=1) + pbound_arr[lps[lk] : lpe[lk]])
+        # bounding capsule of each link (the obstacle cull): start, direction, radius and
+        # 1 / |direction|^2 (0 for a ball)
+        ce0, ced, crad, cinv = np.zeros((L, 3)), np.zeros((L, 3)), np.zeros(L), np.zeros(L)
+        names = {v: k for k, v in m.link_index.items()}
+        for lk in range(L):
+            if lpe[lk] > lps[lk]:
+                e0, e1, crad[lk] = link_capsule([p for p in m.primitives if p.link == names[lk]])
+                ce0[lk], ced[lk] = e0, e1 - e0
+                dd = float(ced[lk] @ ced[lk])
+                cinv[lk] = 1.0 / dd if dd > 0 else 0.0
         have = set(m.collision_links())
         if system.family == "offset":
             robot = [m.link_index[n] for n in m.groups["robot_a"] if n in have]
@@ -665,7 +769,7 @@ class CompiledChecker:
             np.array(robot, dtype=i64), np.array(other, dtype=i64),
             np.array([m.link_index[a] for a, _ in pairs], dtype=i64),
             np.array([m.link_index[b] for _, b in pairs], dtype=i64),
-            Aq, cq,
+            Aq, cq, ce0, ced, crad, cinv,
         )
         self._family = _FAMILY[system.family]
         self._empty_G = np.zeros((0, system.geom_dim))

@@ -1,0 +1,116 @@
+"""Conservative bounding capsules of a link's collision primitives (the compiled checker's cull).
+
+A capsule is a segment ``e0 -> e1`` (link frame) swept by a ball of radius ``radius``. For an
+elongated link (a SCARA arm, a quill) it is several times tighter than the link's bounding
+sphere: the quill of sc3, a cylinder of radius 0.012 m and length 0.42 m, has a bounding
+sphere of radius 0.21 m but a capsule of radius 0.012 m.
+
+Containment is exact, not sampled: the distance to a segment is a convex function, so its
+maximum over a box is attained at one of the 8 corners and its maximum over a cylinder at a
+vertex of the circumscribed prism (the rims replaced by regular polygons circumscribing them,
+which contain the cylinder); a sphere's farthest point lies at its centre's distance plus its
+radius. The segment is chosen among a few candidate axes and lengths to minimise the volume
+of the capsule grown by a typical obstacle radius (what the cull's false candidates scale
+with).
+
+Example:
+    >>> import numpy as np
+    >>> from nscdf.systems.urdf import Primitive
+    >>> cyl = Primitive("quill", "q", "cylinder", (0.012, 0.42), np.eye(4))
+    >>> e0, e1, r = link_capsule([cyl])
+    >>> round(r, 4), round(float(np.linalg.norm(e1 - e0)), 3)
+    (0.0121, 0.42)
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from nscdf.systems.urdf import Primitive
+
+__all__ = ["capsule_distance", "link_capsule", "primitive_hull_points"]
+
+#: sides of the polygons circumscribing a cylinder's rims
+_RIM_SIDES = 32
+#: relative growth of a fitted radius (floating-point slack of the containment)
+_SLACK = 1e-9
+
+
+def primitive_hull_points(p: Primitive) -> tuple[np.ndarray, np.ndarray]:
+    """Points ``(K, 3)`` (link frame) and radii ``(K,)`` whose balls' convex hull contains
+    the primitive: box corners and circumscribed-prism vertices (radius 0), or a sphere's
+    centre (its radius)."""
+    R, t = p.origin[:3, :3], p.origin[:3, 3]
+    if p.kind == "sphere":
+        return t[None].copy(), np.array([float(p.size[0])])
+    if p.kind == "box":
+        h = np.asarray(p.size, dtype=float) / 2
+        local = np.array(list(itertools.product(*[(-x, x) for x in h])))
+    elif p.kind == "cylinder":
+        r, hl = float(p.size[0]), float(p.size[1]) / 2
+        rc = r / math.cos(math.pi / _RIM_SIDES)  # the polygon circumscribes the rim
+        a = 2 * math.pi * np.arange(_RIM_SIDES) / _RIM_SIDES
+        ring = np.stack([rc * np.cos(a), rc * np.sin(a)], axis=1)
+        local = np.concatenate([np.column_stack([ring, np.full(len(a), z)]) for z in (-hl, hl)])
+    else:
+        raise ValueError(f"primitive {p.name!r}: unknown kind {p.kind!r}")
+    return local @ R.T + t, np.zeros(len(local))
+
+
+def capsule_distance(points: np.ndarray, e0: np.ndarray, e1: np.ndarray) -> np.ndarray:
+    """Distance of ``points`` (K, 3) to the segment ``e0 -> e1``."""
+    d = e1 - e0
+    dd = float(d @ d)
+    t = np.zeros(len(points)) if dd == 0 else np.clip((points - e0) @ d / dd, 0.0, 1.0)
+    return np.linalg.norm(points - (e0 + t[:, None] * d), axis=1)
+
+
+def link_capsule(
+    prims: Sequence[Primitive], obstacle_radius: float = 0.05, steps: int = 41
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """A capsule ``(e0, e1, radius)`` in the link frame containing every primitive.
+
+    Candidate axes: the link frame's three axes, the principal axis of the hull points and
+    the axis of each cylinder; the line runs through the middle of the points' extent across
+    it. Along it the segment ends are searched on a grid (``steps`` x ``steps``). The kept
+    capsule minimises the volume of the capsule grown by ``obstacle_radius``.
+    """
+    if not prims:
+        raise ValueError("a capsule needs at least one primitive")
+    pts, rad = map(np.concatenate, zip(*(primitive_hull_points(p) for p in prims)))
+    axes = [np.eye(3)[i] for i in range(3)]
+    centred = pts - pts.mean(axis=0)
+    if len(pts) > 1 and np.any(centred):
+        axes.append(np.linalg.svd(centred, full_matrices=False)[2][0])
+    axes += [p.origin[:3, 2] for p in prims if p.kind == "cylinder"]
+    best = None
+    for u in axes:
+        u = u / np.linalg.norm(u)
+        # two unit vectors across u: the line passes through the middle of the extent
+        v = np.cross(u, np.eye(3)[int(np.argmin(np.abs(u)))])
+        v /= np.linalg.norm(v)
+        w = np.cross(u, v)
+        across = np.stack([pts @ v, pts @ w], axis=1)
+        mid = (across.min(axis=0) + across.max(axis=0)) / 2
+        s = pts @ u
+        perp2 = ((across - mid) ** 2).sum(axis=1)
+        grid = np.linspace(s.min(), s.max(), steps)
+        a, b = np.meshgrid(grid, grid, indexing="ij")
+        ok = a <= b
+        a, b = a[ok], b[ok]
+        # distance of every point to every candidate segment [a, b] on the line
+        gap = np.maximum(np.maximum(a[:, None] - s[None], s[None] - b[:, None]), 0.0)
+        r = (np.sqrt(perp2[None] + gap**2) + rad[None]).max(axis=1)
+        ro = r + obstacle_radius
+        vol = math.pi * ro**2 * (b - a) + 4.0 / 3.0 * math.pi * ro**3
+        k = int(np.argmin(vol))
+        if best is None or vol[k] < best[0]:
+            base = mid[0] * v + mid[1] * w
+            best = (vol[k], base + a[k] * u, base + b[k] * u)
+    _, e0, e1 = best
+    radius = float((capsule_distance(pts, e0, e1) + rad).max())  # recomputed, exact
+    return e0, e1, radius * (1.0 + _SLACK) + 1e-12
