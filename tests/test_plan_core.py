@@ -534,7 +534,8 @@ def random_corridor(rng, n, dim):
 
 def test_corridor_constraints_length_and_backends_agree():
     rng = np.random.default_rng(7)
-    clar, cvx = CorridorSolver("clarabel"), CorridorSolver("cvxpy")
+    # the solvers themselves (no straight-segment certificate: test_corridor_straight_...)
+    clar, cvx = CorridorSolver("clarabel", straight=False), CorridorSolver("cvxpy", straight=False)
     for trial in range(12):
         dim = 2 + trial % 3
         n = int(rng.integers(2, 10))
@@ -554,6 +555,47 @@ def test_corridor_constraints_length_and_backends_agree():
         ref = np.linalg.norm(np.diff(centre_path, axis=0), axis=1).sum()
         assert a.length <= ref + 1e-9
         assert abs(a.length - b.length) < 1e-6
+
+
+def test_corridor_straight_certificate_is_the_program_optimum():
+    """Where the straight segment passes through every lens in order, the solver returns it
+    without a program (status "straight"), and Clarabel's optimum has the same length;
+    elsewhere the program is solved."""
+    rng = np.random.default_rng(3)
+    fast, full = CorridorSolver(), CorridorSolver(straight=False)
+    kinds = []
+    for trial in range(40):
+        dim = 2 + trial % 3
+        n = int(rng.integers(2, 12))
+        if trial % 2:  # balls along a line, jittered: the segment often stays inside
+            c = np.linspace(0, 1, n)[:, None] * rng.normal(size=dim) * n * 0.3
+            c += rng.normal(size=c.shape) * 0.05
+            gap = np.linalg.norm(np.diff(c, axis=0), axis=1).max(initial=0.0)
+            r = np.full(n, 0.6 * gap + 0.1)  # consecutive balls overlap
+            start, goal = c[0] + 0.05 * rng.normal(size=dim), c[-1] + 0.05 * rng.normal(size=dim)
+        else:
+            start, goal, c, r = random_corridor(rng, n, dim)
+        lower, upper = np.minimum(c.min(0), np.minimum(start, goal)) - 2, np.maximum(c.max(0), np.maximum(start, goal)) + 2
+        a, b = fast.solve(start, goal, c, r, lower, upper), full.solve(start, goal, c, r, lower, upper)
+        assert a.ok and b.ok, (a.status, b.status)
+        assert b.status != "straight"
+        kinds.append(a.status == "straight")
+        x = a.points[1:-1]
+        assert np.all(np.linalg.norm(x - c[:-1], axis=1) <= r[:-1])
+        assert np.all(np.linalg.norm(x - c[1:], axis=1) <= r[1:])
+        if kinds[-1]:
+            assert abs(a.length - np.linalg.norm(goal - start)) < 1e-12
+            assert abs(b.length - a.length) < 1e-6  # the program finds the same optimum
+            u = (goal - start) / np.linalg.norm(goal - start)  # the points lie on the segment
+            off = (x - start) - ((x - start) @ u)[:, None] * u
+            assert np.abs(off).max() < 1e-9
+        else:
+            assert a.length == b.length  # solved the same way
+    assert 5 <= sum(kinds) <= 35  # both branches exercised
+    # an L-shaped corridor: the segment leaves it, the program bends the path
+    c = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
+    sol = fast.solve(np.zeros(2), np.array([1.0, 1.0]), c, np.full(3, 0.55))
+    assert sol.ok and sol.status != "straight" and sol.length > np.sqrt(2) + 1e-3
 
 
 def test_corridor_reports_infeasible_and_projection_works():

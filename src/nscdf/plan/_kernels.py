@@ -121,6 +121,44 @@ def lens_inside(x, centres, radii, lower, upper, tol):
 
 
 @njit(cache=True, nogil=True)
+def straight_lens_points(start, goal, centres, radii, shrink, lower, upper, tol, out):
+    """Points ``out`` (n-1, D) on the segment ``start -> goal`` at non-decreasing parameters,
+    each in its lens ``B(c_i, r_i - shrink) ∩ B(c_{i+1}, r_{i+1} - shrink)``; True if they
+    exist and pass the containment check of :func:`lens_inside` with the true radii."""
+    n, d = centres.shape
+    dd = 0.0
+    for j in range(d):
+        dd += (goal[j] - start[j]) ** 2
+    if dd == 0.0:
+        return False
+    t_prev = 0.0
+    lo_prev, hi_prev = 0.0, 0.0
+    for i in range(n):
+        # the segment's parameter interval in ball i: |w + t e|^2 <= r^2, w = s - c, e = g - s
+        b = 0.0
+        ww = 0.0
+        for j in range(d):
+            w = start[j] - centres[i, j]
+            b += w * (goal[j] - start[j])
+            ww += w * w
+        r = radii[i] - shrink
+        disc = b * b - dd * (ww - r * r)
+        if disc < 0.0:
+            return False
+        root = np.sqrt(disc)
+        lo, hi = (-b - root) / dd, (-b + root) / dd
+        if i > 0:  # lens i - 1 between balls i - 1 and i
+            t = max(t_prev, lo_prev, lo, 0.0)
+            if t > min(hi_prev, hi, 1.0):
+                return False
+            t_prev = t
+            for j in range(d):
+                out[i - 1, j] = start[j] + t * (goal[j] - start[j])
+        lo_prev, hi_prev = lo, hi
+    return bool(np.all(lens_inside(out, centres, radii, lower, upper, tol)))
+
+
+@njit(cache=True, nogil=True)
 def prune_corridor(centres, radii, joins, ball, tol):
     """Indices of the corridor balls to keep and the joins between kept balls (see
     :func:`nscdf.plan.pbrm._prune_corridor`); ``ball`` is the code of a ball join."""

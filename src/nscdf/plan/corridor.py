@@ -16,6 +16,12 @@ Two backends solve the same second-order cone program:
 * ``"cvxpy"``: a vectorised DPP problem with Parameters for centres, radii, start, goal
   and limits, cached per ``(n, D)`` so that a query only re-solves.
 
+Before either, the straight segment from start to goal is tested against the lenses
+(:func:`straight_through_lenses`): when it passes through all of them in order it is the
+optimum (its length is the program's lower bound) and no program is solved. Corridor runs
+between checked path pieces are often like that: 41 of 51 runs in 40 sc4 and wd paper
+queries, each a 0.2-0.7 ms Clarabel solve before.
+
 The solution is post-checked: intermediate points outside a ball are projected back into
 the lens ``B_{i-1} ∩ B_i``; if that fails, ``ok`` is False and callers must fall back.
 
@@ -31,15 +37,16 @@ Example:
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import sparse
 
-from nscdf.plan._kernels import lens_inside
+from nscdf.plan._kernels import lens_inside, straight_lens_points
 
-__all__ = ["CorridorSolution", "CorridorSolver", "project_into_lens"]
+__all__ = ["CorridorSolution", "CorridorSolver", "project_into_lens", "straight_through_lenses"]
 
 logger = logging.getLogger(__name__)
 
@@ -109,6 +116,37 @@ def project_into_lens(
     lam = np.minimum(_max_step_in_ball(p - ca, v, ra_s), _max_step_in_ball(p - cb, v, rb_s))
     lam = np.clip(lam, 0.0, 1.0)
     return p + lam[:, None] * v
+
+
+def straight_through_lenses(
+    start: np.ndarray,
+    goal: np.ndarray,
+    centres: np.ndarray,
+    radii: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    shrink: float = 1e-7,
+    tol: float = 1e-12,
+) -> np.ndarray | None:
+    """Intermediate points of the straight segment ``start -> goal`` if it passes through
+    every lens ``B_{i-1} ∩ B_i`` (radii reduced by ``shrink``) in order, else None.
+
+    The segment ``s + t (g - s)`` meets each ball in a parameter interval, so lens i holds
+    the interval ``[lo_i, hi_i]``; points at non-decreasing ``t_i`` exist iff the running
+    maximum of ``lo`` stays below ``hi``. Then each piece ``x_i -> x_{i+1}`` lies in the
+    convex ball ``B_i`` and the path has length ``|g - s|``, the lower bound of the corridor
+    program: it is the program's optimum, no solver needed. The points are checked like a
+    solver's (true radii plus ``tol``, inside ``[lower, upper]``).
+
+    Returns:
+        (n - 1, D) points ``x_2..x_n`` (the program's variables), or None.
+    """
+    out = np.empty((len(radii) - 1, len(start)))
+    f = np.ascontiguousarray
+    ok = straight_lens_points(f(start, dtype=float), f(goal, dtype=float), f(centres, dtype=float),
+                              f(radii, dtype=float), float(shrink), f(lower, dtype=float),
+                              f(upper, dtype=float), float(tol), out)
+    return out if ok else None
 
 
 class _ClarabelCorridor:
@@ -266,12 +304,17 @@ class CorridorSolver:
         shrink: radii are reduced by this amount inside the program, so that solver
             tolerance cannot push points outside the true balls.
         tol: slack allowed in the final containment check (floating point only).
+        straight: first test whether the straight segment passes through every lens in
+            order (:func:`straight_through_lenses`); if so it is the optimum and no program
+            is solved (status ``"straight"``).
     """
 
-    def __init__(self, backend: str = "clarabel", shrink: float = 1e-7, tol: float = 1e-12) -> None:
+    def __init__(self, backend: str = "clarabel", shrink: float = 1e-7, tol: float = 1e-12,
+                 straight: bool = True) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"unknown corridor backend {backend!r}; choose one of {BACKENDS}")
         self.backend = backend
+        self.straight = bool(straight)
         self.shrink = float(shrink)
         self.tol = float(tol)
         # programs depend only on (corridor length, D, backend): shared by every solver in
@@ -300,10 +343,14 @@ class CorridorSolver:
         _WARM.add((dim, max_balls))
         e = np.zeros(dim)
         e[0] = 1.0
-        for n in range(2, max_balls + 1):
-            c = np.arange(n)[:, None] * e  # balls of radius 1 on a line, 1 apart
-            for lo in (-np.full(dim, 1e3), np.full(dim, -0.5)):  # without / with limit rows
-                self.solve(c[0], c[-1], c, np.ones(n), lo, np.full(dim, 1e3))
+        straight, self.straight = self.straight, False  # these corridors are straight
+        try:
+            for n in range(2, max_balls + 1):
+                c = np.arange(n)[:, None] * e  # balls of radius 1 on a line, 1 apart
+                for lo in (-np.full(dim, 1e3), np.full(dim, -0.5)):  # without / with limit rows
+                    self.solve(c[0], c[-1], c, np.ones(n), lo, np.full(dim, 1e3))
+        finally:
+            self.straight = straight
 
     def solve(
         self,
@@ -350,6 +397,12 @@ class CorridorSolver:
                 (time.perf_counter() - t0) * 1e3,
             )
         r_prog = radii - self.shrink
+        X = (straight_through_lenses(start, goal, centres, radii, lower, upper, self.shrink,
+                                     self.tol) if self.straight else None)
+        if X is not None:  # the straight segment is the optimum (its length is the bound)
+            pts = np.vstack([start, X, goal])
+            return CorridorSolution(pts, math.dist(start.tolist(), goal.tolist()), True,
+                                    "straight", self.backend, (time.perf_counter() - t0) * 1e3)
         # balls inside the limits: every lens point is, so the box rows can go (clarabel)
         box = self.backend != "clarabel" or bool(
             np.any(centres - radii[:, None] < lower) or np.any(centres + radii[:, None] > upper))
