@@ -6,9 +6,10 @@ for whole densified segments) from the same URDF primitives and SRDF pairs as th
 checkers, with the closed-form tests of :mod:`nscdf.collision.primitives` written out as
 scalar code. Per configuration the kernel runs forward kinematics once and shares it
 between the self-collision pairs and every obstacle; each moving link's bounding sphere is
-tested against all obstacles in a branch-free loop over contiguous columns, and only the
-obstacles it meets go on to the link's primitives, whose world poses are computed on first
-use; a (configuration, obstacle) test stops at the first touching primitive pair, and
+tested against all obstacles in a branch-free loop over contiguous columns, sphere
+obstacles it meets are tested against the link's bounding capsule (:mod:`.bounds`), and only
+the obstacles left go on to the link's primitives, whose world poses are computed on first
+use; self pairs (and mr's robot pairs) are culled by link spheres, then capsules; a (configuration, obstacle) test stops at the first touching primitive pair, and
 ``in_collision`` at the first hit of the configuration. Links that never move are decided
 once per obstacle set. There is no per-call array work beyond input validation, so it is
 fast for one configuration (about 10 us, most of it Python) and for millions (cache-sized
