@@ -575,8 +575,10 @@ def test_corridor_straight_certificate_is_the_program_optimum():
             start, goal = c[0] + 0.05 * rng.normal(size=dim), c[-1] + 0.05 * rng.normal(size=dim)
         else:
             start, goal, c, r = random_corridor(rng, n, dim)
-        lower, upper = np.minimum(c.min(0), np.minimum(start, goal)) - 2, np.maximum(c.max(0), np.maximum(start, goal)) + 2
-        a, b = fast.solve(start, goal, c, r, lower, upper), full.solve(start, goal, c, r, lower, upper)
+        lower = np.minimum(c.min(0), np.minimum(start, goal)) - 2
+        upper = np.maximum(c.max(0), np.maximum(start, goal)) + 2
+        a = fast.solve(start, goal, c, r, lower, upper)
+        b = full.solve(start, goal, c, r, lower, upper)
         assert a.ok and b.ok, (a.status, b.status)
         assert b.status != "straight"
         kinds.append(a.status == "straight")

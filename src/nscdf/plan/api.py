@@ -213,10 +213,10 @@ def _batched_validity(system: System, world: World) -> Callable[[np.ndarray], np
     return lambda q: ~chk.in_collision(q, world)
 
 
-#: validity checkers of the OMPL baselines: name -> factory(system, world) -> is_valid
 #: uniform samples of the free-space probe before an offline build (a few milliseconds)
 FREE_PROBE = 10_000
 
+#: validity checkers of the OMPL baselines: name -> factory(system, world) -> is_valid
 CHECKERS: dict[str, Callable[[System, World], Callable[[np.ndarray], np.ndarray]]] = {
     "fcl": _fcl_validity,
     "batched": _batched_validity,
