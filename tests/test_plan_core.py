@@ -554,7 +554,40 @@ def test_corridor_constraints_length_and_backends_agree():
         centre_path = np.vstack([start, c, goal])
         ref = np.linalg.norm(np.diff(centre_path, axis=0), axis=1).sum()
         assert a.length <= ref + 1e-9
-        assert abs(a.length - b.length) < 1e-6
+        # Clarabel runs at a 1e-7 relative gap (corridor.py), cvxpy at its default 1e-8
+        assert abs(a.length - b.length) <= 1e-6 * (1.0 + b.length)
+
+
+def test_corridor_reduced_program_is_the_full_programs_optimum():
+    """The program over the lenses where the path bends gives the full program's optimum,
+    with points in every lens, also when the guess of those lenses is empty and every kept
+    lens must come from the missed-lens rounds; it solves fewer lenses than the corridor has."""
+    rng = np.random.default_rng(11)
+    full = CorridorSolver(straight=False, reduce=False)
+    guess = CorridorSolver(straight=False)
+    rounds_only = CorridorSolver(straight=False, bend_sweeps=0, max_rounds=64)
+    smaller = 0
+    for trial in range(30):
+        dim = 2 + trial % 3
+        n = int(rng.integers(3, 25))
+        start, goal, c, r = random_corridor(rng, n, dim)
+        lower, upper = c.min(0) - 2, c.max(0) + 2
+        ref = full.solve(start, goal, c, r, lower, upper)
+        assert ref.ok and ref.n_lenses == n - 1, ref.status
+        for solver in (guess, rounds_only):
+            sol = solver.solve(start, goal, c, r, lower, upper)
+            assert sol.ok, sol.status
+            x = sol.points[1:-1]
+            assert x.shape == (n - 1, dim)
+            assert np.all(np.linalg.norm(x - c[:-1], axis=1) <= r[:-1] + 1e-12)
+            assert np.all(np.linalg.norm(x - c[1:], axis=1) <= r[1:] + 1e-12)
+            assert np.all((x >= lower) & (x <= upper))
+            assert abs(sol.length - ref.length) <= 1e-6 * (1.0 + ref.length), (trial, solver.bend_sweeps)
+            assert sol.n_lenses <= n - 1
+            smaller += solver is guess and sol.n_lenses < n - 1
+    assert smaller >= 20  # the reduction is the common case on random corridors
+    with pytest.raises(ValueError, match="bend_sweeps"):
+        CorridorSolver(bend_sweeps=-1)
 
 
 def test_corridor_straight_certificate_is_the_program_optimum():
@@ -562,7 +595,7 @@ def test_corridor_straight_certificate_is_the_program_optimum():
     without a program (status "straight"), and Clarabel's optimum has the same length;
     elsewhere the program is solved."""
     rng = np.random.default_rng(3)
-    fast, full = CorridorSolver(), CorridorSolver(straight=False)
+    fast, full = CorridorSolver(reduce=False), CorridorSolver(straight=False, reduce=False)
     kinds = []
     for trial in range(40):
         dim = 2 + trial % 3

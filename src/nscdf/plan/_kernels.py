@@ -99,9 +99,9 @@ def predecessor_path(pred_row, s, g):
 
 
 @njit(cache=True, nogil=True)
-def lens_inside(x, centres, radii, lower, upper, tol):
-    """(n-1,) whether each ``x[i]`` lies in ``B(c_i, r_i + tol) ∩ B(c_{i+1}, r_{i+1} + tol)``
-    and inside ``[lower, upper]``."""
+def lens_pair_inside(x, ca, ra, cb, rb, lower, upper, tol):
+    """(k,) whether each ``x[i]`` lies in ``B(ca_i, ra_i + tol) ∩ B(cb_i, rb_i + tol)`` and
+    inside ``[lower, upper]`` (any lenses, :func:`lens_inside` for consecutive balls)."""
     k, d = x.shape
     out = np.empty(k, dtype=np.bool_)
     for i in range(k):
@@ -112,12 +112,134 @@ def lens_inside(x, centres, radii, lower, upper, tol):
             v = x[i, j]
             if v < lower[j] or v > upper[j]:
                 ok = False
-            ea = v - centres[i, j]
-            eb = v - centres[i + 1, j]
-            sa += ea * ea
-            sb += eb * eb
-        out[i] = ok and np.sqrt(sa) <= radii[i] + tol and np.sqrt(sb) <= radii[i + 1] + tol
+            sa += (v - ca[i, j]) ** 2
+            sb += (v - cb[i, j]) ** 2
+        out[i] = ok and np.sqrt(sa) <= ra[i] + tol and np.sqrt(sb) <= rb[i] + tol
     return out
+
+
+@njit(cache=True, nogil=True)
+def lens_inside(x, centres, radii, lower, upper, tol):
+    """(n-1,) whether each ``x[i]`` lies in ``B(c_i, r_i + tol) ∩ B(c_{i+1}, r_{i+1} + tol)``
+    and inside ``[lower, upper]``."""
+    return lens_pair_inside(x, centres[:-1], radii[:-1], centres[1:], radii[1:], lower, upper, tol)
+
+
+@njit(cache=True, nogil=True)
+def _ball_interval(p, e, dd, c, r):
+    """Parameter interval ``[lo, hi]`` of ``p + t e`` inside ``B(c, r)`` (empty: lo > hi)."""
+    b = 0.0
+    ww = 0.0
+    for j in range(p.shape[0]):
+        w = p[j] - c[j]
+        b += w * e[j]
+        ww += w * w
+    if dd == 0.0:
+        return (-np.inf, np.inf) if ww <= r * r else (1.0, 0.0)
+    disc = b * b - dd * (ww - r * r)
+    if disc < 0.0:
+        return 1.0, 0.0
+    root = np.sqrt(disc)
+    return (-b - root) / dd, (-b + root) / dd
+
+
+@njit(cache=True, nogil=True)
+def bend_lenses(start, goal, centres, radii, shrink, sweeps, thr, mask):
+    """Guess the lenses where the shortest corridor path bends: ``sweeps`` Gauss-Seidel
+    passes of string pulling (each point moved to the point of its neighbours' chord
+    nearest to it, then pulled into its lens by alternating projections on the two
+    shrunken balls), from the chord midpoints of the lenses; ``mask[i]`` is set where the
+    resulting path turns at lens i by more than ``thr`` times the two radii (length saved
+    by cutting the corner). Only a guess: :func:`fill_lens_pieces` decides."""
+    n, d = centres.shape
+    L = n - 1
+    X = np.empty((L, d))
+    for i in range(L):  # chord midpoint on the centre line
+        ra, rb = radii[i] - shrink, radii[i + 1] - shrink
+        dist = 0.0
+        for j in range(d):
+            dist += (centres[i + 1, j] - centres[i, j]) ** 2
+        dist = np.sqrt(dist)
+        s = 0.5 * (max(dist - rb, -ra) + min(ra, dist + rb))
+        for j in range(d):
+            u = (centres[i + 1, j] - centres[i, j]) / dist if dist > 0 else 0.0
+            X[i, j] = centres[i, j] + s * u
+    y = np.empty(d)
+    for _ in range(sweeps):
+        for i in range(L):
+            p = start if i == 0 else X[i - 1]
+            q = goal if i == L - 1 else X[i + 1]
+            dd = 0.0
+            te = 0.0
+            for j in range(d):
+                e = q[j] - p[j]
+                dd += e * e
+                te += (X[i, j] - p[j]) * e
+            t = 0.0 if dd == 0.0 else min(max(te / dd, 0.0), 1.0)
+            for j in range(d):
+                y[j] = p[j] + t * (q[j] - p[j])
+            for _k in range(3):
+                for c in (i, i + 1):
+                    r = radii[c] - shrink
+                    nn = 0.0
+                    for j in range(d):
+                        nn += (y[j] - centres[c, j]) ** 2
+                    nn = np.sqrt(nn)
+                    if nn > r:
+                        for j in range(d):
+                            y[j] = centres[c, j] + (y[j] - centres[c, j]) * (r / nn)
+            X[i] = y
+    for i in range(L):
+        p = start if i == 0 else X[i - 1]
+        q = goal if i == L - 1 else X[i + 1]
+        a = 0.0
+        b = 0.0
+        c = 0.0
+        for j in range(d):
+            a += (X[i, j] - p[j]) ** 2
+            b += (q[j] - X[i, j]) ** 2
+            c += (q[j] - p[j]) ** 2
+        mask[i] = np.sqrt(a) + np.sqrt(b) - np.sqrt(c) > thr * (radii[i] + radii[i + 1])
+
+
+@njit(cache=True, nogil=True)
+def fill_lens_pieces(start, goal, centres, radii, shrink, kept, X, missed):
+    """Points of the lenses not ``kept`` on the polyline ``start -> X[kept] -> goal``.
+
+    Between consecutive kept points (or the ends) the straight piece must pass through
+    the lenses ``B(c_i, r_i - shrink) ∩ B(c_{i+1}, r_{i+1} - shrink)`` in between at
+    non-decreasing parameters (running maximum of the intervals, as
+    :func:`straight_lens_points`); where it does, ``X[i]`` is set to that point, so the
+    polyline through every ``X`` has the length of the one through the kept points only.
+    Where it does not, ``missed[i]`` is set. Returns the number of missed lenses."""
+    n, d = centres.shape
+    L = n - 1
+    e = np.empty(d)
+    n_missed = 0
+    ia = -1
+    for ib in range(L + 1):
+        if ib < L and not kept[ib]:
+            continue
+        p = start if ia < 0 else X[ia]
+        q = goal if ib == L else X[ib]
+        dd = 0.0
+        for j in range(d):
+            e[j] = q[j] - p[j]
+            dd += e[j] * e[j]
+        t_prev = 0.0
+        for i in range(ia + 1, ib):
+            lo_a, hi_a = _ball_interval(p, e, dd, centres[i], radii[i] - shrink)
+            lo_b, hi_b = _ball_interval(p, e, dd, centres[i + 1], radii[i + 1] - shrink)
+            t = max(t_prev, lo_a, lo_b, 0.0)
+            if t > min(hi_a, hi_b, 1.0):
+                missed[i] = True
+                n_missed += 1
+                continue
+            t_prev = t
+            for j in range(d):
+                X[i, j] = p[j] + t * e[j]
+        ia = ib
+    return n_missed
 
 
 @njit(cache=True, nogil=True)
@@ -125,36 +247,16 @@ def straight_lens_points(start, goal, centres, radii, shrink, lower, upper, tol,
     """Points ``out`` (n-1, D) on the segment ``start -> goal`` at non-decreasing parameters,
     each in its lens ``B(c_i, r_i - shrink) ∩ B(c_{i+1}, r_{i+1} - shrink)``; True if they
     exist and pass the containment check of :func:`lens_inside` with the true radii."""
-    n, d = centres.shape
+    n = centres.shape[0]
     dd = 0.0
-    for j in range(d):
+    for j in range(start.shape[0]):
         dd += (goal[j] - start[j]) ** 2
     if dd == 0.0:
         return False
-    t_prev = 0.0
-    lo_prev, hi_prev = 0.0, 0.0
-    for i in range(n):
-        # the segment's parameter interval in ball i: |w + t e|^2 <= r^2, w = s - c, e = g - s
-        b = 0.0
-        ww = 0.0
-        for j in range(d):
-            w = start[j] - centres[i, j]
-            b += w * (goal[j] - start[j])
-            ww += w * w
-        r = radii[i] - shrink
-        disc = b * b - dd * (ww - r * r)
-        if disc < 0.0:
-            return False
-        root = np.sqrt(disc)
-        lo, hi = (-b - root) / dd, (-b + root) / dd
-        if i > 0:  # lens i - 1 between balls i - 1 and i
-            t = max(t_prev, lo_prev, lo, 0.0)
-            if t > min(hi_prev, hi, 1.0):
-                return False
-            t_prev = t
-            for j in range(d):
-                out[i - 1, j] = start[j] + t * (goal[j] - start[j])
-        lo_prev, hi_prev = lo, hi
+    none = np.zeros(n - 1, dtype=np.bool_)
+    missed = np.zeros(n - 1, dtype=np.bool_)
+    if fill_lens_pieces(start, goal, centres, radii, shrink, none, out, missed):
+        return False
     return bool(np.all(lens_inside(out, centres, radii, lower, upper, tol)))
 
 

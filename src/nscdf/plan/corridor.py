@@ -44,13 +44,22 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import sparse
 
-from nscdf.plan._kernels import lens_inside, straight_lens_points
+from nscdf.plan._kernels import (
+    bend_lenses,
+    fill_lens_pieces,
+    lens_inside,
+    lens_pair_inside,
+    straight_lens_points,
+)
 
 __all__ = ["CorridorSolution", "CorridorSolver", "project_into_lens", "straight_through_lenses"]
 
 logger = logging.getLogger(__name__)
 
 BACKENDS = ("clarabel", "cvxpy")
+# a lens where the guessed path saves more than this times the two radii by cutting the
+# corner is kept in the reduced program (a wrong guess costs a round, never optimality)
+_BEND_TOL = 1e-4
 
 
 @dataclass
@@ -65,6 +74,8 @@ class CorridorSolution:
         backend: ``"clarabel"`` or ``"cvxpy"``.
         solve_ms: wall-clock time of build/update plus solve, in milliseconds.
         n_projected: intermediate points that had to be projected back into their lens.
+        n_lenses: lenses (points) in the conic program solved last: fewer than ``n - 1``
+            when the reduced program decided it, 0 without a program (straight, trivial).
     """
 
     points: np.ndarray
@@ -74,6 +85,7 @@ class CorridorSolution:
     backend: str
     solve_ms: float
     n_projected: int = 0
+    n_lenses: int = 0
 
 
 def _lens_point(ca: np.ndarray, ra: np.ndarray, cb: np.ndarray, rb: np.ndarray) -> np.ndarray:
@@ -185,7 +197,6 @@ class _ClarabelCorridor:
                 vals.append(np.ones(dim))
         # ball cones (r, x_i - c) for intermediate i in both B_{i-1} and B_i
         self.off_ball = self.off_seg + n * (dim + 1)
-        self.ball_index = np.repeat(np.arange(n - 1), 2) + np.tile([0, 1], n - 1)
         for k, i in enumerate(np.repeat(np.arange(n - 1), 2)):
             r0 = self.off_ball + k * (dim + 1)
             rows.append(r0 + 1 + d_idx)
@@ -205,10 +216,12 @@ class _ClarabelCorridor:
         settings = clarabel.DefaultSettings()
         settings.verbose = False
         settings.presolve_enable = False  # required for data updates
-        # 1e-6 (default 1e-8): three interior-point iterations fewer (about 20 % of a solve,
-        # measured at 20 balls), the length changes by ~1e-8; points the looser feasibility
-        # leaves outside a ball are projected into their lens by the post-check
-        settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-6
+        # 1e-7 (default 1e-8): fewer interior-point iterations; points the looser
+        # feasibility leaves outside a ball are projected into their lens by the post-check.
+        # Lengths within 2e-6 of cvxpy's (1e-8) on 28 mr corridors, reduced programs
+        # included; at 1e-6 the reduced programs were up to 2.3e-5 longer, at no measurable
+        # time saved (paired, same corridors)
+        settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-7
         # iterative refinement of each KKT solve to 1e-8 (default 1e-12 / 1e-13) is ample
         # for a 1e-6 interior-point tolerance: 13-17 % less per solve, same iterations and
         # the same length to 7 digits (measured on 11- and 27-ball corridors in 3 and 4 D)
@@ -218,7 +231,14 @@ class _ClarabelCorridor:
         self._clarabel = clarabel
 
     def rhs(self, start, goal, centres, radii, lower, upper) -> np.ndarray:
-        """Assemble ``b`` (vectorised) for one query."""
+        """Assemble ``b`` (vectorised) for one query: lens k is ``B_k ∩ B_{k+1}``."""
+        return self.rhs_lenses(start, goal, centres[:-1], radii[:-1], centres[1:], radii[1:],
+                               lower, upper)
+
+    def rhs_lenses(self, start, goal, ca, ra, cb, rb, lower, upper) -> np.ndarray:
+        """``b`` for ``n - 1`` points, point k in ``B(ca_k, ra_k) ∩ B(cb_k, rb_k)`` (any
+        lenses, not necessarily of consecutive balls: the reduced programs of
+        :meth:`CorridorSolver.solve`)."""
         n, dim, nx = self.n, self.dim, self.nx
         b = np.zeros(self.n_rows)
         if self.box:
@@ -227,8 +247,9 @@ class _ClarabelCorridor:
         b[self.off_seg + 1 : self.off_seg + 1 + dim] = -start
         last = self.off_seg + (n - 1) * (dim + 1)
         b[last + 1 : last + 1 + dim] += goal
-        bi = self.ball_index
-        b[self.off_ball :] = np.hstack([radii[bi, None], -centres[bi]]).reshape(-1)
+        blk = b[self.off_ball :].reshape(n - 1, 2, dim + 1)  # a view: (point, ball, cone row)
+        blk[:, 0, 0], blk[:, 0, 1:] = ra, -ca
+        blk[:, 1, 0], blk[:, 1, 1:] = rb, -cb
         return b
 
     def solve(self, b: np.ndarray) -> tuple[np.ndarray | None, str]:
@@ -310,11 +331,18 @@ class CorridorSolver:
     """
 
     def __init__(self, backend: str = "clarabel", shrink: float = 1e-7, tol: float = 1e-12,
-                 straight: bool = True) -> None:
+                 straight: bool = True, reduce: bool = True, bend_sweeps: int = 20,
+                 max_rounds: int = 8) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"unknown corridor backend {backend!r}; choose one of {BACKENDS}")
+        if bend_sweeps < 0 or max_rounds < 1:
+            raise ValueError(f"bend_sweeps must be >= 0 and max_rounds >= 1, got {bend_sweeps}, "
+                             f"{max_rounds}")
         self.backend = backend
         self.straight = bool(straight)
+        self.reduce = bool(reduce)
+        self.bend_sweeps = int(bend_sweeps)
+        self.max_rounds = int(max_rounds)
         self.shrink = float(shrink)
         self.tol = float(tol)
         # programs depend only on (corridor length, D, backend): shared by every solver in
@@ -343,14 +371,20 @@ class CorridorSolver:
         _WARM.add((dim, max_balls))
         e = np.zeros(dim)
         e[0] = 1.0
-        straight, self.straight = self.straight, False  # these corridors are straight
+        # these corridors are straight: solve their full programs
+        straight, reduce, self.straight, self.reduce = self.straight, self.reduce, False, False
         try:
             for n in range(2, max_balls + 1):
                 c = np.arange(n)[:, None] * e  # balls of radius 1 on a line, 1 apart
                 for lo in (-np.full(dim, 1e3), np.full(dim, -0.5)):  # without / with limit rows
                     self.solve(c[0], c[-1], c, np.ones(n), lo, np.full(dim, 1e3))
         finally:
-            self.straight = straight
+            self.straight, self.reduce = straight, reduce
+        if self.reduce and dim >= 2:  # an L-shaped corridor: the reduced program's kernels
+            c = np.zeros((3, dim))
+            c[1:, 0] = 1.0
+            c[2, 1] = 1.0
+            self.solve(c[0], c[2], c, np.full(3, 0.55))
 
     def solve(
         self,
@@ -406,11 +440,17 @@ class CorridorSolver:
         # balls inside the limits: every lens point is, so the box rows can go (clarabel)
         box = self.backend != "clarabel" or bool(
             np.any(centres - radii[:, None] < lower) or np.any(centres + radii[:, None] > upper))
-        prog = self._program(n, dim, box)
-        if self.backend == "clarabel":
-            X, status = prog.solve(prog.rhs(start, goal, centres, r_prog, lower, upper))
+        n_lenses = n - 1
+        if self.backend == "clarabel" and self.reduce and n > 2:
+            X, status, n_lenses = self._solve_reduced(start, goal, centres, radii, lower, upper, box)
         else:
-            X, status = prog.solve(start, goal, centres, r_prog, lower, upper)
+            X = None
+        if X is None and n_lenses == n - 1:  # the full program
+            prog = self._program(n, dim, box)
+            if self.backend == "clarabel":
+                X, status = prog.solve(prog.rhs(start, goal, centres, r_prog, lower, upper))
+            else:
+                X, status = prog.solve(start, goal, centres, r_prog, lower, upper)
         if X is None:
             return self._fail(start, goal, dim, status, t0)
         X, n_proj, ok = self._verify(X, centres, radii, lower, upper)
@@ -419,8 +459,59 @@ class CorridorSolver:
         pts = np.vstack([start, X, goal])
         length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
         return CorridorSolution(
-            pts, length, True, status, self.backend, (time.perf_counter() - t0) * 1e3, n_proj
+            pts, length, True, status, self.backend, (time.perf_counter() - t0) * 1e3, n_proj,
+            n_lenses,
         )
+
+    def _solve_reduced(self, start, goal, centres, radii, lower, upper, box):
+        """The program over the lenses where the path bends only (Clarabel).
+
+        A guess of those lenses (:func:`~nscdf.plan._kernels.bend_lenses`) is solved as a
+        smaller program (points in the kept lenses only); its optimum is a lower bound of
+        the full program's (dropping points never lengthens a path). Where every straight
+        piece between consecutive kept points passes through the dropped lenses in order
+        (:func:`~nscdf.plan._kernels.fill_lens_pieces`), points on the pieces complete a
+        feasible solution of the full program with that length, hence its optimum; else
+        the missed lenses are added and the program re-solved, up to ``max_rounds``.
+
+        Returns:
+            ``(X (n-1, D) or None, status, lenses in the last program solved)``; the count
+            is ``n - 1`` when the caller must solve the full program (rounds exhausted).
+        """
+        n, dim = centres.shape
+        L = n - 1
+        kept = np.zeros(L, dtype=np.bool_)
+        if self.bend_sweeps:  # else no guess: the rounds add every lens the pieces miss
+            bend_lenses(start, goal, centres, radii, self.shrink, self.bend_sweeps, _BEND_TOL, kept)
+        X = np.empty((L, dim))
+        missed = np.zeros(L, dtype=np.bool_)
+        status = "straight"  # no lens kept: the straight segment (then it misses some)
+        for _ in range(self.max_rounds):
+            idx = np.flatnonzero(kept)
+            k = len(idx)
+            if k == L:
+                return None, status, L
+            if k:
+                prog = self._program(k + 1, dim, box)
+                ia, ib = idx, idx + 1
+                Xk, status = prog.solve(prog.rhs_lenses(
+                    start, goal, centres[ia], radii[ia] - self.shrink, centres[ib],
+                    radii[ib] - self.shrink, lower, upper))
+                if Xk is None:  # a relaxation: the full program decides (and reports)
+                    return None, status, L
+                # the kept points into their lenses first: the pieces are drawn between them
+                bad = ~lens_pair_inside(Xk, centres[ia], radii[ia], centres[ib], radii[ib],
+                                        lower, upper, self.tol)
+                if bad.any():
+                    Xk[bad] = np.clip(project_into_lens(
+                        Xk[bad], centres[ia][bad], radii[ia][bad], centres[ib][bad],
+                        radii[ib][bad], self.shrink), lower, upper)
+                X[idx] = Xk
+            missed[:] = False
+            if fill_lens_pieces(start, goal, centres, radii, self.shrink, kept, X, missed) == 0:
+                return X, status, k
+            kept |= missed
+        return None, status, L
 
     def _fail(self, start, goal, dim, status, t0) -> CorridorSolution:
         logger.debug("corridor program failed: %s", status)
