@@ -260,6 +260,22 @@ def test_compiled_segments_equal_densified_exact_checks(sid):
         chk.segments_valid(a, b, world, 0.0)
     with pytest.raises(ValueError, match="same shape"):
         chk.segments_valid(a, b[:3], world, 0.02)
+    # bound to the world: the same answers, and the same errors for bad input
+    valid = chk.segments_validator(world, 0.02)
+    np.testing.assert_array_equal(valid(a, b), want)
+    np.testing.assert_array_equal(valid(a, b, first_only=True), first)
+    np.testing.assert_array_equal(valid(a[:20].tolist(), a[:20].tolist()), one)
+    bad = a[:3].copy()
+    bad[1, 0] = s.upper[0] + 0.1
+    with pytest.raises(ValueError, match="outside its limits"):
+        valid(a[:3], bad)
+    bad[1, 0] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        valid(bad, a[:3])
+    with pytest.raises(ValueError, match="same shape"):
+        valid(a, b[:3])
+    with pytest.raises(ValueError, match="resolution"):
+        chk.segments_validator(world, -1.0)
 
 
 @pytest.mark.parametrize("sid", ["sc3", "mr", "wd"])

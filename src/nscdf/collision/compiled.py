@@ -638,6 +638,17 @@ def _segments_kernel(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robo
 
 
 @njit(**_JIT)
+def _rows_inside(a, b, lo, hi):
+    """Whether every row of ``a`` and ``b`` (same shape, (S, D)) lies in ``[lo, hi]`` (NaN
+    fails)."""
+    for k in range(a.shape[0]):
+        for d in range(a.shape[1]):
+            if not (lo[d] <= a[k, d] <= hi[d] and lo[d] <= b[k, d] <= hi[d]):
+                return False
+    return True
+
+
+@njit(**_JIT)
 def _shortcut_kernel(P, res, fmask, flo, fhi, G, family, M, robot, fixed_hit, err, keep):
     """:func:`nscdf.plan.result.greedy_shortcut` of the polyline ``P`` (n, D) in the kernel: from each kept
     vertex ``i`` the furthest later vertex ``j >= i + 2`` whose segment
@@ -942,6 +953,37 @@ class CompiledChecker:
                          self._model, self._moving_links, fixed, err, free)
         self._raise_on(err)
         return free
+
+    def segments_validator(self, world: World, resolution: float):
+        """:meth:`segments_valid` for one world and resolution, with the kernel's world
+        arguments bound: ``f(a, b, first_only=False) -> (S,) bool``. For callers checking a
+        few short segments per call (a planner's query links), where validation and set-up
+        cost more than the states; inputs are still checked (in one compiled pass; anything
+        unusual goes through :meth:`segments_valid`, which names the problem)."""
+        if not (resolution > 0 and math.isfinite(resolution)):
+            raise ValueError(f"resolution must be a positive finite number, got {resolution}")
+        if self._seg_feasibility is None:
+            return lambda a, b, first_only=False: self.segments_valid(a, b, world, resolution, first_only)
+        G = self._world_G(world)
+        err = np.zeros(1, dtype=np.int64)
+        fixed = self._fixed_hit(G, err)
+        fmask, flo, fhi = self._seg_feasibility
+        lo, hi = self.system._limits_tol
+        dof, res = self.system.dof, float(resolution)
+        family, model, moving = self._family, self._model, self._moving_links
+
+        def valid(a, b, first_only: bool = False) -> np.ndarray:
+            if (type(a) is not np.ndarray or type(b) is not np.ndarray or a.dtype != np.float64
+                    or b.dtype != np.float64 or a.ndim != 2 or a.shape != b.shape
+                    or a.shape[1] != dof or not _rows_inside(a, b, lo, hi)):
+                return self.segments_valid(a, b, world, resolution, first_only)
+            free = np.zeros(len(a), dtype=np.bool_)
+            _segments_kernel(a, b, res, bool(first_only), fmask, flo, fhi, G, family, model,
+                             moving, fixed, err, free)
+            self._raise_on(err)
+            return free
+
+        return valid
 
     def shortcut(self, path, world: World, resolution: float) -> tuple[np.ndarray, int]:
         """Greedy shortcuts of a polyline in one call: from each kept vertex, the furthest

@@ -243,6 +243,7 @@ class _PBRMBackend:
         self.impl: PBRMPlanner | None = None
         self._valid = None  # hybrid checker, created on first use
         self._seg_checker = None  # its whole-segment form, if it has one
+        self._seg_valid = None  # that form's segments_valid, bound to the world
 
     def build(self) -> dict:
         p = self.p
@@ -306,6 +307,7 @@ class _PBRMBackend:
             self._seg_checker = _SEGMENT_CHECKERS.get(p.settings.hybrid_checker)
             if self._seg_checker is not None:
                 self._seg_checker = self._seg_checker(p.system, n_threads=1)
+                self._seg_valid = self._seg_checker.segments_validator(p.world, p.settings.resolution)
 
     def _path_shortcut(self, path: np.ndarray) -> tuple[np.ndarray, int]:
         """Greedy checked shortcuts of a path (:meth:`PBRMPlanner._shortcut`) in one call
@@ -321,7 +323,7 @@ class _PBRMBackend:
         p = self.p
         self._checkers()
         if self._seg_checker is not None and len(a):  # one compiled call for all segments
-            return self._seg_checker.segments_valid(a, b, p.world, p.settings.resolution, first_only)
+            return self._seg_valid(a, b, first_only)
         out = np.zeros(len(a), dtype=bool)
         if first_only:
             for k in range(len(a)):
