@@ -586,6 +586,10 @@ def test_corridor_reduced_program_is_the_full_programs_optimum():
             assert sol.n_lenses <= n - 1
             smaller += solver is guess and sol.n_lenses < n - 1
     assert smaller >= 20  # the reduction is the common case on random corridors
+    # a ball thinner than the shrink slack: the program is infeasible, reported (no crash)
+    c = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    sol = guess.solve(c[1], c[1], c, np.array([1.0, 0.0, 1.0]))
+    assert not sol.ok
     with pytest.raises(ValueError, match="bend_sweeps"):
         CorridorSolver(bend_sweeps=-1)
 

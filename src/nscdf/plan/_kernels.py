@@ -185,7 +185,7 @@ def bend_lenses(start, goal, centres, radii, shrink, sweeps, thr, mask):
                     for j in range(d):
                         nn += (y[j] - centres[c, j]) ** 2
                     nn = np.sqrt(nn)
-                    if nn > r:
+                    if nn > r and nn > 0.0:  # (r <= 0: an empty lens, the program says so)
                         for j in range(d):
                             y[j] = centres[c, j] + (y[j] - centres[c, j]) * (r / nn)
             X[i] = y
