@@ -22,6 +22,17 @@ optimum (its length is the program's lower bound) and no program is solved. Corr
 between checked path pieces are often like that: 41 of 51 runs in 40 sc4 and wd paper
 queries, each a 0.2-0.7 ms Clarabel solve before.
 
+Otherwise the Clarabel backend first solves a reduced program (``reduce=True``): the same
+program over only the lenses where a guessed shortest path bends (a few sweeps of string
+pulling, :func:`~nscdf.plan._kernels.bend_lenses`). Dropping points never lengthens a
+path, so its optimum is a lower bound; where every straight piece between consecutive kept
+points passes through the dropped lenses in order (the test of the straight segment, piece
+by piece), points on the pieces complete a feasible solution of the full program of that
+length, which is then the full program's optimum. Missed lenses are added and the program
+re-solved (at most ``max_rounds``, then the full program). On 28 mr corridors of 4-28
+balls the programs kept 6 of 11.7 lenses on average (1.2 solves per corridor), 0.90 ->
+0.70 ms median per corridor.
+
 The solution is post-checked: intermediate points outside a ball are projected back into
 the lens ``B_{i-1} ∩ B_i``; if that fails, ``ok`` is False and callers must fall back.
 
@@ -328,6 +339,11 @@ class CorridorSolver:
         straight: first test whether the straight segment passes through every lens in
             order (:func:`straight_through_lenses`); if so it is the optimum and no program
             is solved (status ``"straight"``).
+        reduce: (Clarabel) solve the program over the lenses where the path bends first
+            and certify it (module docstring); False: always the full program.
+        bend_sweeps: string-pulling sweeps of the guess of those lenses; 0: no guess (the
+            rounds add every lens the pieces miss).
+        max_rounds: reduced programs per corridor before the full program is solved.
     """
 
     def __init__(self, backend: str = "clarabel", shrink: float = 1e-7, tol: float = 1e-12,
