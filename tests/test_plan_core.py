@@ -698,7 +698,14 @@ def test_query_kernels_match_numpy():
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import dijkstra
 
-    from nscdf.plan._kernels import ball_scan, best_pair, nearest_keys, predecessor_path
+    from nscdf.plan._kernels import (
+        ball_scan,
+        best_pair,
+        nearest_keys,
+        polyline_length,
+        predecessor_path,
+        surface_targets,
+    )
     from nscdf.plan.pbrm import _BALL, _SEGMENT, _prune_corridor
 
     rng = np.random.default_rng(5)
@@ -715,6 +722,14 @@ def test_query_kernels_match_numpy():
         np.testing.assert_allclose(dist, np.linalg.norm(c - q, axis=1), rtol=1e-12)
         want = np.flatnonzero((np.linalg.norm(c - q, axis=1) < r + rad - 1e-6) & alive & (rad > 0))
         np.testing.assert_array_equal(links, want)
+        ids = rng.choice(m, min(m, k), replace=False) if m else np.zeros(0, dtype=np.int64)
+        a, b = surface_targets(q, c, rad, dist, ids, 0.9)  # hybrid ends' checked segments
+        u = (q - c[ids]) / np.maximum(dist[ids], 1e-12)[:, None]
+        np.testing.assert_array_equal(a, np.broadcast_to(q, (len(ids), d)))
+        np.testing.assert_allclose(b, c[ids] + 0.9 * rad[ids, None] * u, rtol=1e-12, atol=1e-15)
+        poly = rng.normal(size=(m, d))
+        want = np.linalg.norm(np.diff(poly, axis=0), axis=1).sum() if m > 1 else 0.0
+        assert abs(polyline_length(poly) - want) <= 1e-12 * max(1.0, want)
     for trial in range(20):  # shortest start-goal path over an all-pairs table
         m = 30
         w = rng.uniform(0.1, 1, (m, m)) * (rng.random((m, m)) < 0.15)

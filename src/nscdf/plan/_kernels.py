@@ -36,6 +36,36 @@ def ball_scan(centres, radii, alive, q, r, tol):
 
 
 @njit(cache=True, nogil=True)
+def surface_targets(end, centres, radii, dist, ids, entry):
+    """Checked segments of a hybrid query end into the balls ``ids``: ``(starts (S, D), all
+    ``end``; targets (S, D))``, target k at ``entry`` times the radius from centre
+    ``ids[k]`` toward ``end`` (``dist``: distances from ``end`` to every centre)."""
+    n, d = ids.shape[0], end.shape[0]
+    a = np.empty((n, d))
+    b = np.empty((n, d))
+    for k in range(n):
+        c = ids[k]
+        f = entry * radii[c] / max(dist[c], 1e-12)
+        for j in range(d):
+            a[k, j] = end[j]
+            b[k, j] = centres[c, j] + f * (end[j] - centres[c, j])
+    return a, b
+
+
+@njit(cache=True, nogil=True)
+def polyline_length(path):
+    """Sum of the Euclidean segment lengths of a (K, D) polyline (0 for K < 2)."""
+    total = 0.0
+    for k in range(path.shape[0] - 1):
+        s = 0.0
+        for j in range(path.shape[1]):
+            x = path[k + 1, j] - path[k, j]
+            s += x * x
+        total += np.sqrt(s)
+    return total
+
+
+@njit(cache=True, nogil=True)
 def nearest_keys(key, k):
     """Indices of the (at most) ``k`` smallest finite entries of ``key``, smallest first
     (ties: lower index first)."""

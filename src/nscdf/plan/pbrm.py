@@ -54,6 +54,7 @@ from nscdf.plan._kernels import (
     lens_inside,
     nearest_keys,
     prune_corridor,
+    surface_targets,
 )
 from nscdf.plan.corridor import CorridorSolver
 from nscdf.plan.field import DistanceField
@@ -220,6 +221,9 @@ class PBRMPlanner:
             self.graph.apsp_search(np.array([i]), np.zeros(1), np.array([i]), np.zeros(1), None)
         corridor_of(c[0], c[0], 0.0, 0.0, np.array([i]), self._centres, self._radii, _BALL, _BALL,
                     _BALL, _SEGMENT, OVERLAP_TOL)
+        surface_targets(c[0], self._centres, self._radii, np.ones(len(self._radii)),
+                        np.array([i]), HYBRID_ENTRY)
+        path_length(np.vstack([c, c]))
         if self._radii[i] > 0:  # one field evaluation each (zero-length segment)
             segments_free(self.field, c, c, self.lower, self.upper, eps=self.trace_eps)
             trace_chains(self.field, c, c)
@@ -498,7 +502,8 @@ class PBRMPlanner:
         t0 = time.perf_counter()
         start = self._validate(start, "start")
         goal = self._validate(goal, "goal")
-        ends = np.stack([start, goal])
+        ends = np.empty((2, self.dim))
+        ends[0], ends[1] = start, goal
         lazy = self.lazy_links and self.search == "apsp"
         fused = None
         if self._connect_ends is not None:
@@ -545,14 +550,13 @@ class PBRMPlanner:
                 t = tried[i, : n_tried[i]]
                 kinds[i] = _SEGMENT
                 if hybrid[i]:  # checked segments into the nearest surfaces, nearest first
-                    c, r = self._centres[t], self._radii[t]
-                    u = (ends[i] - c) / np.maximum(dist[i][t], 1e-12)[:, None]
-                    targets = c + (HYBRID_ENTRY * r)[:, None] * u
-                    ok = self.segment_checker(np.repeat(ends[i : i + 1], len(t), axis=0), targets)
+                    a, targets = surface_targets(ends[i], self._centres, self._radii, dist[i],
+                                                 t, HYBRID_ENTRY)
+                    ok = self.segment_checker(a, targets)
                     n_checks += len(t)
                     nodes = t[ok][:1]
                     if nodes.size:
-                        waypoints[i] = targets[int(np.flatnonzero(ok)[0])]
+                        waypoints[i] = targets[int(ok.argmax())]
                 elif lazy:
                     deferred[i] = t
                     end_nodes.append(t[:0])

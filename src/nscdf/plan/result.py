@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from nscdf.plan._kernels import polyline_length
+
 
 @dataclass
 class PlanResult:
@@ -67,7 +69,9 @@ def path_length(path: np.ndarray) -> float:
     path = np.asarray(path, dtype=float)
     if len(path) < 2:
         return 0.0
-    return float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    if path.ndim != 2:
+        raise ValueError(f"path must have shape (K, D), got {path.shape}")
+    return float(polyline_length(np.ascontiguousarray(path)))
 
 
 def failure(planner: str, dim: int, time_ms: float, message: str, **kw) -> PlanResult:
