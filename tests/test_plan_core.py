@@ -701,6 +701,8 @@ def test_query_kernels_match_numpy():
     from nscdf.plan._kernels import (
         ball_scan,
         best_pair,
+        checked_runs,
+        distinct_consecutive,
         nearest_keys,
         polyline_length,
         predecessor_path,
@@ -730,6 +732,17 @@ def test_query_kernels_match_numpy():
         poly = rng.normal(size=(m, d))
         want = np.linalg.norm(np.diff(poly, axis=0), axis=1).sum() if m > 1 else 0.0
         assert abs(polyline_length(poly) - want) <= 1e-12 * max(1.0, want)
+        if m:  # repeated vertices and radius-0 corridor points on a path
+            poly = poly[rng.integers(0, m, m + 3)]
+            keep = np.concatenate([[True], np.any(np.diff(poly, axis=0) != 0.0, axis=1)])
+            keep[-1] = True
+            np.testing.assert_array_equal(distinct_consecutive(poly), keep)
+            cr = rng.uniform(0, 1, len(poly)) * (rng.random(len(poly)) < 0.6)
+            zero = poly[cr <= 0]
+            on = (poly[:, None, :] == zero[None]).all(axis=2).any(axis=1)
+            seg = on[:-1] | on[1:]
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], seg.astype(np.int8), [0]])))
+            np.testing.assert_array_equal(checked_runs(poly, poly, cr).reshape(-1), edges)
     for trial in range(20):  # shortest start-goal path over an all-pairs table
         m = 30
         w = rng.uniform(0.1, 1, (m, m)) * (rng.random((m, m)) < 0.15)

@@ -66,6 +66,56 @@ def polyline_length(path):
 
 
 @njit(cache=True, nogil=True)
+def checked_runs(path, centres, radii):
+    """Maximal runs of consecutive path segments with an end at a radius-0 corridor point
+    (``centres[radii <= 0]``, matched exactly): ``(R, 2)`` int64 rows ``(s, e)``, segments
+    ``s..e-1``, i.e. vertices ``s..e``."""
+    K, d = path.shape
+    on = np.zeros(K, dtype=np.bool_)
+    for k in range(K):
+        for i in range(centres.shape[0]):
+            if radii[i] > 0.0:
+                continue
+            same = True
+            for j in range(d):
+                if path[k, j] != centres[i, j]:
+                    same = False
+                    break
+            if same:
+                on[k] = True
+                break
+    out = np.empty((K, 2), dtype=np.int64)
+    n = 0
+    k = 0
+    while k < K - 1:
+        if on[k] or on[k + 1]:
+            s = k
+            while k < K - 1 and (on[k] or on[k + 1]):
+                k += 1
+            out[n, 0], out[n, 1] = s, k
+            n += 1
+        else:
+            k += 1
+    return out[:n]
+
+
+@njit(cache=True, nogil=True)
+def distinct_consecutive(path):
+    """Mask of the vertices to keep so that no two consecutive ones are equal (the first and
+    the last are always kept)."""
+    K, d = path.shape
+    keep = np.ones(K, dtype=np.bool_)
+    for k in range(1, K - 1):
+        same = True
+        for j in range(d):
+            if path[k, j] != path[k - 1, j]:
+                same = False
+                break
+        keep[k] = not same
+    return keep
+
+
+@njit(cache=True, nogil=True)
 def nearest_keys(key, k):
     """Indices of the (at most) ``k`` smallest finite entries of ``key``, smallest first
     (ties: lower index first)."""

@@ -50,7 +50,9 @@ import numpy as np
 from nscdf.plan._kernels import (
     ball_scan,
     best_pair,
+    checked_runs,
     corridor_of,
+    distinct_consecutive,
     lens_inside,
     nearest_keys,
     prune_corridor,
@@ -224,6 +226,8 @@ class PBRMPlanner:
         surface_targets(c[0], self._centres, self._radii, np.ones(len(self._radii)),
                         np.array([i]), HYBRID_ENTRY)
         path_length(np.vstack([c, c]))
+        checked_runs(np.vstack([c, c, c]), np.vstack([c]), np.zeros(1))
+        distinct_consecutive(np.vstack([c, c, c]))
         if self._radii[i] > 0:  # one field evaluation each (zero-length segment)
             segments_free(self.field, c, c, self.lower, self.upper, eps=self.trace_eps)
             trace_chains(self.field, c, c)
@@ -833,14 +837,10 @@ class PBRMPlanner:
             ``(path, segments checked)``; the path unchanged and 0 if it has no hybrid run
             of three or more vertices.
         """
-        zero = centres[radii <= 0.0]
-        if len(zero) == 0 or len(path) < 3:
+        if len(path) < 3:
             return path, 0
-        on_zero = (path[:, None, :] == zero[None]).all(axis=2).any(axis=1)
-        seg = on_zero[:-1] | on_zero[1:]  # segment k: path[k] -> path[k + 1] is checked
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], seg.astype(np.int8), [0]])))
         pieces, checked, last = [], 0, 0
-        for s, e in zip(edges[::2], edges[1::2]):  # segments s..e-1: vertices s..e
+        for s, e in checked_runs(path, centres, radii).tolist():  # segments s..e-1: vertices s..e
             if e - s < 2:  # one segment: nothing to skip
                 continue
             sub, n = self._shortcut(path[s : e + 1])
@@ -889,9 +889,7 @@ class PBRMPlanner:
             pieces.append(sol.points)
         path = np.vstack(pieces)
         # drop repeated consecutive points (e.g. a one-ball run ending where it starts)
-        keep = np.concatenate([[True], np.any(np.diff(path, axis=0) != 0.0, axis=1)])
-        keep[-1] = True
-        path = path[keep]
+        path = path[distinct_consecutive(path)]
         length = path_length(path)
         if not length <= ref_length + 1e-9:
             logger.info(
