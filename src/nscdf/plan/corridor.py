@@ -234,8 +234,9 @@ class _ClarabelCorridor:
         # time saved (paired, same corridors)
         settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-7
         # iterative refinement of each KKT solve to 1e-8 (default 1e-12 / 1e-13) is ample
-        # for a 1e-6 interior-point tolerance: 13-17 % less per solve, same iterations and
-        # the same length to 7 digits (measured on 11- and 27-ball corridors in 3 and 4 D)
+        # for the interior-point tolerance: 13-17 % less per solve, same iterations and the
+        # same length to 7 digits (measured at a 1e-6 tolerance on 11- and 27-ball
+        # corridors in 3 and 4 D)
         settings.iterative_refinement_reltol = settings.iterative_refinement_abstol = 1e-8
         self.settings = settings
         self.solver = None
