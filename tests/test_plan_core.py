@@ -532,15 +532,20 @@ def random_corridor(rng, n, dim):
     return start, goal, c, r
 
 
+def corridor_cases(rng, trials, n_lo, n_hi):
+    """``trials`` random corridors in 2-4 D with ``n_lo <= n < n_hi`` balls and limits 2
+    beyond the centres: ``(start, goal, centres, radii, lower, upper)``."""
+    for trial in range(trials):
+        dim = 2 + trial % 3
+        start, goal, c, r = random_corridor(rng, int(rng.integers(n_lo, n_hi)), dim)
+        yield start, goal, c, r, c.min(0) - 2, c.max(0) + 2
+
+
 def test_corridor_constraints_length_and_backends_agree():
     rng = np.random.default_rng(7)
     # the solvers themselves (no straight-segment certificate: test_corridor_straight_...)
     clar, cvx = CorridorSolver("clarabel", straight=False), CorridorSolver("cvxpy", straight=False)
-    for trial in range(12):
-        dim = 2 + trial % 3
-        n = int(rng.integers(2, 10))
-        start, goal, c, r = random_corridor(rng, n, dim)
-        lower, upper = c.min(0) - 2, c.max(0) + 2
+    for start, goal, c, r, lower, upper in corridor_cases(rng, 12, 2, 10):
         a = clar.solve(start, goal, c, r, lower, upper)
         b = cvx.solve(start, goal, c, r, lower, upper)
         assert a.ok and b.ok, (a.status, b.status)
@@ -567,11 +572,8 @@ def test_corridor_reduced_program_is_the_full_programs_optimum():
     guess = CorridorSolver(straight=False)
     rounds_only = CorridorSolver(straight=False, bend_sweeps=0, max_rounds=64)
     smaller = 0
-    for trial in range(30):
-        dim = 2 + trial % 3
-        n = int(rng.integers(3, 25))
-        start, goal, c, r = random_corridor(rng, n, dim)
-        lower, upper = c.min(0) - 2, c.max(0) + 2
+    for trial, (start, goal, c, r, lower, upper) in enumerate(corridor_cases(rng, 30, 3, 25)):
+        n, dim = c.shape
         ref = full.solve(start, goal, c, r, lower, upper)
         assert ref.ok and ref.n_lenses == n - 1, ref.status
         for solver in (guess, rounds_only):
