@@ -592,6 +592,13 @@ def test_corridor_reduced_program_is_the_full_programs_optimum():
     c = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
     sol = guess.solve(c[1], c[1], c, np.array([1.0, 0.0, 1.0]))
     assert not sol.ok
+    from nscdf.plan._kernels import fill_lens_pieces
+
+    kept, missed, X = np.zeros(2, dtype=bool), np.zeros(2, dtype=bool), np.zeros((2, 2))
+    # the segment passes through the middle ball's centre: only its negative shrunk radius
+    # can empty the two lenses
+    assert fill_lens_pieces(c[0], c[2], c, np.array([1.5, 0.0, 1.5]), 1e-7, kept, X, missed) == 2
+    assert missed.all()
     with pytest.raises(ValueError, match="bend_sweeps"):
         CorridorSolver(bend_sweeps=-1)
 

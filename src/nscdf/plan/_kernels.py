@@ -207,7 +207,10 @@ def lens_inside(x, centres, radii, lower, upper, tol):
 
 @njit(cache=True, nogil=True)
 def _ball_interval(p, e, dd, c, r):
-    """Parameter interval ``[lo, hi]`` of ``p + t e`` inside ``B(c, r)`` (empty: lo > hi)."""
+    """Parameter interval ``[lo, hi]`` of ``p + t e`` inside ``B(c, r)`` (empty: lo > hi;
+    always for ``r < 0``, a ball thinner than the shrink slack)."""
+    if r < 0.0:
+        return 1.0, 0.0
     b = 0.0
     ww = 0.0
     for j in range(p.shape[0]):
