@@ -367,10 +367,8 @@ class PBRMPlanner:
             order = order[min(self.k_neighbors, m):]
         if order.size == 0:
             return np.zeros(0, dtype=np.int64), None, 0
-        c, r = self._centres[order], self._radii[order]
-        u = (q - c) / np.maximum(dist[order], 1e-12)[:, None]
-        wpts = c + (HYBRID_ENTRY * r)[:, None] * u
-        ok = self.segment_checker(np.repeat(q[None], len(order), axis=0), wpts)
+        a, wpts = surface_targets(q, self._centres, self._radii, dist, order, HYBRID_ENTRY)
+        ok = self.segment_checker(a, wpts)
         hit = np.flatnonzero(ok)
         if hit.size == 0:
             return np.zeros(0, dtype=np.int64), None, len(order)
@@ -591,12 +589,12 @@ class PBRMPlanner:
                 key[~self._alive] = np.inf  # invalidated balls
                 near = nearest_keys(key, k)
                 tried.append(near)
-                c, r = self._centres[near], self._radii[near]
-                if hybrid[i]:
-                    u = (ends[i] - c) / np.maximum(dist[i][near], 1e-12)[:, None]
-                    targets.append(c + (HYBRID_ENTRY * r)[:, None] * u)
+                if hybrid[i]:  # (the targets of the compiled connect step, same floats)
+                    targets.append(surface_targets(ends[i], self._centres, self._radii, dist[i],
+                                                   near, HYBRID_ENTRY)[1])
                     target_r.append(np.zeros(len(near)))
                 else:
+                    c, r = self._centres[near], self._radii[near]
                     targets.append(c)
                     target_r.append(r)  # tracing may stop at the ball's surface
             if lazy:  # traced ends: the lazy search traces their links
