@@ -588,6 +588,14 @@ def test_corridor_reduced_program_is_the_full_programs_optimum():
             assert sol.n_lenses <= n - 1
             smaller += solver is guess and sol.n_lenses < n - 1
     assert smaller >= 20  # the reduction is the common case on random corridors
+    # rounds exhausted (no guess, one round: it only learns which lenses the straight
+    # segment misses): the full program is solved and reported as such
+    one_round = CorridorSolver(straight=False, bend_sweeps=0, max_rounds=1)
+    for start, goal, c, r, lower, upper in corridor_cases(rng, 5, 8, 15):
+        ref = full.solve(start, goal, c, r, lower, upper)
+        sol = one_round.solve(start, goal, c, r, lower, upper)
+        assert sol.ok and ref.ok and sol.n_lenses == len(r) - 1
+        assert sol.length == ref.length
     # a ball thinner than the shrink slack: the program is infeasible, reported (no crash)
     c = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
     sol = guess.solve(c[1], c[1], c, np.array([1.0, 0.0, 1.0]))
