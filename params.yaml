@@ -27,7 +27,10 @@ scales:
       per_system:
         sc3: {n_obstacles: 2048, n_samples: 128, grid: 32}
         sc4: {n_obstacles: 2048, n_samples: 128, grid: 16}
-        mr: {n_obstacles: 512, n_samples: 256, grid: 16}
+        # mr's self-collision network learns one robot over its two joints (System.self_groups):
+        # a 2-D grid, so a finer one costs little
+        mr: {n_obstacles: 512, n_samples: 256, grid: 16,
+             self: {n_obstacles: 128, n_samples: 1024, grid: 64}}
         wd: {n_obstacles: 2048, n_samples: 128, grid: 32}
     train: {max_epochs: 300, max_epochs_self: 1000}  # early stopping (patience 30) usually ends first
     benchmark: {n_worlds: 2, n_queries: 5}
@@ -39,7 +42,8 @@ scales:
         sc4: {n_obstacles: 4096, n_samples: 2048, grid: 32}
         # the paper: 32 base offsets x ~3e5 configurations; the same 8.4 M rows over 512
         # offsets generalise better over p (docs/results-paper.md: margin 0.225 -> 0.071)
-        mr: {n_obstacles: 512, n_samples: 16384, grid: 32}
+        mr: {n_obstacles: 512, n_samples: 16384, grid: 32,
+             self: {n_obstacles: 4096, n_samples: 2048, grid: 128}}
         wd: {n_obstacles: 4096, n_samples: 2048, grid: 32}
     train: {max_epochs: 2000, max_epochs_self: 2000}
     benchmark: {n_worlds: 10, n_queries: 10}

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from nscdf.config import load_params, split_stage_args
-from nscdf.scdf.generation import generate_family
+from nscdf.scdf.generation import family_sizes, generate_family
 
 
 def main(argv: list[str]) -> None:
@@ -17,10 +17,10 @@ def main(argv: list[str]) -> None:
     system, family = sel["system"], sel["family"]
     g = cfg.generate
     scale = cfg.scales[cfg.scale].generate
-    per = scale.per_system[system]
+    per = family_sizes(scale.per_system[system], family)
     generate_family(
         system, family, Path(f"data/{system}/{family}"),
-        n_obstacles=int(per.n_obstacles), n_samples=int(per.n_samples), grid=int(per.grid),
+        n_obstacles=per["n_obstacles"], n_samples=per["n_samples"], grid=per["grid"],
         shard_size=int(g.shard_size), seed=int(cfg.seed),
         obstacle_ranges={k: list(v) for k, v in cfg.systems.obstacles[system].items()},
         n_workers=int(g.n_workers) if g.n_workers else None, refine=bool(g.refine), n_iter=int(g.n_iter),

@@ -339,6 +339,51 @@ def test_gradient_matches_finite_differences_and_autograd() -> None:
         np.testing.assert_allclose(comp_g[i, win[i]], auto.numpy()[0], atol=1e-10)
 
 
+def test_self_network_over_coordinate_groups(tmp_path: Path) -> None:
+    """A self network with ``groups`` (mr: one robot's two joints) is one component per
+    group, ``psi_self(q) = min_k net(q[group_k])``: values, gradients (zero outside the
+    minimising group) and every evaluation path equal the 2-D network itself; the groups
+    round-trip through save/load and bad groups are refused."""
+    torch.manual_seed(4)
+    obs = SCDFNet(4, 1, 128, mean=np.r_[0.0, 0.1, -0.1, 0.2, 0.7], std=np.r_[0.9, 0.8, 0.9, 0.8, 0.2])
+    slf = SCDFNet(2, 0, 32, mean=np.r_[0.1, -0.1], std=np.r_[0.8, 0.9], groups=[[0, 1], [2, 3]])
+    save_model(tmp_path / "self.safetensors", slf)
+    slf, card = load_model(tmp_path / "self.safetensors")
+    assert slf.groups == ((0, 1), (2, 3)) and card["architecture"]["groups"] == [[0, 1], [2, 3]]
+    q = np.random.default_rng(5).uniform(-2, 2, size=(64, 4))
+    with torch.no_grad():
+        qt = torch.from_numpy(q).float()
+        ref = torch.stack([obs(torch.cat([qt, torch.full((64, 1), 0.6)], 1)),
+                           slf(qt[:, :2]), slf(qt[:, 2:])], 1).numpy()
+    for kw in ({}, {"small_batch": "numpy"}, {"torch_threshold": 1, "chunk": 8}):
+        field = NeuralSCDF(obs, np.array([[0.6]]), slf, dtype=np.float64, **kw)
+        assert field.dim == 4 and field.n_components == 3
+        vals, grads = field.components(q)
+        np.testing.assert_allclose(vals, ref, atol=1e-5)
+        assert np.all(grads[:, 1, 2:] == 0) and np.all(grads[:, 2, :2] == 0)
+        for rows in (q[:1], q[:5], q[:20], q):  # fused kernel, small loops, BLAS
+            v, g = field.value_and_grad(rows)
+            win = ref[: len(rows)].argmin(axis=1)
+            np.testing.assert_allclose(v, ref[: len(rows)].min(axis=1), atol=1e-5)
+            np.testing.assert_allclose(g, grads[np.arange(len(rows)), win], atol=1e-4)
+            np.testing.assert_allclose(field(rows), v, atol=1e-5)
+    assert {0, 1, 2} <= set(ref.argmin(axis=1).tolist())  # every component wins somewhere
+    # the gradient of the self component is the 2-D network's autograd gradient
+    field = NeuralSCDF(None, None, slf, dtype=np.float64)
+    assert field.dim == 4 and field.n_components == 2
+    _, g = field.value_and_grad(q)
+    x = torch.tensor(q[:, 2:], requires_grad=True)
+    (auto,) = torch.autograd.grad(slf.double()(x).sum(), x)
+    rows = field.components(q)[0].argmin(axis=1) == 1
+    np.testing.assert_allclose(g[rows, 2:], auto.numpy()[rows], atol=1e-10)
+    with pytest.raises(ValueError, match="groups"):
+        SCDFNet(2, 0, 32, groups=[[0, 1], [1, 2]])  # overlapping
+    with pytest.raises(ValueError, match="groups"):
+        SCDFNet(2, 1, 32, groups=[[0, 1], [2, 3]])  # an obstacle network
+    with pytest.raises(ValueError, match="groups"):
+        NeuralSCDF(SCDFNet(3, 1, 128), np.array([[0.6]]), slf)  # group index 3 of a 3-D field
+
+
 def test_field_rejects_bad_inputs() -> None:
     obs, slf = _nets()
     field = NeuralSCDF(obs, OBSTACLES, slf)

@@ -263,3 +263,27 @@ def test_near_boundary_sampling_is_seeded_and_flagged(tmp_path):
         g = grp[["g0", "g1", "g2", "g3"]].to_numpy()[0].astype(float)
         v = lab.label_points(grp[["q0", "q1", "q2"]].to_numpy().astype(float), g)
         np.testing.assert_array_equal(v, grp["in_collision"].to_numpy())
+
+
+def test_mr_self_family_is_one_robot_over_its_two_joints(tmp_path):
+    """mr's ``self`` family (``System.self_groups``): a 2-D dataset over robot a's joints,
+    labelled inside cell configurations with robot b at rest; its verdicts are python-fcl's
+    self-collision of such configurations, and its distances are those of a 2-D grid."""
+    from nscdf.collision import ExactChecker
+    from nscdf.scdf.dataset import ShardSpec, generate_shard
+    from nscdf.scdf.labelling import SystemLabeller
+    from nscdf.systems import get
+
+    lab = SystemLabeller("mr", "self", grid=24)
+    assert lab.dof == 2 and lab.n_geom == 0 and lab.space.groups == ((0, 1), (2, 3))
+    grid = lab.label_grid(np.zeros(0))
+    assert grid.shape == (24, 24) and 0 < grid.mean() < 0.3
+    ex = ExactChecker(get("mr"))
+    np.testing.assert_array_equal(grid.ravel(), ex.collide_self(lab.space.embed(lab.grid_q)))
+    spec = ShardSpec(index=0, start=0, stop=2, n_samples=200, grid=24, seed=3, dof=2, n_geom=0,
+                     refine=True, n_iter=8)
+    df = generate_shard(spec, None, lab.label_grid, lab.label_points, lab.lower, lab.upper)
+    assert list(df.columns[df.columns.str.startswith("q")]) == ["q0", "q1"]
+    q = df[["q0", "q1"]].to_numpy().astype(float)
+    np.testing.assert_array_equal(df["in_collision"].to_numpy(), ex.collide_self(lab.space.embed(q)))
+    assert np.all((df["sdf"].to_numpy() < 0) == df["in_collision"].to_numpy())

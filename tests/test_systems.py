@@ -169,3 +169,43 @@ def test_malformed_urdf_is_a_clear_error(tmp_path):
     bad.write_text("<robot><link")
     with pytest.raises(ValueError, match="malformed URDF"):
         load_robot(bad)
+
+
+def test_mr_self_collision_splits_into_two_identical_robots(rng):
+    """``System.self_groups`` of mr: the exact checker's self-collision verdict of a cell
+    configuration is robot a's at ``q[0:2]`` or robot b's at ``q[2:4]``, and both robots are
+    the same (b's verdict at ``q[2:4]`` equals a's at those joints): what lets one 2-D
+    network learn mr's self-collision. Random configurations plus pairs bisected to the
+    boundary of robot a's self-collision."""
+    from nscdf.scdf.labelling import family_space
+
+    s = systems.get("mr")
+    space = family_space("mr", "self")
+    assert space.groups == ((0, 1), (2, 3)) and space.dof == 2
+    np.testing.assert_array_equal(space.lower, s.lower[:2])
+    ex = ExactChecker(s)
+    assert not ex.collide_self(space.rest[None])[0]
+    q = s.sample_uniform(3000, rng)
+    a = ex.collide_self(space.embed(q[:, :2]))
+    b_as_a = ex.collide_self(space.embed(q[:, 2:]))
+    rest = np.broadcast_to(space.rest[:2], (len(q), 2))
+    b = ex.collide_self(np.hstack([rest, q[:, 2:]]))
+    np.testing.assert_array_equal(ex.collide_self(q), a | b)
+    np.testing.assert_array_equal(b, b_as_a)
+    assert 0.02 < a.mean() < 0.2 and (a & ~b).any() and (b & ~a).any()
+    # near contact: bisect between a free and a colliding robot-a configuration
+    lo, hi = q[~a, :2][:40], q[a, :2][:40]
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        hit = ex.collide_self(space.embed(mid))
+        hi = np.where(hit[:, None], mid, hi)
+        lo = np.where(hit[:, None], lo, mid)
+    near = np.vstack([lo, hi])
+    other = s.sample_uniform(len(near), rng)[:, 2:]
+    for qa, qb in ((near, other), (other, near)):
+        full = np.hstack([qa, qb])
+        np.testing.assert_array_equal(
+            ex.collide_self(full),
+            ex.collide_self(space.embed(qa)) | ex.collide_self(space.embed(qb)))
+    with pytest.raises(ValueError, match="families"):
+        family_space("mr", "sphere")

@@ -95,7 +95,8 @@ def bench_field(
     else:
         torch.manual_seed(seed)
         obs = SCDFNet(s.dof, s.geom_dim, OBSTACLE_HIDDEN).eval()
-        slf = SCDFNet(s.dof, 0, SELF_HIDDEN).eval()
+        slf = (SCDFNet(len(s.self_groups[0]), 0, SELF_HIDDEN, groups=s.self_groups) if s.self_groups
+               else SCDFNet(s.dof, 0, SELF_HIDDEN)).eval()
         field = NeuralSCDF(obs, G, slf, torch_threads=threads)
         field_bf16 = NeuralSCDF(obs, G, slf, torch_threads=threads, large_batch_precision="bf16")
         source = (f"untrained network of the paper's architecture (no models in {models_dir}); "

@@ -4,7 +4,9 @@
 vector ``g_k`` of the world, and the self-collision network (empty ``g``) by the minimum,
 ``psi(q) = min(psi_obs(q, g_1), ..., psi_obs(q, g_K), psi_self(q))``. It satisfies
 :class:`nscdf.plan.field.DistanceField`; the gradient is that of the minimising
-component. Components are ordered: obstacles ``0..K-1`` then self-collision (if given).
+component. Components are ordered: obstacles ``0..K-1`` then self-collision (if given;
+one component per coordinate group for a self network with ``groups``, as mr's, whose
+SRDF self pairs never cross the two robots: ``psi_self(q) = min(psi_1(q_a), psi_1(q_b))``).
 
 Evaluation has two paths, both without autograd:
 
@@ -56,9 +58,12 @@ class _NumpyNet:
     """Exported weights of one network with K first-layer offsets.
 
     Attributes:
-        a_q: (H, D) first-layer weights acting on q (normalisation folded in).
-        a_qt: (D, H) its transpose (contiguous).
-        c: (K, H) first-layer offsets, one per obstacle vector.
+        a_q: (A, H, D) first-layer weights acting on q (normalisation folded in): A = 1,
+            shared by the K components (obstacle copies), or A = K, one per component (a
+            self-collision network over coordinate groups: component k reads group k, the
+            other columns are zero).
+        a_qt: (A, D, H) the transposes (contiguous).
+        c: (K, H) first-layer offsets, one per obstacle vector (or group).
         w2, w2t, b2, w3, w3t, b3: hidden layers (weights (out, in) and transposes).
         w4: (H,) output weights.
         b4: output bias.
@@ -77,13 +82,17 @@ class _NumpyNet:
     b4: float
 
     @classmethod
-    def export(cls, model: SCDFNet, geoms: np.ndarray, dtype: np.dtype) -> _NumpyNet:
+    def export(cls, model: SCDFNet, geoms: np.ndarray, dtype: np.dtype,
+               dim: int | None = None) -> _NumpyNet:
         """Fold normalisation into layer 1 and precompute per-obstacle offsets.
 
         Args:
             model: the network.
-            geoms: (K, G) obstacle vectors (G = 0 for self-collision, K = 1).
+            geoms: (K, G) obstacle vectors (G = 0 for self-collision, K = 1; ignored for a
+                network with ``groups``, whose K is the number of groups).
             dtype: numpy float dtype of the exported weights.
+            dim: configuration dimension of the field (a network with ``groups``; default
+                the network's ``dof``).
         """
         lin = model.linear_layers()
         w = [m.weight.detach().cpu().double().numpy() for m in lin]
@@ -99,9 +108,19 @@ class _NumpyNet:
             c = b1[None, :] + geoms @ w1[:, d:].T + shift @ w1[:, :d].T  # (K, H)
         else:
             c = b1[None, :] + geoms @ w1[:, d:].T  # (K, H)
+        a_q = w1[None, :, :d]
+        if model.groups is not None:  # component k: the network at q[groups[k]]
+            dim = d if dim is None else dim
+            if max(j for g in model.groups for j in g) >= dim:
+                raise ValueError(f"network groups {model.groups} need a configuration of more "
+                                 f"than {dim} coordinates")
+            a_q = np.zeros((len(model.groups), w1.shape[0], dim))
+            for k, g in enumerate(model.groups):
+                a_q[k][:, list(g)] = w1[:, :d]
+            c = np.repeat(c[:1], len(model.groups), axis=0)
         t = lambda a: np.ascontiguousarray(a, dtype=dtype)
         return cls(
-            a_q=t(w1[:, :d]), a_qt=t(w1[:, :d].T), c=t(c),
+            a_q=t(a_q), a_qt=t(a_q.transpose(0, 2, 1)), c=t(c),
             w2=t(w[1]), w2t=t(w[1].T), b2=t(b[1]),
             w3=t(w[2]), w3t=t(w[2].T), b3=t(b[2]),
             w4=t(w[3][0]), b4=float(b[3][0]),
@@ -109,7 +128,7 @@ class _NumpyNet:
 
     def forward_single(self, q: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
         """(D,) -> values (K,) and the pre-activations (z1, z2, z3), each (K, H)."""
-        z1 = np.dot(q, self.a_qt) + self.c
+        z1 = np.dot(q, self.a_qt) + self.c  # (A, H) + (K, H)
         z2 = np.dot(np.maximum(z1, 0.0), self.w2t)
         z2 += self.b2
         z3 = np.dot(np.maximum(z2, 0.0), self.w3t)
@@ -124,12 +143,24 @@ class _NumpyNet:
         g *= z2[k] > 0.0
         g = np.dot(g, self.w2)
         g *= z1[k] > 0.0
-        return np.dot(g, self.a_q)
+        return np.dot(g, self.a_q[min(k, len(self.a_q) - 1)])
+
+    def _first_layer(self, q: np.ndarray) -> np.ndarray:
+        """(B, D) -> (B, K, H) first-layer pre-activations."""
+        if len(self.a_qt) == 1:
+            return (q @ self.a_qt[0])[:, None, :] + self.c
+        return np.matmul(q, self.a_qt).transpose(1, 0, 2) + self.c
+
+    def _input_grad(self, g: np.ndarray) -> np.ndarray:
+        """(B, K, H) gradients at the first layer's outputs -> (B, K, D) input gradients."""
+        if len(self.a_q) == 1:
+            return g @ self.a_q[0]
+        return np.einsum("bkh,khd->bkd", g, self.a_q)
 
     def forward_cached(self, q: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
         """(B, D) -> values (B, K) and pre-activations (z1, z2, z3), each (B*K, H)."""
         bsz, k = q.shape[0], self.c.shape[0]
-        z1 = ((q @ self.a_qt)[:, None, :] + self.c).reshape(bsz * k, -1)
+        z1 = self._first_layer(q).reshape(bsz * k, -1)
         z2 = np.maximum(z1, 0.0) @ self.w2t
         z2 += self.b2
         z3 = np.maximum(z2, 0.0) @ self.w3t
@@ -144,13 +175,14 @@ class _NumpyNet:
         g *= z2 > 0.0
         g = g @ self.w2
         g *= z1 > 0.0
-        return g @ self.a_q
+        if len(self.a_q) == 1:
+            return g @ self.a_q[0]
+        return np.einsum("rh,rhd->rd", g, self.a_q[rows % self.c.shape[0]])
 
     def forward(self, q: np.ndarray, grad: bool) -> tuple[np.ndarray, np.ndarray | None]:
         """(B, D) -> values (B, K) and, if ``grad``, gradients (B, K, D)."""
         bsz, k = q.shape[0], self.c.shape[0]
-        z1 = (q @ self.a_qt)[:, None, :] + self.c  # (B, K, H)
-        z1 = z1.reshape(bsz * k, -1)
+        z1 = self._first_layer(q).reshape(bsz * k, -1)
         h1 = np.maximum(z1, 0.0)
         z2 = h1 @ self.w2t
         z2 += self.b2
@@ -164,7 +196,7 @@ class _NumpyNet:
         g = (z3 > 0) * self.w4
         g = (g @ self.w3) * (z2 > 0)
         g = (g @ self.w2) * (z1 > 0)
-        return val, (g @ self.a_q).reshape(bsz, k, -1)
+        return val, self._input_grad(g.reshape(bsz, k, -1))
 
 
 @dataclass
@@ -174,7 +206,8 @@ class _TorchNet:
     ``hidden_dtype`` is the dtype of the two hidden ``H x H`` products (the bulk of the
     work): float32, or bfloat16 (fp32 accumulation inside oneDNN; several times faster on
     CPUs with AMX or AVX512-BF16). The first layer, the output layer and the gradient
-    back-propagation through the first layer stay float32.
+    back-propagation through the first layer stay float32. ``a_q`` is (A, H, D) as in
+    :class:`_NumpyNet`.
     """
 
     a_q: torch.Tensor
@@ -200,9 +233,12 @@ class _TorchNet:
         bsz, k = q.shape[0], self.c.shape[0]
         h = self.hidden_dtype
         if k == 1:
-            z1 = torch.addmm(self.c, q, self.a_q.T)  # (B, H), the offset as bias
-        else:
-            z1 = ((q @ self.a_q.T)[:, None, :] + self.c).reshape(bsz * k, -1)
+            z1 = torch.addmm(self.c, q, self.a_q[0].T)  # (B, H), the offset as bias
+        elif self.a_q.shape[0] == 1:
+            z1 = ((q @ self.a_q[0].T)[:, None, :] + self.c).reshape(bsz * k, -1)
+        else:  # one first layer per component (coordinate groups)
+            z1 = (torch.matmul(q, self.a_q.transpose(1, 2)).transpose(0, 1)
+                  + self.c).reshape(bsz * k, -1)
         if not grad:  # values only: in-place activations, no pre-activations kept
             x = z1.relu_().to(h)
             x = torch.addmm(self.b2, x, self.w2.T).relu_()
@@ -214,7 +250,9 @@ class _TorchNet:
         g = ((z3 > 0) * self.w4).to(h)
         g = (g @ self.w3) * (z2 > 0)
         g = (g @ self.w2).float() * (z1 > 0)
-        return val, (g @ self.a_q).reshape(bsz, k, -1)
+        if self.a_q.shape[0] == 1:
+            return val, (g @ self.a_q[0]).reshape(bsz, k, -1)
+        return val, torch.einsum("bkh,khd->bkd", g.reshape(bsz, k, -1), self.a_q)
 
 
 _PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16}
@@ -262,21 +300,24 @@ def _nb_dot(x, w):
 def _nb_values(q, a_qt, c, w2t, b2, w3t, b3, w4, b4, out, col0):
     """Values of every (configuration, component) of one network into ``out[:, col0:col0+K]``
     (the algebra of :meth:`_NumpyNet.forward`; BLAS from :data:`_SMALL_ROWS` rows on,
-    loops below)."""
+    loops below). ``a_qt`` is (A, D, H): one first layer shared (A = 1) or one per
+    component (A = K)."""
     B, K, H = q.shape[0], c.shape[0], c.shape[1]
     D = q.shape[1]
+    A = a_qt.shape[0]
     R = B * K
     z = np.empty((R, H), dtype=c.dtype)
     if R <= _SMALL_ROWS:
         qa = np.zeros(H, dtype=c.dtype)
         for b in range(B):
-            for h in range(H):
-                qa[h] = 0
-            for d in range(D):  # inner loops over contiguous columns (vectorised)
-                x = q[b, d]
-                for h in range(H):
-                    qa[h] += x * a_qt[d, h]
             for k in range(K):
+                if k < A:  # a first layer of its own (else component 0's, shared)
+                    for h in range(H):
+                        qa[h] = 0
+                    for d in range(D):  # inner loops over contiguous columns (vectorised)
+                        x = q[b, d]
+                        for h in range(H):
+                            qa[h] += x * a_qt[k, d, h]
                 for h in range(H):
                     z[b * K + k, h] = max(qa[h] + c[k, h], 0.0)
         z2 = np.empty((R, w2t.shape[1]), dtype=c.dtype)
@@ -287,12 +328,13 @@ def _nb_values(q, a_qt, c, w2t, b2, w3t, b3, w4, b4, out, col0):
             for k in range(K):
                 out[b, col0 + k] = _nb_dot(z3[b * K + k], w4) + b4
         return
-    qa = np.dot(q, a_qt)
-    for b in range(B):
-        for k in range(K):
-            for h in range(H):
-                x = qa[b, h] + c[k, h]
-                z[b * K + k, h] = max(x, 0.0)
+    for a in range(A):
+        qa = np.dot(q, a_qt[a])
+        for b in range(B):
+            for k in range(a, K if A == 1 else a + 1):
+                for h in range(H):
+                    x = qa[b, h] + c[k, h]
+                    z[b * K + k, h] = max(x, 0.0)
     z = np.dot(z, w2t)
     for r in range(B * K):
         for h in range(H):
@@ -312,12 +354,22 @@ def _nb_values(q, a_qt, c, w2t, b2, w3t, b3, w4, b4, out, col0):
 @njit(cache=True, nogil=True)
 def _nb_grads(q, rows, comp, a_q, a_qt, c, w2, w2t, b2, w3, w3t, b3, w4, grad):
     """Input gradient of component ``comp[i]`` at configuration ``rows[i]`` into
-    ``grad[rows[i]]`` (forward again for those rows only, then the ReLU backprop)."""
+    ``grad[rows[i]]`` (forward again for those rows only, then the ReLU backprop); ``a_q``
+    (A, H, D) and ``a_qt`` (A, D, H) as in :func:`_nb_values`."""
     R, H, D = rows.shape[0], c.shape[1], q.shape[1]
+    A = a_qt.shape[0]
     qs = np.empty((R, D), dtype=q.dtype)
     for i in range(R):
         qs[i] = q[rows[i]]
-    z1 = np.dot(qs, a_qt)
+    if A == 1:
+        z1 = np.dot(qs, a_qt[0])
+    else:
+        z1 = np.zeros((R, H), dtype=q.dtype)
+        for i in range(R):
+            for d in range(D):
+                x = qs[i, d]
+                for h in range(H):
+                    z1[i, h] += x * a_qt[comp[i], d, h]
     for i in range(R):
         for h in range(H):
             z1[i, h] += c[comp[i], h]
@@ -340,9 +392,17 @@ def _nb_grads(q, rows, comp, a_q, a_qt, c, w2, w2t, b2, w3, w3t, b3, w4, grad):
         for h in range(H):
             if z1[i, h] <= 0:
                 g[i, h] = 0
-    gq = np.dot(g, a_q)
+    if A == 1:
+        gq = np.dot(g, a_q[0])
+        for i in range(R):
+            grad[rows[i]] = gq[i]
+        return
     for i in range(R):
-        grad[rows[i]] = gq[i]
+        for d in range(D):
+            v = q.dtype.type(0)
+            for h in range(H):
+                v += g[i, h] * a_q[comp[i], h, d]
+            grad[rows[i], d] = v
 
 
 @njit(cache=True, nogil=True)
@@ -376,13 +436,16 @@ def _nb_add_rows(coef, mask, w, out):
 def _nb_backprop_row(x, k, a_qt, c, w2t, b2, w3t, b3, w2, w3, w4, grad_row):
     """Input gradient of component ``k`` of one network at one configuration ``x`` (D,)
     into ``grad_row``: the forward pass again (pre-activations kept), then the ReLU
-    back-propagation, every product over the active units only (:func:`_nb_add_rows`)."""
-    D, H = a_qt.shape
+    back-propagation, every product over the active units only (:func:`_nb_add_rows`);
+    ``a_qt`` (A, D, H) as in :func:`_nb_values`."""
+    H = a_qt.shape[2]
+    D = x.shape[0]
+    at = a_qt[k if a_qt.shape[0] > 1 else 0]
     z1 = c[k].copy()
     for d in range(D):
         xd = x[d]
         for h in range(H):
-            z1[h] += xd * a_qt[d, h]
+            z1[h] += xd * at[d, h]
     z2 = b2.copy()
     _nb_add_rows(z1, z1, w2t, z2)  # forward: the inputs are the active pre-activations
     z3 = b3.copy()
@@ -395,7 +458,7 @@ def _nb_backprop_row(x, k, a_qt, c, w2t, b2, w3t, b3, w2, w3, w4, grad_row):
         v = c.dtype.type(0)
         for h in range(H):
             if z1[h] > 0:
-                v += g1[h] * a_qt[d, h]
+                v += g1[h] * at[d, h]
         grad_row[d] = v
 
 
@@ -710,7 +773,9 @@ class NeuralSCDF:
     Args:
         obstacle_model: network of the obstacle family, or None (self-collision only).
         obstacles: (K, G) obstacle vectors of the world (K may be 0).
-        self_model: self-collision network (``n_geom == 0``), or None.
+        self_model: self-collision network (``n_geom == 0``), or None. A network with
+            ``groups`` (mr: one robot over its two joints) is evaluated on each group of the
+            configuration's coordinates, one component per group.
         margin: calibrated safety margin delta (>= 0).
         dtype: numpy dtype of the small-batch path and of all outputs: float32 (default,
             the precision of the trained weights; fastest) or float64.
@@ -730,7 +795,8 @@ class NeuralSCDF:
     Attributes:
         dim: configuration dimension D.
         margin: safety margin delta.
-        n_components: M = K + (1 if self_model else 0).
+        n_components: M = K + the self network's components (1, or its number of
+            coordinate groups).
     """
 
     def __init__(
@@ -762,7 +828,12 @@ class NeuralSCDF:
         self.torch_threshold = int(torch_threshold)
         self.torch_threads = torch_threads
         self.chunk = int(chunk) if chunk else (2048 if large_batch_precision == "fp32" else 8192)
-        dims = {m.dof for m in (obstacle_model, self_model) if m is not None}
+        # a self network over coordinate groups (mr: one robot) reads a larger configuration
+        grouped = self_model is not None and self_model.groups is not None
+        dims = {m.dof for m in (obstacle_model, self_model) if m is not None and not (
+            m is self_model and grouped)}
+        if grouped and not dims:  # self-collision only: the coordinates the groups cover
+            dims = {1 + max(j for g in self_model.groups for j in g)}
         if len(dims) != 1:
             raise ValueError(f"obstacle and self models have different dof: {sorted(dims)}")
         self.dim = dims.pop()
@@ -786,11 +857,12 @@ class NeuralSCDF:
         if self_model is not None:
             if self_model.n_geom != 0:
                 raise ValueError(f"self_model must have n_geom = 0, got {self_model.n_geom}")
-            self._nets.append(_NumpyNet.export(self_model, np.zeros((1, 0)), self.dtype))
+            self._nets.append(_NumpyNet.export(self_model, np.zeros((1, 0)), self.dtype,
+                                               dim=self.dim))
         if not self._nets:
             raise ValueError("the field has no components (no obstacles and no self model)")
         self.n_obstacles = k
-        self.n_components = k + (self_model is not None)
+        self.n_components = k + (self._nets[-1].c.shape[0] if self_model is not None else 0)
         self._torch_nets = [_TorchNet.from_numpy(n, _PRECISIONS[large_batch_precision])
                             for n in self._nets]
         # the (one or two) networks as flat kernel arguments of _nb_min / _nb_trace

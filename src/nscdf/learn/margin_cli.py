@@ -60,7 +60,7 @@ def recalibrate(system_id: str, family: str, models_dir: str | Path | None = Non
     if truncate:
         df["sdf"] = np.minimum(df["sdf"].to_numpy(), np.float32(truncate))
     n_geom = 0 if family == "self" else s.geom_dim
-    cal = held_out_margin(model, df, s.dof, n_geom, float(card.get("test_fraction", 0.1)),
+    cal = held_out_margin(model, df, model.dof, n_geom, float(card.get("test_fraction", 0.1)),
                           int(card.get("seed", 0)), confidence, centres)
     entry = calibration_entry(cal)
     if write:

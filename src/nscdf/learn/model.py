@@ -18,6 +18,12 @@ angle from ``x`` and ``y`` itself and blurred thin C-obstacles of the first link
 quick scale: 76 % recall on one such sphere). The map is affine in ``q`` for a fixed
 obstacle, so the field still folds each obstacle into first-layer offsets.
 
+Coordinate groups (``groups``): a self-collision network of a system made of identical
+robots (``System.self_groups``, mr) learns one robot over its own coordinates (``dof`` =
+the group's length); ``groups`` records the system coordinates of each robot, and the
+field (:class:`~nscdf.learn.field.NeuralSCDF`) takes the network's minimum over them.
+``None``: the network reads the whole configuration.
+
 Persistence: ``save_model(path.safetensors, model, card)`` writes the state dict as
 safetensors (architecture in the safetensors header metadata) and a JSON card beside it
 (``path.with_suffix('.json')``); ``load_model`` reads both without pickle.
@@ -87,6 +93,8 @@ class SCDFNet(nn.Module):
             1e-12 are replaced by 1 (constant features).
         features: ``"raw"`` or ``"base_yaw"`` (module notes; needs G >= 2).
         yaw_sign: +1 or -1, the direction joint 0 turns the arm about the vertical axis.
+        groups: coordinate groups of the system the network is applied to (module notes),
+            each of length ``dof``; self-collision networks only; None: all coordinates.
     """
 
     def __init__(
@@ -98,6 +106,7 @@ class SCDFNet(nn.Module):
         std: np.ndarray | torch.Tensor | None = None,
         features: str = "raw",
         yaw_sign: float = 1.0,
+        groups: tuple[tuple[int, ...], ...] | list | None = None,
     ) -> None:
         super().__init__()
         if dof < 1 or n_geom < 0 or hidden < 1:
@@ -108,6 +117,15 @@ class SCDFNet(nn.Module):
             raise ValueError("base_yaw features need an obstacle vector starting with (x, y)")
         if yaw_sign not in (1.0, -1.0):
             raise ValueError(f"yaw_sign must be +1 or -1, got {yaw_sign}")
+        if groups is not None:
+            groups = tuple(tuple(int(j) for j in g) for g in groups)
+            flat = [j for g in groups for j in g]
+            if (n_geom != 0 or not groups or any(len(g) != dof for g in groups)
+                    or len(set(flat)) != len(flat) or min(flat) < 0):
+                raise ValueError(f"groups must be disjoint groups of {dof} non-negative "
+                                 f"coordinates of a self-collision network (n_geom = 0), got "
+                                 f"{groups} with n_geom = {n_geom}")
+        self.groups = groups
         self.dof = int(dof)
         self.n_geom = int(n_geom)
         self.hidden = int(hidden)
@@ -160,9 +178,12 @@ class SCDFNet(nn.Module):
 
     def architecture(self) -> dict[str, int | str | float]:
         """Architecture description stored with the weights."""
-        return {"type": "mlp", "dof": self.dof, "n_geom": self.n_geom, "hidden": self.hidden,
+        arch = {"type": "mlp", "dof": self.dof, "n_geom": self.n_geom, "hidden": self.hidden,
                 "n_linear": 4, "activation": "relu", "features": self.features,
                 "yaw_sign": self.yaw_sign}
+        if self.groups is not None:
+            arch["groups"] = [list(g) for g in self.groups]
+        return arch
 
     def feature_array(self, x: np.ndarray) -> np.ndarray:
         """(B, D+G) raw inputs -> (B, D+G) network features (numpy, float64)."""
@@ -243,7 +264,8 @@ def load_model(path: str | os.PathLike, device: str = "cpu") -> tuple[SCDFNet, d
         raise ValueError(f"{path} has no '{_ARCH_KEY}' metadata; not written by save_model")
     arch = json.loads(meta[_ARCH_KEY])
     model = SCDFNet(arch["dof"], arch["n_geom"], arch["hidden"],
-                    features=arch.get("features", "raw"), yaw_sign=float(arch.get("yaw_sign", 1.0)))
+                    features=arch.get("features", "raw"), yaw_sign=float(arch.get("yaw_sign", 1.0)),
+                    groups=arch.get("groups"))
     model.load_state_dict(load_file(str(path), device="cpu"), strict=True)
     model.to(device).eval()
     cpath = card_path(path)

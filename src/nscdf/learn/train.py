@@ -165,6 +165,7 @@ def train_model(
     overestimate_weight: float = 1.0,
     features: str = "raw",
     yaw_sign: float = 1.0,
+    groups: tuple[tuple[int, ...], ...] | None = None,
 ) -> tuple[SCDFNet, TrainHistory]:
     """Train an nSCDF network with early stopping.
 
@@ -184,6 +185,8 @@ def train_model(
         num_threads: torch intra-op threads for training (restored afterwards).
         overestimate_weight: squared errors where the net over-estimates count this often.
         features, yaw_sign: the network's input features (:class:`SCDFNet`).
+        groups: the system coordinate groups a self-collision network is applied to
+            (:class:`SCDFNet`; ``System.self_groups``), or None.
 
     Returns:
         ``(model, history)``: the model with the best test-epoch weights, on the CPU and
@@ -221,7 +224,8 @@ def train_model(
     try:
         tr, te = split_by_obstacle(ids, test_fraction, seed)
         torch.manual_seed(seed)
-        model = SCDFNet(dof, n_geom, hidden, features=features, yaw_sign=yaw_sign)
+        model = SCDFNet(dof, n_geom, hidden, features=features, yaw_sign=yaw_sign,
+                        groups=groups)
         f_tr = model.feature_array(x[tr])  # normalisation of the network's features
         model.set_normalisation(f_tr.mean(axis=0), f_tr.std(axis=0))
         del f_tr

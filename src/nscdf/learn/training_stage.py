@@ -20,6 +20,7 @@ from nscdf.learn.margin import CENTRES, MarginCalibration
 from nscdf.learn.model import save_model
 from nscdf.learn.train import split_by_obstacle, train_model
 from nscdf.scdf.dataset import load_dataset
+from nscdf.scdf.labelling import family_space
 from nscdf.systems import get
 
 __all__ = ["calibration_entry", "held_out_margin", "train_family", "train_settings"]
@@ -123,6 +124,7 @@ def train_family(system_id: str, family: str, data_dir: Path, model_path: Path, 
     if truncate is not None and truncate > 0:
         df["sdf"] = np.minimum(df["sdf"].to_numpy(), np.float32(truncate))
     n_geom = 0 if family == "self" else s.geom_dim
+    space = family_space(system_id, family)  # mr self: one robot's two coordinates
     t0 = time.perf_counter()
     logged = {"last": 0.0}
 
@@ -133,14 +135,14 @@ def train_family(system_id: str, family: str, data_dir: Path, model_path: Path, 
             log.info("%s/%s epoch %d train %.5f test %.5f", system_id, family, epoch, train_loss, test_loss)
 
     model, hist = train_model(
-        df, dof=s.dof, n_geom=n_geom, hidden=hidden, lr=lr, batch_size=batch_size,
+        df, dof=space.dof, n_geom=n_geom, hidden=hidden, lr=lr, batch_size=batch_size,
         max_epochs=max_epochs, patience=patience, seed=seed, device=device,
         test_fraction=test_fraction, progress=progress, num_threads=num_threads,
         overestimate_weight=overestimate_weight, features=features,
-        yaw_sign=base_yaw_sign(s) if features == "base_yaw" else 1.0,
+        yaw_sign=base_yaw_sign(s) if features == "base_yaw" else 1.0, groups=space.groups,
     )
     model = model.cpu().eval()
-    cal = held_out_margin(model, df, s.dof, n_geom, test_fraction, seed, confidence, margin_centres)
+    cal = held_out_margin(model, df, space.dof, n_geom, test_fraction, seed, confidence, margin_centres)
     card = {
         "system": system_id,
         "family": family,

@@ -55,6 +55,14 @@ def load_world_field(system_id: str, world: World, models_dir: str | Path, margi
             )
     obs_model, obs_card = load_model(paths[s.family])
     self_model, self_card = load_model(paths["self"])
+    for fam, m in ((s.family, obs_model), ("self", self_model)):
+        groups = s.self_groups if fam == "self" and m.groups is not None else None
+        if (m.groups is not None and m.groups != groups) or (
+                m.groups is None and m.dof != s.dof):
+            raise ValueError(
+                f"learned model {paths[fam]} (dof {m.dof}, groups {m.groups}) does not fit "
+                f"system {system_id} (dof {s.dof}, self_groups {s.self_groups}); retrain it "
+                f"(`dvc repro train`)")
     G = world.geometry(s.family)
     if margin is None:
         margin = max(float(obs_card.get("margin", 0.0)), float(self_card.get("margin", 0.0)))

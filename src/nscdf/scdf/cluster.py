@@ -42,15 +42,16 @@ def run_job(job: ShardJob) -> dict:
     """Generate one shard as the `generate` stage would; returns what was done."""
     from nscdf.config import load_params
     from nscdf.scdf.dataset import make_specs, run_shard, shard_path
+    from nscdf.scdf.generation import family_sizes
     from nscdf.scdf.labelling import SystemLabeller, families
 
     cfg = load_params([f"scale={job.scale}", *job.overrides], path=job.params)
-    per = cfg.scales[cfg.scale].generate.per_system[job.system]
+    per = family_sizes(cfg.scales[cfg.scale].generate.per_system[job.system], job.family)
     g = cfg.generate
     ranges = {k: list(v) for k, v in cfg.systems.obstacles[job.system].items()}
-    lab = SystemLabeller(job.system, job.family, int(per.grid), ranges, threads=1)
+    lab = SystemLabeller(job.system, job.family, per["grid"], ranges, threads=1)
     seed = int(cfg.seed) + families(job.system).index(job.family)
-    specs = make_specs(int(per.n_obstacles), int(per.n_samples), int(per.grid), int(g.shard_size), seed,
+    specs = make_specs(per["n_obstacles"], per["n_samples"], per["grid"], int(g.shard_size), seed,
                        lab.dof, lab.n_geom, bool(g.refine), int(g.n_iter),
                        float(g.get("boundary_fraction", 0.0)), float(g.get("boundary_noise", 1.0)))
     if not 0 <= job.shard < len(specs):

@@ -11,7 +11,18 @@ from pathlib import Path
 from nscdf.scdf.dataset import generate_dataset
 from nscdf.scdf.labelling import SystemLabeller, families
 
-__all__ = ["generate_family"]
+__all__ = ["family_sizes", "generate_family"]
+
+
+def family_sizes(per_system, family: str) -> dict[str, int]:
+    """``n_obstacles``, ``n_samples`` and ``grid`` of one family from a system's entry of
+    ``scales.<scale>.generate.per_system`` (a mapping); an optional ``self`` sub-entry
+    overrides them for the self-collision family (mr: one robot's 2-D grid)."""
+    sizes = {k: int(per_system[k]) for k in ("n_obstacles", "n_samples", "grid")}
+    extra = per_system.get("self") if family == "self" else None
+    if extra is not None:
+        sizes.update({k: int(v) for k, v in extra.items()})
+    return sizes
 
 
 def generate_family(system_id: str, family: str, out_dir: Path, n_obstacles: int, n_samples: int,

@@ -8,6 +8,11 @@ them). Verdicts come from :class:`nscdf.collision.CompiledChecker`, which the te
 equal to the numpy checker and to the exact python-fcl checker. The object is picklable (it rebuilds its checker
 lazily), so it works in the dataset's process pool.
 
+For a system with ``self_groups`` (mr: two identical robots, DESIGN.md) the ``self``
+family is one robot: configurations are its group's coordinates (``q[0:2]`` of mr), and
+they are labelled inside full configurations whose other groups sit at a fixed
+self-collision-free configuration (:func:`family_space`).
+
 Example:
     >>> lab = SystemLabeller("sc3", "sphere", grid=16)
     >>> G = lab.sample_obstacles(2, np.random.default_rng(0))
@@ -17,17 +22,75 @@ Example:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from nscdf.scdf.numerical import grid_points
 from nscdf.systems import get
 
-__all__ = ["SystemLabeller", "families"]
+__all__ = ["FamilySpace", "SystemLabeller", "families", "family_space"]
 
 
 def families(system_id: str) -> list[str]:
     """The families learned for a system: its obstacle family and ``self``."""
     return [get(system_id).family, "self"]
+
+
+@dataclass(frozen=True)
+class FamilySpace:
+    """The coordinates a family's network learns over.
+
+    Attributes:
+        dof: network input dimension (configuration part).
+        lower, upper: (dof,) limits.
+        groups: None (the system's own configuration), or the coordinate groups of the
+            system the network is applied to (``System.self_groups``; the field takes the
+            minimum over them).
+        rest: (D,) full configuration the other groups are held at while one group is
+            labelled (self-collision-free), or None.
+    """
+
+    dof: int
+    lower: np.ndarray
+    upper: np.ndarray
+    groups: tuple[tuple[int, ...], ...] | None = None
+    rest: np.ndarray | None = None
+
+    def embed(self, q: np.ndarray) -> np.ndarray:
+        """(B, dof) -> (B, D) system configurations: ``q`` in the first group, the others at
+        ``rest`` (identity without groups)."""
+        if self.groups is None:
+            return q
+        full = np.broadcast_to(self.rest, (len(q), len(self.rest))).copy()
+        full[:, list(self.groups[0])] = q
+        return full
+
+
+def family_space(system_id: str, family: str) -> FamilySpace:
+    """The space of ``family``'s network for ``system_id``: the system's configurations,
+    or for ``self`` of a system with ``self_groups`` one group's coordinates (checked:
+    disjoint groups of one length, equal limits in every group)."""
+    s = get(system_id)
+    if family not in families(system_id):
+        raise ValueError(f"system {system_id} has families {families(system_id)}, not {family!r}")
+    groups = s.self_groups if family == "self" else None
+    if not groups:
+        return FamilySpace(s.dof, s.lower.copy(), s.upper.copy())
+    flat = [j for g in groups for j in g]
+    if (len({len(g) for g in groups}) != 1 or len(set(flat)) != len(flat)
+            or not all(0 <= j < s.dof for j in flat)):
+        raise ValueError(f"system {system_id}: self_groups {groups} must be disjoint groups of one "
+                         f"length of coordinates 0..{s.dof - 1}")
+    g0 = list(groups[0])
+    for g in groups[1:]:
+        if not (np.array_equal(s.lower[list(g)], s.lower[g0])
+                and np.array_equal(s.upper[list(g)], s.upper[g0])):
+            raise ValueError(f"system {system_id}: self_groups {g0} and {list(g)} have different "
+                             f"limits (the groups must be the same robot)")
+    rest = np.clip(np.zeros(s.dof), s.lower, s.upper)  # checked free by the labeller
+    return FamilySpace(len(g0), s.lower[g0].copy(), s.upper[g0].copy(),
+                       tuple(tuple(int(j) for j in g) for g in groups), rest)
 
 
 class SystemLabeller:
@@ -37,15 +100,15 @@ class SystemLabeller:
     def __init__(self, system_id: str, family: str, grid: int, obstacle_ranges: dict | None = None,
                  threads: int | None = None) -> None:
         s = get(system_id)
-        if family not in families(system_id):
-            raise ValueError(f"system {system_id} has families {families(system_id)}, not {family!r}")
+        space = family_space(system_id, family)
         if grid < 2:
             raise ValueError(f"grid must be >= 2, got {grid}")
         self.system_id, self.family, self.grid = system_id, family, int(grid)
         self.obstacle_ranges = obstacle_ranges
         self.threads = threads
-        self.lower, self.upper = s.lower.copy(), s.upper.copy()
-        self.dof = s.dof
+        self.space = space
+        self.lower, self.upper = space.lower.copy(), space.upper.copy()
+        self.dof = space.dof
         self.n_geom = 0 if family == "self" else s.geom_dim
         self._checker = None
         self._grid = None
@@ -60,7 +123,12 @@ class SystemLabeller:
         if self._checker is None:
             from nscdf.collision import CompiledChecker
 
-            self._checker = CompiledChecker(get(self.system_id), n_threads=self.threads)
+            checker = CompiledChecker(get(self.system_id), n_threads=self.threads)
+            rest = self.space.rest
+            if rest is not None and checker.collide_self(rest[None])[0]:
+                raise RuntimeError(f"system {self.system_id}: the rest configuration {rest} of "
+                                   f"the other self_groups self-collides")
+            self._checker = checker
         return self._checker
 
     @property
@@ -79,7 +147,7 @@ class SystemLabeller:
         """(B, D), (G,) -> (B,) verdicts against one obstacle (or self-collision)."""
         q = np.clip(np.asarray(q, dtype=float), self.lower, self.upper)
         if self.family == "self":
-            return self.checker.collide_self(q)
+            return self.checker.collide_self(self.space.embed(q))
         return self.checker.collide_obstacles(q, np.asarray(g, dtype=float)[None])[:, 0]
 
     def label_grid(self, g: np.ndarray) -> np.ndarray:

@@ -67,6 +67,13 @@ class System:
         family: obstacle family of the system (``sphere``, ``box``, ``offset``).
         urdf_path, srdf_path: the robot files (the single source of geometry).
         obstacle_ranges: default sampling ranges of :meth:`sample_obstacles`.
+        self_groups: None, or groups of planned coordinates that split self-collision into
+            identical robots: configuration ``q`` self-collides iff one robot does at its
+            own coordinates ``q[group]``, and every group sees the same robot (mr: robot a
+            at ``q[0:2]``, robot b at ``q[2:4]``; its SRDF's self pairs never cross robots).
+            The self-collision network then learns one robot over ``len(group)``
+            coordinates and the field takes its minimum over the groups. Tested against
+            the exact checker (``tests/test_systems.py``).
     """
 
     id: str
@@ -82,6 +89,7 @@ class System:
     obstacle_ranges: dict[str, list[float]] = field(default_factory=dict)
     max_obstacles: int | None = None
     tool_link: str = "tool"
+    self_groups: tuple[tuple[int, ...], ...] | None = None
 
     @property
     def dof(self) -> int:
@@ -369,6 +377,7 @@ def _build() -> dict[str, System]:
         obstacle_ranges=DEFAULT_OBSTACLE_RANGES["mr"],
         max_obstacles=1,
         tool_link="a_quill",
+        self_groups=((0, 1), (2, 3)),
     )
     irb = ASSETS / "irb1100_sphere_tool"
     wd_lo, wd_hi = _deg((-180, 180), (-30, 110), (-90, 55))
