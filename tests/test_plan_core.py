@@ -544,7 +544,8 @@ def corridor_cases(rng, trials, n_lo, n_hi):
 def test_corridor_constraints_length_and_backends_agree():
     rng = np.random.default_rng(7)
     # the solvers themselves (no straight-segment certificate: test_corridor_straight_...)
-    clar, cvx = CorridorSolver("clarabel", straight=False), CorridorSolver("cvxpy", straight=False)
+    clar = CorridorSolver("clarabel", straight=False, pull=False)
+    cvx = CorridorSolver("cvxpy", straight=False)
     for start, goal, c, r, lower, upper in corridor_cases(rng, 12, 2, 10):
         a = clar.solve(start, goal, c, r, lower, upper)
         b = cvx.solve(start, goal, c, r, lower, upper)
@@ -568,9 +569,9 @@ def test_corridor_reduced_program_is_the_full_programs_optimum():
     with points in every lens, also when the guess of those lenses is empty and every kept
     lens must come from the missed-lens rounds; it solves fewer lenses than the corridor has."""
     rng = np.random.default_rng(11)
-    full = CorridorSolver(straight=False, reduce=False)
-    guess = CorridorSolver(straight=False)
-    rounds_only = CorridorSolver(straight=False, bend_sweeps=0, max_rounds=64)
+    full = CorridorSolver(straight=False, reduce=False, pull=False)
+    guess = CorridorSolver(straight=False, pull=False)
+    rounds_only = CorridorSolver(straight=False, bend_sweeps=0, max_rounds=64, pull=False)
     smaller = 0
     for trial, (start, goal, c, r, lower, upper) in enumerate(corridor_cases(rng, 30, 3, 25)):
         n, dim = c.shape
@@ -590,7 +591,7 @@ def test_corridor_reduced_program_is_the_full_programs_optimum():
     assert smaller >= 20  # the reduction is the common case on random corridors
     # rounds exhausted (no guess, one round: it only learns which lenses the straight
     # segment misses): the full program is solved and reported as such
-    one_round = CorridorSolver(straight=False, bend_sweeps=0, max_rounds=1)
+    one_round = CorridorSolver(straight=False, bend_sweeps=0, max_rounds=1, pull=False)
     for start, goal, c, r, lower, upper in corridor_cases(rng, 5, 8, 15):
         ref = full.solve(start, goal, c, r, lower, upper)
         sol = one_round.solve(start, goal, c, r, lower, upper)
@@ -616,7 +617,8 @@ def test_corridor_straight_certificate_is_the_program_optimum():
     without a program (status "straight"), and Clarabel's optimum has the same length;
     elsewhere the program is solved."""
     rng = np.random.default_rng(3)
-    fast, full = CorridorSolver(reduce=False), CorridorSolver(straight=False, reduce=False)
+    fast = CorridorSolver(reduce=False, pull=False)
+    full = CorridorSolver(straight=False, reduce=False, pull=False)
     kinds = []
     for trial in range(40):
         dim = 2 + trial % 3
@@ -652,6 +654,70 @@ def test_corridor_straight_certificate_is_the_program_optimum():
     c = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
     sol = fast.solve(np.zeros(2), np.array([1.0, 1.0]), c, np.full(3, 0.55))
     assert sol.ok and sol.status != "straight" and sol.length > np.sqrt(2) + 1e-3
+
+
+def test_corridor_pull_is_certified_optimal():
+    """The string-pulled path (``pull``, the default) is returned only with a dual bound
+    within ``pull_tol`` of its length: that bound never exceeds cvxpy's optimum, the length
+    equals it, the points lie in their lenses and limits. Random corridors pruned as the
+    planner prunes its own (non-consecutive balls overlap less): most certify, the others
+    are solved by the conic program (the sweeps stall where the optimum passes a point
+    common to three balls)."""
+    from nscdf.plan.pbrm import _BALL, _prune_corridor
+
+    rng = np.random.default_rng(21)
+    pulled, cvx = CorridorSolver(straight=False), CorridorSolver("cvxpy", straight=False)
+    statuses = []
+    for start, goal, c, r, lower, upper in corridor_cases(rng, 40, 4, 25):
+        c, r, _ = _prune_corridor(c, r, np.full(len(r) - 1, _BALL, dtype=np.int8))
+        a = pulled.solve(start, goal, c, r, lower, upper)
+        b = cvx.solve(start, goal, c, r, lower, upper)
+        assert a.ok and b.ok, (a.status, b.status)
+        statuses.append(a.status)
+        x = a.points[1:-1]
+        assert np.all(np.linalg.norm(x - c[:-1], axis=1) <= r[:-1])
+        assert np.all(np.linalg.norm(x - c[1:], axis=1) <= r[1:])
+        assert np.all((x >= lower) & (x <= upper))
+        assert abs(a.length - b.length) <= 1e-6 * (1.0 + b.length)
+        if a.status == "certified":
+            assert a.bound <= a.length and a.length - a.bound <= 1e-6 * a.length
+            assert a.bound <= b.length * (1 + 1e-7)  # cvxpy's own tolerance
+            assert a.n_lenses == 0
+        else:
+            assert np.isnan(a.bound)
+    assert statuses.count("certified") >= 20 and "Solved" in statuses, statuses
+    with pytest.raises(ValueError, match="pull_tol"):
+        CorridorSolver(pull_tol=0.0)
+
+
+def test_lens_kernels_match_cvxpy():
+    """The lens projection and the lens support function (minimum of a linear function,
+    the dual bound's pieces) against cvxpy on random lenses, nested balls included."""
+    import cvxpy as cp
+
+    from nscdf.plan._kernels import _lens_support, _project_lens
+
+    rng = np.random.default_rng(5)
+    tmp = np.empty(3)
+    for trial in range(30):
+        ca, cb = rng.normal(size=3), rng.normal(size=3)
+        d = np.linalg.norm(cb - ca)
+        ra = rng.uniform(0.55, 1.2) * d
+        rb = rng.uniform(0.55, 1.2) * d if trial % 5 else ra + 1.5 * d  # nested every 5th
+        y, w = rng.normal(size=3) * 2, rng.normal(size=3)
+        x = cp.Variable(3)
+        cons = [cp.norm(x - ca) <= ra, cp.norm(x - cb) <= rb]
+        cp.Problem(cp.Minimize(cp.sum_squares(x - y)), cons).solve(solver=cp.CLARABEL)
+        proj = y.copy()
+        _project_lens(proj, ca, ra, cb, rb, tmp)
+        # in the lens, and as close to y as cvxpy's projection (whose x is accurate to the
+        # square root of its tolerance only)
+        assert np.linalg.norm(proj - ca) <= ra + 1e-12 and np.linalg.norm(proj - cb) <= rb + 1e-12
+        assert np.linalg.norm(proj - y) <= np.linalg.norm(x.value - y) + 1e-8
+        np.testing.assert_allclose(proj, x.value, atol=1e-3)
+        lin = cp.Problem(cp.Minimize(w @ x), cons)
+        lin.solve(solver=cp.CLARABEL)
+        assert _lens_support(w, ca, ra, cb, rb, tmp) == pytest.approx(lin.value, abs=1e-6)
 
 
 def test_corridor_reports_infeasible_and_projection_works():
@@ -692,7 +758,8 @@ def test_corridor_keeps_the_limits_where_balls_cross_them():
     """Box rows are left out only when every ball lies inside the limits; a corridor whose
     balls cross a limit still gets a path inside the limits, equal to cvxpy's."""
     rng = np.random.default_rng(11)
-    clar, cvx = CorridorSolver("clarabel"), CorridorSolver("cvxpy")
+    clar, cvx = CorridorSolver("clarabel", pull=False), CorridorSolver("cvxpy")
+    pulled = CorridorSolver("clarabel")
     for trial in range(6):
         dim = 2 + trial % 2
         start, goal, c, r = random_corridor(rng, int(rng.integers(3, 8)), dim)
@@ -704,6 +771,10 @@ def test_corridor_keeps_the_limits_where_balls_cross_them():
         assert a.ok and b.ok, (a.status, b.status)
         assert np.all(a.points >= lower - 1e-12) and np.all(a.points <= upper + 1e-12)
         assert abs(a.length - b.length) < 1e-6
+        # the pulled path ignores the limits: certified only if it stays inside them
+        p = pulled.solve(start, goal, c, r, lower, upper)
+        assert p.ok and abs(p.length - b.length) < 1e-6
+        assert np.all(p.points >= lower - 1e-12) and np.all(p.points <= upper + 1e-12)
         wide = clar.solve(start, goal, c, r, c.min(0) - 2, c.max(0) + 2)
         assert wide.ok and wide.length <= a.length + 1e-6  # solver tolerance
     keys = set(clar._cache)

@@ -326,6 +326,248 @@ def fill_lens_pieces(start, goal, centres, radii, shrink, kept, X, missed):
 
 
 @njit(cache=True, nogil=True)
+def _lens_geometry(ca, ra, cb, rb):
+    """Distance of the centres, and the centre offset ``a`` (from ``ca`` along the axis)
+    and radius ``rho`` of the sphere where the two balls' surfaces meet (``rho < 0``: they
+    do not meet: one ball inside the other, or apart)."""
+    dist = 0.0
+    for j in range(ca.shape[0]):
+        dist += (cb[j] - ca[j]) ** 2
+    dist = np.sqrt(dist)
+    if dist == 0.0:
+        return 0.0, 0.0, -1.0
+    a = (dist * dist + ra * ra - rb * rb) / (2.0 * dist)
+    rho2 = ra * ra - a * a
+    return dist, a, (np.sqrt(rho2) if rho2 >= 0.0 else -1.0)
+
+
+@njit(cache=True, nogil=True)
+def _project_lens(y, ca, ra, cb, rb, tmp):
+    """Euclidean projection of ``y`` onto ``B(ca, ra) ∩ B(cb, rb)`` (non-empty), in place:
+    ``y`` itself, its projection onto one ball if that lies in the other, else the nearest
+    point of the sphere where the two surfaces meet (the three cases of the projection's
+    optimality conditions)."""
+    d = y.shape[0]
+    for k in range(2):
+        c, r, c2, r2 = (ca, ra, cb, rb) if k == 0 else (cb, rb, ca, ra)
+        n1 = 0.0
+        for j in range(d):
+            n1 += (y[j] - c[j]) ** 2
+        n1 = np.sqrt(n1)
+        if n1 <= r:
+            continue
+        s = 0.0
+        for j in range(d):
+            tmp[j] = c[j] + (y[j] - c[j]) * (r / n1)
+            s += (tmp[j] - c2[j]) ** 2
+        if s <= r2 * r2:
+            for j in range(d):
+                y[j] = tmp[j]
+            return
+    inside = True
+    for k in range(2):
+        c, r = (ca, ra) if k == 0 else (cb, rb)
+        s = 0.0
+        for j in range(d):
+            s += (y[j] - c[j]) ** 2
+        inside = inside and s <= r * r
+    if inside:
+        return
+    dist, a, rho = _lens_geometry(ca, ra, cb, rb)
+    if rho < 0.0:  # one ball inside the other: the projection onto the smaller one
+        c, r = (ca, ra) if ra <= rb else (cb, rb)
+        s = 0.0
+        for j in range(d):
+            s += (y[j] - c[j]) ** 2
+        s = np.sqrt(s)
+        if s > r:
+            for j in range(d):
+                y[j] = c[j] + (y[j] - c[j]) * (r / s)
+        return
+    t = 0.0
+    for j in range(d):
+        t += (y[j] - ca[j]) * (cb[j] - ca[j]) / dist
+    nn = 0.0
+    for j in range(d):
+        tmp[j] = (y[j] - ca[j]) - t * (cb[j] - ca[j]) / dist
+        nn += tmp[j] * tmp[j]
+    nn = np.sqrt(nn)
+    for j in range(d):
+        y[j] = ca[j] + a * (cb[j] - ca[j]) / dist + (rho * tmp[j] / nn if nn > 0.0 else 0.0)
+
+
+@njit(cache=True, nogil=True)
+def _lens_support(w, ca, ra, cb, rb, tmp):
+    """``min w . x`` over ``x in B(ca, ra) ∩ B(cb, rb)`` (a lower bound of it, up to
+    rounding): the minimiser over one ball if it lies in the other (a minimum over a
+    superset, so never above the lens's), else the minimum over the sphere where the two
+    surfaces meet, ``w . m - rho |w_perp|``."""
+    d = w.shape[0]
+    nw = 0.0
+    for j in range(d):
+        nw += w[j] * w[j]
+    nw = np.sqrt(nw)
+    v = 0.0
+    if nw == 0.0:
+        return v
+    best = np.inf
+    for k in range(2):
+        c, r, c2, r2 = (ca, ra, cb, rb) if k == 0 else (cb, rb, ca, ra)
+        s = 0.0
+        v = 0.0
+        for j in range(d):
+            x = c[j] - r * w[j] / nw
+            s += (x - c2[j]) ** 2
+            v += w[j] * x
+        best = min(best, v)
+        if s <= r2 * r2 * (1.0 + 1e-12) + 1e-300:  # slack: toward the superset's value
+            return v
+    dist, a, rho = _lens_geometry(ca, ra, cb, rb)
+    if rho < 0.0:  # nested balls: the smaller ball's minimum is the lens's
+        return best if ra > 0.0 and rb > 0.0 else np.inf
+    wn = 0.0
+    for j in range(d):
+        wn += w[j] * (cb[j] - ca[j]) / dist
+    wp = 0.0
+    v = 0.0
+    for j in range(d):
+        u = (cb[j] - ca[j]) / dist
+        x = w[j] - wn * u
+        wp += x * x
+        v += w[j] * (ca[j] + a * u)
+    return v - rho * np.sqrt(wp)
+
+
+@njit(cache=True, nogil=True)
+def _pull_sweeps(start, goal, centres, radii, shrink, sweeps, X, e, y, tmp):
+    """``sweeps`` Gauss-Seidel passes of string pulling over the lens points ``X``: a
+    point whose neighbours' chord meets its lens moves to the chord (the nearest such
+    point: the block's minimum), else three majorise-minimise steps of
+    ``|x - p| + |x - q|`` over the lens (the weighted mean of the neighbours, weights
+    ``1 / distance``, projected into the lens; each step never increases the sum)."""
+    n, d = centres.shape
+    L = n - 1
+    for _ in range(sweeps):
+        for i in range(L):
+            p = start if i == 0 else X[i - 1]
+            q = goal if i == L - 1 else X[i + 1]
+            ra, rb = radii[i] - shrink, radii[i + 1] - shrink
+            dd = 0.0
+            for j in range(d):
+                e[j] = q[j] - p[j]
+                dd += e[j] * e[j]
+            lo_a, hi_a = _ball_interval(p, e, dd, centres[i], ra)
+            lo_b, hi_b = _ball_interval(p, e, dd, centres[i + 1], rb)
+            lo, hi = max(lo_a, lo_b, 0.0), min(hi_a, hi_b, 1.0)
+            if lo <= hi:  # the middle of the chord's piece in the lens (keeps points apart)
+                t = 0.5 * (lo + hi)
+                for j in range(d):
+                    X[i, j] = p[j] + t * e[j]
+                continue
+            for j in range(d):
+                y[j] = X[i, j]
+            for _k in range(3):
+                sp = 0.0
+                sq = 0.0
+                for j in range(d):
+                    sp += (p[j] - y[j]) ** 2
+                    sq += (q[j] - y[j]) ** 2
+                wp = 1.0 / max(np.sqrt(sp), 1e-300)
+                wq = 1.0 / max(np.sqrt(sq), 1e-300)
+                for j in range(d):
+                    y[j] = (wp * p[j] + wq * q[j]) / (wp + wq)
+                _project_lens(y, centres[i], ra, centres[i + 1], rb, tmp)
+            for j in range(d):
+                X[i, j] = y[j]
+
+
+@njit(cache=True, nogil=True)
+def corridor_bound(start, goal, centres, radii, shrink, X):
+    """Length of ``start -> X -> goal`` and a lower bound of the corridor program's optimum
+    (balls shrunk by ``shrink``, joint limits left out: a relaxation) from its Lagrange
+    dual: for unit vectors ``u_0..u_L`` every feasible path has length at least
+    ``sum_i u_i . (x_{i+1} - x_i) >= u_L . goal - u_0 . start + sum_i min_{x in lens i}
+    (u_{i-1} - u_i) . x``. The ``u_i`` are the path's own segment directions (a zero-length
+    segment takes its neighbour's), which make the bound equal the length at the optimum."""
+    n, d = centres.shape
+    L = n - 1
+    U = np.zeros((L + 1, d))
+    length = 0.0
+    first = -1
+    for i in range(L + 1):
+        p = start if i == 0 else X[i - 1]
+        q = goal if i == L else X[i]
+        s = 0.0
+        for j in range(d):
+            s += (q[j] - p[j]) ** 2
+        s = np.sqrt(s)
+        length += s
+        if s > 1e-12:
+            for j in range(d):
+                U[i, j] = (q[j] - p[j]) / s
+            if first < 0:
+                first = i
+        elif first >= 0:
+            for j in range(d):
+                U[i, j] = U[i - 1, j]
+    if first < 0:  # start = goal: nothing to bound
+        return length, length
+    for i in range(first):  # leading zero-length segments: the first direction
+        for j in range(d):
+            U[i, j] = U[first, j]
+    bound = 0.0
+    for j in range(d):
+        bound += U[L, j] * goal[j] - U[0, j] * start[j]
+    w = np.empty(d)
+    tmp = np.empty(d)
+    for i in range(L):
+        for j in range(d):
+            w[j] = U[i, j] - U[i + 1, j]
+        bound += _lens_support(w, centres[i], radii[i] - shrink, centres[i + 1],
+                               radii[i + 1] - shrink, tmp)
+    return length, bound
+
+
+@njit(cache=True, nogil=True)
+def pull_corridor(start, goal, centres, radii, shrink, lower, upper, rel_tol, chunk, max_sweeps, X):
+    """Certified string pulling of the corridor program: sweeps of :func:`_pull_sweeps`
+    from the lens chord midpoints, ``chunk`` at a time, until the dual bound of
+    :func:`corridor_bound` is within ``rel_tol`` of the length or ``max_sweeps`` ran.
+
+    Returns ``(status, length, bound, sweeps)``: status 1 when certified (``X`` feasible:
+    each point in its shrunken lens and inside ``[lower, upper]``, and ``length - bound <=
+    rel_tol * length``), 0 not certified in ``max_sweeps``, 2 certified but a point
+    outside the limits (the limits were left out of the sweeps), -1 an empty lens."""
+    n, d = centres.shape
+    L = n - 1
+    e = np.empty(d)
+    y = np.empty(d)
+    tmp = np.empty(d)
+    for i in range(L):  # chord midpoint on the centre line
+        ra, rb = radii[i] - shrink, radii[i + 1] - shrink
+        dist, _, _ = _lens_geometry(centres[i], ra, centres[i + 1], rb)
+        if ra < 0.0 or rb < 0.0 or dist > ra + rb:
+            return -1, np.inf, -np.inf, 0
+        s = 0.5 * (max(dist - rb, -ra) + min(ra, dist + rb))
+        for j in range(d):
+            u = (centres[i + 1, j] - centres[i, j]) / dist if dist > 0.0 else 0.0
+            X[i, j] = centres[i, j] + s * u
+    sweeps = 0
+    while True:
+        _pull_sweeps(start, goal, centres, radii, shrink, chunk, X, e, y, tmp)
+        sweeps += chunk
+        length, bound = corridor_bound(start, goal, centres, radii, shrink, X)
+        if length - bound <= rel_tol * length:
+            for i in range(L):
+                for j in range(d):
+                    if X[i, j] < lower[j] or X[i, j] > upper[j]:
+                        return 2, length, bound, sweeps
+            return 1, length, bound, sweeps
+        if sweeps >= max_sweeps:
+            return 0, length, bound, sweeps
+
+
+@njit(cache=True, nogil=True)
 def straight_lens_points(start, goal, centres, radii, shrink, lower, upper, tol, out):
     """Points ``out`` (n-1, D) on the segment ``start -> goal`` at non-decreasing parameters,
     each in its lens ``B(c_i, r_i - shrink) ∩ B(c_{i+1}, r_{i+1} - shrink)``; True if they

@@ -22,7 +22,19 @@ optimum (its length is the program's lower bound) and no program is solved. Corr
 between checked path pieces are often like that: 41 of 51 runs in 40 sc4 and wd paper
 queries, each a 0.2-0.7 ms Clarabel solve before.
 
-Otherwise the Clarabel backend first solves a reduced program (``reduce=True``): the same
+Otherwise the solver first pulls the string (``pull=True``, the default of the Clarabel
+backend): Gauss-Seidel sweeps move each lens point to the best place between its
+neighbours (:func:`~nscdf.plan._kernels.pull_corridor`), and the program's Lagrange dual,
+evaluated at the path's own segment directions, bounds the optimum from below in closed
+form (the minimum of a linear function over a lens of two balls,
+:func:`~nscdf.plan._kernels.corridor_bound`). When the path's length is within
+``pull_tol`` (relative, default 1e-6) of that bound it is returned, certified (status
+``"certified"``, ``CorridorSolution.bound``); no conic program is solved. On 129 corridors
+recorded from sc4, mr and wd queries 121 were certified, in 10-80 sweeps, lengths within
+5e-9 of cvxpy's optimum; the median corridor took 0.05 ms instead of 0.4-0.7 ms.
+
+Corridors it does not certify (a joint limit active, a slow pull) go to the conic
+program: the Clarabel backend first solves a reduced program (``reduce=True``): the same
 program over only the lenses where a guessed shortest path bends (a few sweeps of string
 pulling, :func:`~nscdf.plan._kernels.bend_lenses`). Dropping points never lengthens a
 path, so its optimum is a lower bound; where every straight piece between consecutive kept
@@ -60,6 +72,7 @@ from nscdf.plan._kernels import (
     fill_lens_pieces,
     lens_inside,
     lens_pair_inside,
+    pull_corridor,
     straight_lens_points,
 )
 
@@ -86,7 +99,12 @@ class CorridorSolution:
         solve_ms: wall-clock time of build/update plus solve, in milliseconds.
         n_projected: intermediate points that had to be projected back into their lens.
         n_lenses: lenses (points) in the conic program solved last: fewer than ``n - 1``
-            when the reduced program decided it, 0 without a program (straight, trivial).
+            when the reduced program decided it, 0 without a program (straight, trivial,
+            certified).
+        bound: a lower bound of the program's optimum: ``length`` for straight and
+            trivial corridors, the dual bound for certified ones (``length - bound`` is
+            the certified optimality gap), NaN after a conic program (its solver's own
+            tolerances apply).
     """
 
     points: np.ndarray
@@ -97,6 +115,7 @@ class CorridorSolution:
     solve_ms: float
     n_projected: int = 0
     n_lenses: int = 0
+    bound: float = math.nan
 
 
 def _lens_point(ca: np.ndarray, ra: np.ndarray, cb: np.ndarray, rb: np.ndarray) -> np.ndarray:
@@ -345,16 +364,27 @@ class CorridorSolver:
         bend_sweeps: string-pulling sweeps of the guess of those lenses; 0: no guess (the
             rounds add every lens the pieces miss).
         max_rounds: reduced programs per corridor before the full program is solved.
+        pull: certified string pulling before any conic program (module docstring);
+            default True for ``"clarabel"`` and False for ``"cvxpy"`` (the reference).
+        pull_tol: relative optimality gap the pulled path must be certified within.
+        pull_sweeps: sweeps before the pull gives up (checked every 10).
     """
 
     def __init__(self, backend: str = "clarabel", shrink: float = 1e-7, tol: float = 1e-12,
                  straight: bool = True, reduce: bool = True, bend_sweeps: int = 20,
-                 max_rounds: int = 8) -> None:
+                 max_rounds: int = 8, pull: bool | None = None, pull_tol: float = 1e-6,
+                 pull_sweeps: int = 80) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"unknown corridor backend {backend!r}; choose one of {BACKENDS}")
         if bend_sweeps < 0 or max_rounds < 1:
             raise ValueError(f"bend_sweeps must be >= 0 and max_rounds >= 1, got {bend_sweeps}, "
                              f"{max_rounds}")
+        if not (0.0 < pull_tol < 1.0) or pull_sweeps < 1:
+            raise ValueError(f"pull_tol must be in (0, 1) and pull_sweeps >= 1, got {pull_tol}, "
+                             f"{pull_sweeps}")
+        self.pull = backend == "clarabel" if pull is None else bool(pull)
+        self.pull_tol = float(pull_tol)
+        self.pull_sweeps = int(pull_sweeps)
         self.backend = backend
         self.straight = bool(straight)
         self.reduce = bool(reduce)
@@ -388,20 +418,22 @@ class CorridorSolver:
         _WARM.add((dim, max_balls))
         e = np.zeros(dim)
         e[0] = 1.0
-        # these corridors are straight: solve their full programs
-        straight, reduce, self.straight, self.reduce = self.straight, self.reduce, False, False
-        try:
+        straight, reduce, pull = self.straight, self.reduce, self.pull
+        try:  # these corridors are straight: solve their full programs
+            self.straight = self.reduce = self.pull = False
             for n in range(2, max_balls + 1):
                 c = np.arange(n)[:, None] * e  # balls of radius 1 on a line, 1 apart
                 for lo in (-np.full(dim, 1e3), np.full(dim, -0.5)):  # without / with limit rows
                     self.solve(c[0], c[-1], c, np.ones(n), lo, np.full(dim, 1e3))
+            if dim >= 2:  # an L-shaped corridor: the reduced program's kernels, the pull's
+                c = np.zeros((3, dim))
+                c[1:, 0] = 1.0
+                c[2, 1] = 1.0
+                for self.reduce, self.pull in ((reduce, False), (False, pull)):
+                    if self.reduce or self.pull:
+                        self.solve(c[0], c[2], c, np.full(3, 0.55))
         finally:
-            self.straight, self.reduce = straight, reduce
-        if self.reduce and dim >= 2:  # an L-shaped corridor: the reduced program's kernels
-            c = np.zeros((3, dim))
-            c[1:, 0] = 1.0
-            c[2, 1] = 1.0
-            self.solve(c[0], c[2], c, np.full(3, 0.55))
+            self.straight, self.reduce, self.pull = straight, reduce, pull
 
     def solve(
         self,
@@ -452,8 +484,13 @@ class CorridorSolver:
                                      self.tol) if self.straight else None)
         if X is not None:  # the straight segment is the optimum (its length is the bound)
             pts = np.vstack([start, X, goal])
-            return CorridorSolution(pts, math.dist(start.tolist(), goal.tolist()), True,
-                                    "straight", self.backend, (time.perf_counter() - t0) * 1e3)
+            length = math.dist(start.tolist(), goal.tolist())
+            return CorridorSolution(pts, length, True, "straight", self.backend,
+                                    (time.perf_counter() - t0) * 1e3, bound=length)
+        if self.pull and n > 2:
+            sol = self._pulled(start, goal, centres, radii, lower, upper, t0)
+            if sol is not None:
+                return sol
         # balls inside the limits: every lens point is, so the box rows can go (clarabel)
         box = self.backend != "clarabel" or bool(
             np.any(centres - radii[:, None] < lower) or np.any(centres + radii[:, None] > upper))
@@ -479,6 +516,20 @@ class CorridorSolver:
             pts, length, True, status, self.backend, (time.perf_counter() - t0) * 1e3, n_proj,
             n_lenses,
         )
+
+    def _pulled(self, start, goal, centres, radii, lower, upper, t0) -> CorridorSolution | None:
+        """The certified string-pulled path (module docstring), or None (not certified
+        within ``pull_sweeps``, a point outside the limits, or the containment check)."""
+        X = np.empty((len(radii) - 1, len(start)))
+        status, length, bound, _ = pull_corridor(start, goal, centres, radii, self.shrink, lower,
+                                                 upper, self.pull_tol, 10, self.pull_sweeps, X)
+        if status != 1:
+            return None
+        X, n_proj, ok = self._verify(X, centres, radii, lower, upper)
+        if not ok or n_proj:  # the pulled points lie in the shrunken lenses: never expected
+            return None
+        return CorridorSolution(np.vstack([start, X, goal]), length, True, "certified",
+                                self.backend, (time.perf_counter() - t0) * 1e3, bound=bound)
 
     def _solve_reduced(self, start, goal, centres, radii, lower, upper, box):
         """The program over the lenses where the path bends only (Clarabel).
