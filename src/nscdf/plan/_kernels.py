@@ -653,3 +653,25 @@ def corridor_of(start, goal, r_s, r_g, nodes, centres, radii, s_kind, g_kind, ba
         joins[0] = s_kind
         joins[n - 2] = g_kind
     return c, r, joins, ids, length
+
+
+@njit(cache=True, nogil=True)
+def straight_or_pulled(start, goal, centres, radii, shrink, lower, upper, tol, rel_tol, max_sweeps, X):
+    """The corridor solver's two closed-form answers in one call: 0 when the straight
+    segment passes through every lens (:func:`straight_lens_points`), 1 when the pulled
+    path is certified (:func:`pull_corridor`) and passes the containment check of
+    :func:`lens_inside` with the true radii; -1 otherwise (a conic program decides).
+    Returns ``(code, length, bound)``; ``X`` (n-1, D) holds the points for codes 0 and 1."""
+    if straight_lens_points(start, goal, centres, radii, shrink, lower, upper, tol, X):
+        length = 0.0
+        for j in range(start.shape[0]):
+            length += (goal[j] - start[j]) ** 2
+        length = np.sqrt(length)
+        return 0, length, length
+    if max_sweeps <= 0:
+        return -1, np.inf, -np.inf
+    status, length, bound, _ = pull_corridor(start, goal, centres, radii, shrink, lower, upper,
+                                             rel_tol, 10, max_sweeps, X)
+    if status != 1 or not np.all(lens_inside(X, centres, radii, lower, upper, tol)):
+        return -1, np.inf, -np.inf
+    return 1, length, bound

@@ -74,6 +74,7 @@ from nscdf.plan._kernels import (
     lens_pair_inside,
     pull_corridor,
     straight_lens_points,
+    straight_or_pulled,
 )
 
 __all__ = ["CorridorSolution", "CorridorSolver", "project_into_lens", "straight_through_lenses"]
@@ -429,8 +430,9 @@ class CorridorSolver:
                 c = np.zeros((3, dim))
                 c[1:, 0] = 1.0
                 c[2, 1] = 1.0
-                for self.reduce, self.pull in ((reduce, False), (False, pull)):
-                    if self.reduce or self.pull:
+                for self.reduce, self.pull, self.straight in ((reduce, False, False),
+                                                              (False, pull, True)):
+                    if self.reduce or self.pull:  # (the second: the fused closed forms)
                         self.solve(c[0], c[2], c, np.full(3, 0.55))
         finally:
             self.straight, self.reduce, self.pull = straight, reduce, pull
@@ -458,17 +460,17 @@ class CorridorSolver:
             The verified solution, or ``ok == False`` with the reason in ``status``.
         """
         t0 = time.perf_counter()
-        start = np.asarray(start, dtype=float)
-        goal = np.asarray(goal, dtype=float)
-        centres = np.atleast_2d(np.asarray(centres, dtype=float))
-        radii = np.asarray(radii, dtype=float).reshape(-1)
+        start = np.ascontiguousarray(start, dtype=float)
+        goal = np.ascontiguousarray(goal, dtype=float)
+        centres = np.ascontiguousarray(np.atleast_2d(np.asarray(centres, dtype=float)))
+        radii = np.ascontiguousarray(np.asarray(radii, dtype=float).reshape(-1))
         n, dim = centres.shape
         if lower is None:
             lower = (centres - radii[:, None]).min(axis=0) - 1.0
         if upper is None:
             upper = (centres + radii[:, None]).max(axis=0) + 1.0
-        lower = np.asarray(lower, dtype=float)
-        upper = np.asarray(upper, dtype=float)
+        lower = np.ascontiguousarray(lower, dtype=float)
+        upper = np.ascontiguousarray(upper, dtype=float)
         if n == 1:
             pts = np.stack([start, goal])
             return CorridorSolution(
@@ -480,14 +482,16 @@ class CorridorSolver:
                 (time.perf_counter() - t0) * 1e3,
             )
         r_prog = radii - self.shrink
-        X = (straight_through_lenses(start, goal, centres, radii, lower, upper, self.shrink,
-                                     self.tol) if self.straight else None)
-        if X is not None:  # the straight segment is the optimum (its length is the bound)
-            pts = np.vstack([start, X, goal])
-            length = math.dist(start.tolist(), goal.tolist())
-            return CorridorSolution(pts, length, True, "straight", self.backend,
-                                    (time.perf_counter() - t0) * 1e3, bound=length)
-        if self.pull and n > 2:
+        if self.straight:  # the closed-form answers first: straight, then the pulled path
+            X = np.empty((n - 1, dim))
+            code, length, bound = straight_or_pulled(
+                start, goal, centres, radii, self.shrink, lower, upper,
+                self.tol, self.pull_tol, self.pull_sweeps if self.pull else 0, X)
+            if code >= 0:
+                return CorridorSolution(np.vstack([start, X, goal]), length, True,
+                                        ("straight", "certified")[code], self.backend,
+                                        (time.perf_counter() - t0) * 1e3, bound=bound)
+        elif self.pull:
             sol = self._pulled(start, goal, centres, radii, lower, upper, t0)
             if sol is not None:
                 return sol
