@@ -43,7 +43,7 @@ scales:
         # the paper: 32 base offsets x ~3e5 configurations; the same 8.4 M rows over 512
         # offsets generalise better over p (docs/results-paper.md: margin 0.225 -> 0.071)
         mr: {n_obstacles: 512, n_samples: 16384, grid: 32,
-             self: {n_obstacles: 4096, n_samples: 2048, grid: 128}}
+             self: {n_obstacles: 512, n_samples: 2048, grid: 128}}
         wd: {n_obstacles: 4096, n_samples: 2048, grid: 32}
     train: {max_epochs: 2000, max_epochs_self: 2000}
     benchmark: {n_worlds: 10, n_queries: 10}
