@@ -265,10 +265,11 @@ def test_near_boundary_sampling_is_seeded_and_flagged(tmp_path):
         np.testing.assert_array_equal(v, grp["in_collision"].to_numpy())
 
 
-def test_mr_self_family_is_one_robot_over_its_two_joints(tmp_path):
+def test_mr_self_family_is_one_robot_over_its_two_joints():
     """mr's ``self`` family (``System.self_groups``): a 2-D dataset over robot a's joints,
-    labelled inside cell configurations with robot b at rest; its verdicts are python-fcl's
-    self-collision of such configurations, and its distances are those of a 2-D grid."""
+    labelled inside cell configurations with robot b at rest; its grid and sample verdicts
+    are python-fcl's self-collision of such configurations, and the signed distances'
+    signs agree with them."""
     from nscdf.collision import ExactChecker
     from nscdf.scdf.dataset import ShardSpec, generate_shard
     from nscdf.scdf.labelling import SystemLabeller
