@@ -542,3 +542,77 @@ def test_compiled_connect_equals_the_op_by_op_connect() -> None:
                 assert all(n <= planners[0].k_neighbors for n in seen[0][:2])
                 n_hybrid_both += checked and len(seen[0]) >= 2
     assert n_hybrid_both > 0 and n_ok > len(queries) * 4, n_ok  # of 8 x 20 answers
+
+
+# ------------------------------------------------------------------ folded large batches
+
+
+def _box_points(rng, lo, hi, n):
+    """Uniform points of the box plus its corners, points on the cells' faces (x = lo +
+    i * (hi - lo) / k for the grids the fold can use) and a few outside the box."""
+    q = rng.uniform(lo, hi, size=(n, len(lo)))
+    corners = np.array(list(itertools.product(*zip(lo, hi))))
+    faces = q[:500].copy()
+    for k in (2, 3, 5, 10, 32):
+        j = rng.integers(0, len(lo), size=500)
+        i = rng.integers(0, k + 1, size=500)
+        faces[np.arange(500), j] = lo[j] + i * (hi[j] - lo[j]) / k
+    outside = rng.uniform(lo - 0.5, hi + 0.5, size=(300, len(lo)))
+    return np.concatenate([q, corners, faces, outside]).astype(np.float32)
+
+
+def test_folded_values_equal_the_dense_networks() -> None:
+    """Values of large batches through networks folded over cells (neurons whose sign
+    is fixed in a cell dropped or folded into the next layer) equal the dense products on
+    random points, the box's corners, points on cell faces and points outside the box
+    (evaluated densely): the interval bounds that fix the signs are sound."""
+    obs, slf = _nets(2)
+    lo, hi = np.array([-1.0, -0.8, -1.2]), np.array([1.0, 0.9, 0.7])
+    q = _box_points(np.random.default_rng(7), lo, hi, 20000)
+    dense = NeuralSCDF(obs, OBSTACLES, slf, fold="off")
+    ref = dense(q)
+    for cells in (1, 64, 1024):
+        folded = NeuralSCDF(obs, OBSTACLES, slf, box=(lo, hi), fold="now", fold_cells=cells,
+                            fold_min_gain=1e-3)
+        assert all(f is not None for f in folded.folded)  # both networks folded
+        got = folded(q)
+        np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-5)
+        assert np.array_equal(folded(q[:500]), dense(q[:500]))  # small batches: untouched
+    summary = folded.fold()
+    assert [s["components"] for s in summary] == [2, 1] and summary[0]["cells"] == 1000
+    assert summary[0]["gain"] > 1.0  # the fold removes work even for an untrained network
+    # the grouped self network (mr): components over two coordinates of a 4-D field
+    torch.manual_seed(4)
+    obs4 = SCDFNet(4, 1, 128, mean=np.r_[0.0, 0.1, -0.1, 0.2, 0.7], std=np.r_[0.9, 0.8, 0.9, 0.8, 0.2])
+    slf2 = SCDFNet(2, 0, 32, mean=np.r_[0.1, -0.1], std=np.r_[0.8, 0.9], groups=[[0, 1], [2, 3]])
+    lo4, hi4 = np.full(4, -2.0), np.full(4, 2.0)
+    q4 = _box_points(np.random.default_rng(8), lo4, hi4, 20000)
+    ref4 = NeuralSCDF(obs4, np.array([[0.6]]), slf2, fold="off")(q4)
+    f4 = NeuralSCDF(obs4, np.array([[0.6]]), slf2, box=(lo4, hi4), fold="now", fold_min_gain=1e-3)
+    assert [list(fc.dims) for fc in f4.folded[1]] == [[0, 1], [2, 3]]
+    np.testing.assert_allclose(f4(q4), ref4, rtol=1e-5, atol=1e-5)
+
+
+def test_fold_policy_and_bad_arguments() -> None:
+    obs, slf = _nets(2)
+    box = (np.full(3, -1.0), np.full(3, 1.0))
+    q = np.random.default_rng(9).uniform(-1, 1, size=(3000, 3)).astype(np.float32)
+    auto = NeuralSCDF(obs, OBSTACLES, slf, box=box, fold_min_gain=1e-3)
+    ref = auto(q)
+    assert auto.folded is None  # one bulk call: not worth a build
+    np.testing.assert_allclose(auto(q), ref, rtol=1e-5, atol=1e-5)
+    assert auto.folded is not None  # the second bulk call folded the networks
+    off = NeuralSCDF(obs, OBSTACLES, slf, box=box, fold="off")
+    off(q), off(q)
+    assert off.folded is None
+    never = NeuralSCDF(obs, OBSTACLES, slf, box=box, fold="now", fold_min_gain=1e9)
+    assert never.folded == [None, None]  # no network gains enough: the dense products
+    np.testing.assert_allclose(never(q), ref, rtol=1e-6, atol=1e-6)
+    with pytest.raises(ValueError, match="fold"):
+        NeuralSCDF(obs, OBSTACLES, slf, box=box, fold="sometimes")
+    with pytest.raises(ValueError, match="box"):
+        NeuralSCDF(obs, OBSTACLES, slf, box=(np.zeros(2), np.ones(2)))
+    with pytest.raises(ValueError, match="box"):
+        NeuralSCDF(obs, OBSTACLES, slf, box=(np.ones(3), np.zeros(3)))
+    with pytest.raises(ValueError, match="box"):
+        NeuralSCDF(obs, OBSTACLES, slf).fold()

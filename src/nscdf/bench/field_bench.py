@@ -9,8 +9,11 @@ exist, otherwise a freshly initialised, untrained network of the paper's archite
 identical, only the values are meaningless; the output says which was used. Targets:
 batch-1 value+gradient <= 30 us, 10^5 values <= 50 ms.
 
-The 10^5 values are timed twice: with the default float32 path and with the opt-in
-bfloat16 hidden products (``NeuralSCDF(large_batch_precision="bf16")``); for the latter the
+The 10^5 values are timed three ways: with the default path (networks folded over cells
+of the joint limits where that pays, :mod:`nscdf.learn.folded`; the fold's build time is
+reported separately, it is paid once per world), with the dense float32 products only
+(``fold="off"``, the baseline of the same run; the largest difference between the two is
+reported) and with the opt-in bfloat16 hidden products (``NeuralSCDF(large_batch_precision="bf16")``); for the latter the
 deviation from float32 on the same configurations is reported (max and 99.9th percentile
 of the absolute difference), so the speed is never quoted without its price.
 """
@@ -89,16 +92,20 @@ def bench_field(
     trained = all(p.is_file() for p in model_paths(system_id, models_dir).values())
     if trained:
         field = load_world_field(system_id, world, models_dir, torch_threads=threads)
+        field_dense = load_world_field(system_id, world, models_dir, torch_threads=threads, fold="off")
         field_bf16 = load_world_field(system_id, world, models_dir, torch_threads=threads,
-                                      large_batch_precision="bf16")
+                                      large_batch_precision="bf16", fold="off")
         source = f"learned models from {models_dir}"
     else:
         torch.manual_seed(seed)
         obs = SCDFNet(s.dof, s.geom_dim, OBSTACLE_HIDDEN).eval()
         slf = (SCDFNet(len(s.self_groups[0]), 0, SELF_HIDDEN, groups=s.self_groups) if s.self_groups
                else SCDFNet(s.dof, 0, SELF_HIDDEN)).eval()
-        field = NeuralSCDF(obs, G, slf, torch_threads=threads)
-        field_bf16 = NeuralSCDF(obs, G, slf, torch_threads=threads, large_batch_precision="bf16")
+        box = (s.lower, s.upper)
+        field = NeuralSCDF(obs, G, slf, torch_threads=threads, box=box)
+        field_dense = NeuralSCDF(obs, G, slf, torch_threads=threads, fold="off")
+        field_bf16 = NeuralSCDF(obs, G, slf, torch_threads=threads, large_batch_precision="bf16",
+                                fold="off")
         source = (f"untrained network of the paper's architecture (no models in {models_dir}); "
                   "same cost as a trained one")
 
@@ -113,16 +120,23 @@ def bench_field(
     _latencies(field.value_and_grad, qs(20, 256))
     t_vg256 = _latencies(field.value_and_grad, qs(calls_256, 256))
     big = s.sample_uniform(100_000, rng).astype(np.float32)
+    t0 = time.perf_counter()
+    fold = field.fold()  # once per world
+    fold_s = time.perf_counter() - t0
     field(big)  # warm-up
+    field_dense(big)
     t_big = _latencies(field, [big] * repeats_1e5)
+    t_dense = _latencies(field_dense, [big] * repeats_1e5)
+    fold_dev = np.abs(field(big).astype(np.float64) - field_dense(big))
     t_big_vg = _latencies(field.value_and_grad, [big] * max(1, repeats_1e5 // 2))
-    dev = np.abs(field_bf16(big).astype(np.float64) - field(big))  # also the bf16 warm-up
+    dev = np.abs(field_bf16(big).astype(np.float64) - field_dense(big))  # also the bf16 warm-up
     t_big_bf16 = _latencies(field_bf16, [big] * repeats_1e5)
     bf16_ms = float(np.median(t_big_bf16) * 1e3)
 
     load = round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None
     vg1 = _stats_us(t_vg1)
     big_ms = float(np.median(t_big) * 1e3)
+    dense_ms = float(np.median(t_dense) * 1e3)
     return {
         "system": system_id,
         "dof": s.dof,
@@ -137,8 +151,12 @@ def bench_field(
                                 "per_config_us": float(np.median(t_vg256) * 1e6 / 256)},
         "values_1e5": {"median_ms": big_ms, "min_ms": float(t_big.min() * 1e3),
                        "values_per_s": float(1e5 / np.median(t_big)), "calls": int(t_big.size)},
+        "values_1e5_dense": {"median_ms": dense_ms, "calls": int(t_dense.size),
+                             "folded_speedup": dense_ms / big_ms,
+                             "max_abs_difference_folded": float(fold_dev.max())},
+        "fold": {"build_s": fold_s, "networks": fold},
         "value_grad_1e5": {"median_ms": float(np.median(t_big_vg) * 1e3), "calls": int(t_big_vg.size)},
-        "values_1e5_bf16": {"median_ms": bf16_ms, "speedup_vs_fp32": big_ms / bf16_ms,
+        "values_1e5_bf16": {"median_ms": bf16_ms, "speedup_vs_fp32": dense_ms / bf16_ms,
                             "max_abs_deviation": float(dev.max()),
                             "p999_abs_deviation": float(np.quantile(dev, 0.999)),
                             "calls": int(t_big_bf16.size)},
@@ -190,8 +208,14 @@ def run(args: argparse.Namespace) -> int:
           f"   ({b256['per_config_us']:.2f} us per configuration)")
     print(f"  10^5 values          median {big['median_ms']:8.2f} ms  ({big['values_per_s'] / 1e6:.1f} M/s)"
           f"   target <= {t['values_1e5_ms']:.0f} ms: {ok(r['meets_targets']['values_1e5'])}")
+    d, fo = r["values_1e5_dense"], r["fold"]
+    nets = ", ".join(f"{n['width']}-wide {'folded' if n['folded'] else 'dense'} ({n['gain']:.1f}x fewer "
+                     f"multiply-adds{', estimated' if n['gain_estimated'] else ''})" for n in fo["networks"])
+    print(f"  10^5 values dense    median {d['median_ms']:8.2f} ms   folded / dense: "
+          f"{d['folded_speedup']:.2f}x faster, max |difference| {d['max_abs_difference_folded']:.2g}")
+    print(f"  fold (once per world) {fo['build_s'] * 1e3:.0f} ms: {nets}")
     bf = r["values_1e5_bf16"]
-    print(f"  10^5 values bf16     median {bf['median_ms']:8.2f} ms  ({bf['speedup_vs_fp32']:.1f}x fp32)"
+    print(f"  10^5 values bf16     median {bf['median_ms']:8.2f} ms  ({bf['speedup_vs_fp32']:.1f}x dense fp32)"
           f"   target: {ok(r['meets_targets']['values_1e5_bf16'])}; |bf16 - fp32| max "
           f"{bf['max_abs_deviation']:.2g}, 99.9% {bf['p999_abs_deviation']:.2g}")
     print(f"  10^5 value+grad      median {r['value_grad_1e5']['median_ms']:8.2f} ms")

@@ -22,7 +22,11 @@ Evaluation has two paths, both without autograd:
   what a planner's one- and two-configuration queries need; ``small_batch="numpy"`` keeps
   the same algebra in plain numpy (the reference the tests compare with);
 * large batches: the same algebra in torch (float32, chunked, ``inference_mode``), with
-  an optional intra-op thread count applied only during the call.
+  an optional intra-op thread count applied only during the call; values of a field with
+  a ``box`` (the joint limits) through networks folded over a grid of cells
+  (:mod:`nscdf.learn.folded`: per cell only the neurons whose sign the bounds leave open;
+  3-17x faster for the three-joint obstacle networks and the self networks), built at the
+  second bulk call.
 
 The safety margin (:func:`calibrate_margin`) makes ``B(c) = {q : |q - c| <= psi(c) -
 margin}`` collision-free with the requested probability on held-out data.
@@ -38,6 +42,8 @@ from __future__ import annotations
 
 import logging
 import math
+import os
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +51,7 @@ import scipy.linalg
 import torch
 from numba import njit
 
+from nscdf.learn.folded import FoldedGroup, fold_component, folded_min, group_components
 from nscdf.learn.margin import MarginCalibration, calibrate_margin
 from nscdf.learn.model import SCDFNet, yaw_features
 from nscdf.plan._kernels import ball_scan, nearest_keys
@@ -264,6 +271,7 @@ _PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16}
 #: hidden width the torch chunk size is meant for; narrower networks take more rows per chunk
 _WIDE = 128
 _SMALL_BATCH = ("numba", "numpy")
+_FOLD = ("auto", "now", "off")
 
 
 #: rows (configurations x components) up to which :func:`_nb_values` runs its own loops
@@ -796,6 +804,17 @@ class NeuralSCDF:
             use, are always exact float32/float64.
         small_batch: ``"numba"`` (default: one compiled call per network) or ``"numpy"``
             (the same algebra op by op) for batches below ``torch_threshold``.
+        box: ``(lower, upper)`` of the configurations (the joint limits;
+            :func:`~nscdf.learn.world_field.load_world_field` passes the system's), needed to
+            fold the networks over cells (:mod:`nscdf.learn.folded`).
+        fold: large-batch values through folded cells: ``"auto"`` (default: folded at the
+            second call of at least ``torch_threshold`` values, when a world's field is
+            evaluated in bulk more than once; the build costs about 0.1-0.4 s), ``"now"``
+            (fold in the constructor) or ``"off"``. Gradients always take the dense path.
+        fold_cells: cell budget per network component.
+        fold_min_gain: a network is folded only if its dense multiply-adds per row are at
+            least this multiple of the folded ones (the four-joint obstacle networks of sc4
+            and mr gain 1.3-3x, too little to beat the dense products).
 
     Attributes:
         dim: configuration dimension D.
@@ -816,6 +835,10 @@ class NeuralSCDF:
         chunk: int | None = None,
         large_batch_precision: str = "fp32",
         small_batch: str = "numba",
+        box: tuple[np.ndarray, np.ndarray] | None = None,
+        fold: str = "auto",
+        fold_cells: int = 1024,
+        fold_min_gain: float = 4.0,
     ) -> None:
         if obstacle_model is None and self_model is None:
             raise ValueError("need at least one of obstacle_model and self_model")
@@ -826,6 +849,11 @@ class NeuralSCDF:
                              f"choose one of {sorted(_PRECISIONS)}")
         if small_batch not in _SMALL_BATCH:
             raise ValueError(f"unknown small_batch {small_batch!r}; choose one of {list(_SMALL_BATCH)}")
+        if fold not in _FOLD:
+            raise ValueError(f"unknown fold {fold!r}; choose one of {list(_FOLD)}")
+        if fold_cells < 1 or not fold_min_gain > 0:
+            raise ValueError(f"fold_cells must be >= 1 and fold_min_gain > 0, got {fold_cells}, "
+                             f"{fold_min_gain}")
         self.large_batch_precision = large_batch_precision
         self.small_batch = small_batch
         self.margin = float(margin)
@@ -876,6 +904,21 @@ class NeuralSCDF:
             x for n in pair for x in (n.a_qt, n.c, n.w2t, n.b2, n.w3t, n.b3, n.w4, n.b4)
         ) + (len(self._nets) == 2,)
         self._kernel_hidden = tuple(x for n in pair for x in (n.w2, n.w3))  # (out, in) layout
+        self.box = None
+        if box is not None:
+            lo, hi = (np.asarray(b, dtype=np.float64).reshape(-1) for b in box)
+            if lo.shape != (self.dim,) or hi.shape != (self.dim,) or not (
+                    np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
+                raise ValueError(f"box must be two finite ({self.dim},) arrays with upper > "
+                                 f"lower, got {lo} and {hi}")
+            self.box = (lo, hi)
+        self.fold_mode, self.fold_cells, self.fold_min_gain = fold, int(fold_cells), float(fold_min_gain)
+        #: per network its folded components, or None (dense); None until folded
+        self.folded: list[list | None] | None = None
+        self._fold_groups: list[FoldedGroup] = []
+        self._bulk_calls = 0
+        if fold == "now" and self.box is not None:
+            self.fold()
 
     # ------------------------------------------------------------------ evaluation
 
@@ -895,7 +938,7 @@ class NeuralSCDF:
         grads = np.concatenate([o[1] for o in outs], axis=1) if grad else None
         return vals, grads
 
-    def _torch_components(self, q: np.ndarray, grad: bool):
+    def _torch_components(self, q: np.ndarray, grad: bool, nets: list[int] | None = None):
         old = torch.get_num_threads()
         if self.torch_threads and self.torch_threads != old:
             torch.set_num_threads(self.torch_threads)
@@ -903,7 +946,7 @@ class NeuralSCDF:
             qt = torch.from_numpy(np.ascontiguousarray(q, dtype=np.float32))
             vals, grads = [], []
             with torch.inference_mode():
-                for n in self._torch_nets:
+                for n in (self._torch_nets if nets is None else [self._torch_nets[i] for i in nets]):
                     # the same activation memory per chunk: a narrow network (self-collision,
                     # 32 hidden) takes 4x the rows, which cut its time over 10^5 values from
                     # 10 to 6 ms (per-call overhead of small products)
@@ -1156,6 +1199,64 @@ class NeuralSCDF:
             out.append((a[i] + tb[i, :k, None] * u[i], rb[i, :k].copy()))
         return out
 
+    def fold(self) -> list[dict]:
+        """Fold every network whose gain is at least ``fold_min_gain`` over ``fold_cells``
+        cells of :attr:`box` (:func:`nscdf.learn.folded.fold_component`); later large-batch
+        value calls use the folded cells. The gain (dense / folded multiply-adds per row) is
+        first estimated on 48 cells, so a network that would not pay is not built. Returns
+        one summary per network: width, components, folded, cells, gain (estimated if not
+        folded), megabytes, build seconds."""
+        if self.box is None:
+            raise ValueError("fold needs the field's box (pass box=(lower, upper))")
+        lo, hi = self.box
+        self.folded, summary, self._fold_groups = [], [], []
+        for n in self._nets:
+            t0 = time.perf_counter()
+            comp = lambda k, probe=0, n=n: fold_component(
+                n.a_q[min(k, len(n.a_q) - 1)], n.c[k], n.w2, n.b2, n.w3, n.b3, n.w4, n.b4, lo,
+                hi, self.fold_cells, probe)
+            K = n.c.shape[0]
+            gain = comp(0, probe=48)  # estimated on 48 cells: skip builds that would not pay
+            keep = gain >= self.fold_min_gain
+            fcs = [comp(k) for k in range(K)] if keep else None
+            if keep:
+                gain = min(fc.dense_macs / max(fc.macs, 1.0) for fc in fcs)
+            self.folded.append(fcs)
+            summary.append({
+                "width": int(n.c.shape[1]), "components": K, "folded": bool(keep),
+                "cells": fcs[0].n_cells if keep else None, "gain": float(gain),
+                "gain_estimated": not keep,
+                "megabytes": sum(fc.nbytes for fc in fcs) / 1e6 if keep else 0.0,
+                "build_s": time.perf_counter() - t0,
+            })
+        self._fold_groups = group_components([fc for f in self.folded if f for fc in f])
+        return summary
+
+    def _bulk_min(self, q: np.ndarray) -> np.ndarray:
+        """(B,) field values of a large batch: folded networks through their cells (rows
+        outside the box densely), the others through torch."""
+        if self.folded is None and self.box is not None and self.fold_mode == "auto":
+            self._bulk_calls += 1
+            if self._bulk_calls >= 2:
+                self.fold()
+        if not self._fold_groups:
+            return self._components(q, grad=False)[0].min(axis=1)
+        dense = [i for i, f in enumerate(self.folded) if f is None]
+        if dense:
+            out = np.ascontiguousarray(self._torch_components(q, False, nets=dense)[0].min(axis=1),
+                                       dtype=np.float32)
+        else:
+            out = np.full(len(q), np.inf, dtype=np.float32)
+        threads = self.torch_threads or min(os.cpu_count() or 1, 8)
+        outside = [folded_min(grp, q, out, threads) for grp in self._fold_groups]
+        rows = np.unique(np.concatenate(outside))
+        if len(rows):  # rows outside the box (in some group's coordinates): folded networks densely
+            for i, f in enumerate(self.folded):
+                if f is not None:
+                    v = self._nets[i].forward(q[rows], False)[0].min(axis=1)
+                    out[rows] = np.minimum(out[rows], v)
+        return out.astype(self.dtype, copy=False)
+
     def components(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Value and gradient of every component.
 
@@ -1175,6 +1276,8 @@ class NeuralSCDF:
             return _nb_min(q, *self._kernel_nets).astype(self.dtype)  # one call, min inside
         if q.shape[0] == 1:
             return np.array([min(net.forward_single(q[0])[0].min() for net in self._nets)])
+        if q.shape[0] >= self.torch_threshold:
+            return self._bulk_min(q)
         vals, _ = self._components(q, grad=False)
         return vals.min(axis=1)
 

@@ -39,7 +39,8 @@ def load_world_field(system_id: str, world: World, models_dir: str | Path, margi
         world: a world of that system.
         models_dir: folder with ``<family>.safetensors`` and ``self.safetensors``.
         margin: override the calibrated margin (default: max of the cards' margins).
-        **kwargs: passed to :class:`NeuralSCDF` (dtype, thresholds).
+        **kwargs: passed to :class:`NeuralSCDF` (dtype, thresholds, fold; ``box`` defaults
+            to the system's joint limits).
 
     Raises:
         FileNotFoundError: a model file is missing (names it and the stage that writes it).
@@ -66,6 +67,7 @@ def load_world_field(system_id: str, world: World, models_dir: str | Path, margi
     G = world.geometry(s.family)
     if margin is None:
         margin = max(float(obs_card.get("margin", 0.0)), float(self_card.get("margin", 0.0)))
+    kwargs.setdefault("box", (s.lower, s.upper))
     field = NeuralSCDF(obs_model, G if len(G) else np.zeros((0, s.geom_dim)), self_model, margin=margin, **kwargs)
     field.name = "learned"
     return field

@@ -1,0 +1,405 @@
+"""Cell-folded evaluation of the distance networks for large batches of values.
+
+A ReLU network is affine wherever its activation pattern is fixed. Over a small box of
+configurations most neurons are provably fixed: always off (they contribute nothing) or
+always on (they are affine in the inputs and fold into the next layer's weights). This
+module splits the joint-limit box into a grid of cells and, per cell and per network
+component, keeps only the neurons whose sign the bounds cannot decide:
+
+* layer 1 is affine in ``q``, so its range over a cell is exact (centre +- |A| radius);
+* layer 2's pre-activation is ``W2[:, U1] relu(z1[U1]) + L2 q + m2`` with the always-on
+  layer-1 neurons folded into ``L2, m2``; its bounds take ``relu(z1[U1])`` in
+  ``[0, max z1]`` (interval arithmetic: sound, not tight);
+* layer 3 likewise, with the always-on layer-2 neurons folded into ``P u1 + R q + s``; the
+  always-on layer-3 neurons fold into one affine output term.
+
+What is left per cell is a small network on the features ``f = (q, 1, u1, u2)`` (``u1, u2``
+the undecided neurons of layers 1 and 2). For sc3's trained sphere network (10^3 cells,
+one random obstacle) 10.4 / 17.4 / 24.2 of the 128 neurons per layer are left on average,
+28x fewer multiply-adds per row than the dense network (wd 22x; the 32-wide self networks
+7-114x); for the four-joint obstacle networks of sc4 and mr, whose 625 cells are coarser,
+only 3.2x and 1.3x, which does not beat the dense BLAS products, so the field keeps those
+dense (``NeuralSCDF(fold_min_gain=...)``). The values equal the dense network's up to
+float32 rounding of the folded weights (``tests/test_learn.py`` holds them to 1e-5, on
+cell faces and box corners too). Rows outside the box are not folded (the caller evaluates
+them densely).
+
+The kernel sorts the rows by cell (counting sort), runs each cell's rows against that
+cell's weights (views made once per cell), pads rows to 32 entries so that LLVM's 8-lane x
+4-accumulator vectorised dot products have no scalar remainder, and splits the cells over
+threads (the kernel releases the GIL). The cells are built once per world (sc3 about
+0.35 s for both networks) and serve values only; gradients keep the dense path.
+"""
+
+from __future__ import annotations
+
+import math
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+__all__ = ["FoldedComponent", "FoldedGroup", "fold_component", "folded_min", "folded_values", "group_components"]
+
+
+@dataclass
+class FoldedComponent:
+    """The folded cells of one network component (one obstacle, or one self group).
+
+    Attributes:
+        dims: (r,) input coordinates the component reads (the others have zero weight).
+        lo, width: (r,) lower corner of the cell grid and cell widths.
+        k: (r,) cells per coordinate; cell index ``sum_i idx_i * stride_i``.
+        stride: (r,) index strides.
+        hi: (r,) upper corner (rows outside ``[lo, hi]`` are not folded).
+        n1, n2, n3: (C,) undecided neurons of layers 1-3 per cell.
+        o1, o2, o3: (C + 1,) offsets of each cell's block in ``a1``, ``b2``, ``b3``.
+        a1: flat float32, per cell ``n1`` rows ``(A[U1] (r), c[U1])``.
+        b2: flat float32, per cell ``n2`` rows over ``(u1, q, 1)``.
+        b3: flat float32, per cell ``n3 + 1`` rows over ``f = (u1, u2, q, 1)``: the
+            undecided layer-3 neurons, then the folded always-on part of the output.
+        ow: (C + 1,) offsets into ``w4u``; w4u: flat float32 output weights of the
+            undecided layer-3 neurons.
+        b4: output bias.
+        macs: mean multiply-adds per row over the cells (dense: ``dense_macs``).
+    """
+
+    dims: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    width: np.ndarray
+    k: np.ndarray
+    stride: np.ndarray
+    n1: np.ndarray
+    n2: np.ndarray
+    n3: np.ndarray
+    o1: np.ndarray
+    o2: np.ndarray
+    o3: np.ndarray
+    a1: np.ndarray
+    b2: np.ndarray
+    b3: np.ndarray
+    ow: np.ndarray
+    w4u: np.ndarray
+    b4: float
+    macs: float
+    dense_macs: float
+
+    @property
+    def n_cells(self) -> int:
+        return len(self.n1)
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in (self.a1, self.b2, self.b3, self.w4u, self.o1, self.o2, self.o3, self.ow))
+
+
+def _pos(m: np.ndarray) -> np.ndarray:
+    return np.maximum(m, 0.0)
+
+
+#: row padding of layers 2 and 3: LLVM vectorises the kernel's dot products 8 lanes x 4
+#: accumulators wide, so a row of fewer than 32 entries would run its scalar remainder
+#: (measured: 0.2 ns per multiply-add at 16 entries, 0.08 at 32)
+_PAD = 32
+
+
+def _pad(n: int, mult: int) -> int:
+    return -(-n // mult) * mult
+
+
+def _pad_rows(m: np.ndarray, mult: int) -> np.ndarray:
+    """Rows zero-padded to a multiple of ``mult`` entries, flattened."""
+    out = np.zeros((m.shape[0], _pad(m.shape[1], mult)))
+    out[:, : m.shape[1]] = m
+    return out.ravel()
+
+
+def fold_component(A: np.ndarray, c: np.ndarray, w2: np.ndarray, b2: np.ndarray, w3: np.ndarray,
+                   b3: np.ndarray, w4: np.ndarray, b4: float, lower: np.ndarray,
+                   upper: np.ndarray, max_cells: int = 1024, probe: int = 0):
+    """Fold one component ``v(q) = w4 . relu(W3 relu(W2 relu(A q + c) + b2) + b3) + b4``
+    over a grid of at most ``max_cells`` cells covering ``[lower, upper]``.
+
+    Args:
+        A: (H1, D) first-layer weights on the field's coordinates; c: (H1,) offset.
+        w2, b2, w3, b3, w4, b4: the other layers (weights (out, in)).
+        lower, upper: (D,) the box (joint limits).
+        max_cells: cell budget; cells per coordinate ``floor(max_cells ** (1 / r))`` over
+            the r coordinates the component reads.
+        probe: if positive, only the gain (dense / folded multiply-adds per row) estimated
+            on that many evenly spread cells is returned (a float): a cheap test before a
+            full build that would not pay.
+
+    Returns:
+        The :class:`FoldedComponent` (or the estimated gain with ``probe``).
+    """
+    A = np.asarray(A, dtype=np.float64)
+    dims = np.flatnonzero(np.any(A != 0.0, axis=0))
+    if len(dims) == 0:
+        dims = np.array([0])
+    r = len(dims)
+    A = A[:, dims]
+    c, w2, b2, w3, b3, w4 = (np.asarray(x, dtype=np.float64) for x in (c, w2, b2, w3, b3, w4))
+    lo = np.asarray(lower, dtype=np.float64)[dims]
+    hi = np.asarray(upper, dtype=np.float64)[dims]
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
+        raise ValueError("fold_component needs a finite box with upper > lower")
+    kk = max(1, int(math.floor(max_cells ** (1.0 / r) + 1e-9)))
+    k = np.full(r, kk, dtype=np.int64)
+    width = (hi - lo) / k
+    stride = np.ones(r, dtype=np.int64)
+    for i in range(r - 2, -1, -1):
+        stride[i] = stride[i + 1] * k[i + 1]
+    C = int(np.prod(k))
+    idx = np.stack(np.unravel_index(np.arange(C), tuple(k)), axis=1)  # (C, r)
+    clo = lo + idx * width
+    mid = clo + width / 2
+    rad = np.broadcast_to(width / 2, mid.shape)
+    # layer 1, exact over each cell: (C, H1)
+    m1 = mid @ A.T + c
+    r1 = rad @ np.abs(A).T
+    l1, u1 = m1 - r1, m1 + r1
+    n1s, n2s, n3s = np.zeros(C, np.int64), np.zeros(C, np.int64), np.zeros(C, np.int64)
+    a1s, b2s, b3s, w4s = [], [], [], []
+    macs = 0.0
+    H1, H2, H3 = A.shape[0], w2.shape[0], w3.shape[0]
+    dense_macs = float(H1 * r + H2 * H1 + H3 * H2 + H3)
+    todo = range(C) if not (0 < probe < C) else np.unique(np.linspace(0, C - 1, probe).astype(int))
+    for ci in todo:
+        on1, und1 = l1[ci] >= 0.0, (u1[ci] > 0.0) & (l1[ci] < 0.0)
+        U1 = np.flatnonzero(und1)
+        u1hi = u1[ci, U1]
+        # layer 2 = W2[:, U1] u1 + L2 q + m2 (always-on layer-1 neurons folded)
+        L2 = w2[:, on1] @ A[on1]
+        m2 = w2[:, on1] @ c[on1] + b2
+        W2u = w2[:, U1]
+        cen2 = L2 @ mid[ci] + m2
+        rr2 = np.abs(L2) @ rad[ci]
+        hi2 = cen2 + rr2 + _pos(W2u) @ u1hi
+        lo2 = cen2 - rr2 - _pos(-W2u) @ u1hi
+        on2, und2 = lo2 >= 0.0, (hi2 > 0.0) & (lo2 < 0.0)
+        U2 = np.flatnonzero(und2)
+        u2hi = hi2[U2]
+        # layer 3 = P u1 + Q u2 + R q + s (always-on layer-2 neurons folded)
+        w3on = w3[:, on2]
+        P = w3on @ W2u[on2]
+        R = w3on @ L2[on2]
+        s = w3on @ m2[on2] + b3
+        Q = w3[:, U2]
+        cen3 = R @ mid[ci] + s
+        rr3 = np.abs(R) @ rad[ci]
+        hi3 = cen3 + rr3 + _pos(P) @ u1hi + _pos(Q) @ u2hi
+        lo3 = cen3 - rr3 - _pos(-P) @ u1hi - _pos(-Q) @ u2hi
+        on3, und3 = lo3 >= 0.0, (hi3 > 0.0) & (lo3 < 0.0)
+        # features f = (q, 1, u1, u2): every layer reads a prefix; rows padded to 8
+        F = np.concatenate([R, s[:, None], P, Q], axis=1)  # (H3, r + 1 + n1 + n2)
+        out_lin = w4[on3] @ F[on3]
+        a1s.append(np.concatenate([A[U1], c[U1, None]], axis=1).ravel())
+        b2s.append(_pad_rows(np.concatenate([L2[U2], m2[U2, None], W2u[U2]], axis=1), _PAD))
+        b3s.append(_pad_rows(np.concatenate([F[und3], out_lin[None]], axis=0), _PAD))
+        w4s.append(w4[und3])
+        n1s[ci], n2s[ci], n3s[ci] = len(U1), len(U2), int(und3.sum())
+        macs += len(U1) * (r + 1) + len(U2) * (len(U1) + r + 1) + (n3s[ci] + 1) * F.shape[1]
+    if probe > 0:
+        return dense_macs / max(macs / len(todo), 1.0)
+    f32 = lambda parts: np.ascontiguousarray(np.concatenate(parts) if parts else np.zeros(0), dtype=np.float32)
+    offs = lambda parts: np.concatenate([[0], np.cumsum([len(p) for p in parts])]).astype(np.int64)
+    return FoldedComponent(
+        dims=dims.astype(np.int64), lo=lo, hi=hi, width=width, k=k, stride=stride,
+        n1=n1s, n2=n2s, n3=n3s, o1=offs(a1s), o2=offs(b2s), o3=offs(b3s),
+        a1=f32(a1s), b2=f32(b2s), b3=f32(b3s), ow=offs(w4s), w4u=f32(w4s), b4=float(b4),
+        macs=macs / C, dense_macs=dense_macs,
+    )
+
+
+@njit(cache=True, nogil=True)
+def _cells(q, dims, lo, hi, width, k, stride, cell):
+    """Cell index of every row (-1 outside the box, or NaN)."""
+    for b in range(q.shape[0]):
+        ci = 0
+        for i in range(dims.shape[0]):
+            x = q[b, dims[i]]
+            if not (lo[i] <= x <= hi[i]):
+                ci = -1
+                break
+            j = int((x - lo[i]) / width[i])
+            ci += min(j, k[i] - 1) * stride[i]
+        cell[b] = ci
+
+
+@njit(cache=True, nogil=True, fastmath=True)
+def _dot(w, f, n):
+    """``w[:n] . f[:n]`` (reassociated: LLVM vectorises it 8 lanes x 4 accumulators; the
+    operands are finite)."""
+    z = np.float32(0.0)
+    for i in range(n):
+        z += w[i] * f[i]
+    return z
+
+
+@njit(cache=True, nogil=True)
+def _rows_min(q, order, start, cells, dims, C, n1, n2, n3, o1, o2, o3, a1, b2, b3, ow, w4u,
+              b4, out, f, g):
+    """``out[row] = min(out[row], v_1(row), ..., v_M(row))`` for the rows
+    ``order[start[c]:start[c + 1]]`` of each cell ``c`` in ``cells``, ``v_j`` the folded
+    component ``j`` of a group (its cell ``c`` at index ``j * C + c`` of the per-cell
+    arrays). ``f`` (features ``(q, 1, u1, u2)``) and ``g`` are zeroed scratch vectors of
+    the padded width; padded weights are zero and the features finite, so the padding adds
+    exact zeros."""
+    r = dims.shape[0]
+    M = b4.shape[0]
+    zero = np.float32(0.0)
+    for ci in cells:
+        lo, hi = start[ci], start[ci + 1]
+        if hi == lo:
+            continue
+        for comp in range(M):  # a component's cell views once, then its rows
+            x = comp * C + ci
+            m1, m2, m3 = n1[x], n2[x], n3[x]
+            w2 = (r + m1 + _PAD) // _PAD * _PAD
+            w3 = (r + m1 + m2 + _PAD) // _PAD * _PAD
+            A1 = a1[o1[x]:o1[x + 1]].reshape((m1, r + 1))
+            B2 = b2[o2[x]:o2[x + 1]].reshape((m2, w2))
+            B3 = b3[o3[x]:o3[x + 1]].reshape((m3 + 1, w3))
+            W4 = w4u[ow[x]:ow[x + 1]]
+            c4 = b4[comp]
+            for t in range(lo, hi):
+                row = order[t]
+                for i in range(r):
+                    f[i] = np.float32(q[row, dims[i]])
+                f[r] = 1.0
+                for j in range(m1):
+                    z = A1[j, r]
+                    for i in range(r):
+                        z += A1[j, i] * f[i]
+                    f[r + 1 + j] = max(z, zero)
+                # layer 2 into g first: its rows' padded reads reach the slots being
+                # written, and a vector load over a just-stored scalar stalls store
+                # forwarding (measured: 2x slower)
+                for j in range(m2):
+                    g[j] = max(_dot(B2[j], f, w2), zero)
+                for j in range(m2):
+                    f[r + 1 + m1 + j] = g[j]
+                v = c4 + _dot(B3[m3], f, w3)
+                for j in range(m3):  # branch-free: the signs are unpredictable
+                    v += W4[j] * max(_dot(B3[j], f, w3), zero)
+                out[row] = min(out[row], v)
+
+
+@njit(cache=True, nogil=True)
+def _cell_sort(cell, n_cells, order, start):
+    """Counting sort of the rows with ``cell >= 0``: ``order[start[c]:start[c + 1]]`` are
+    the rows of cell ``c`` (ascending); returns the number of rows sorted."""
+    for c in range(n_cells + 1):
+        start[c] = 0
+    for b in range(cell.shape[0]):
+        if cell[b] >= 0:
+            start[cell[b] + 1] += 1
+    for c in range(n_cells):
+        start[c + 1] += start[c]
+    pos = start[:n_cells].copy()
+    for b in range(cell.shape[0]):
+        c = cell[b]
+        if c >= 0:
+            order[pos[c]] = b
+            pos[c] += 1
+    return start[n_cells]
+
+
+@dataclass
+class FoldedGroup:
+    """Folded components on one cell grid (the same coordinates and cells), evaluated in
+    one pass over the rows: their per-cell arrays concatenated, component ``j``'s cell
+    ``c`` at index ``j * C + c``."""
+
+    grid: FoldedComponent  # the first component: dims, lo, hi, width, k, stride
+    n1: np.ndarray
+    n2: np.ndarray
+    n3: np.ndarray
+    o1: np.ndarray
+    o2: np.ndarray
+    o3: np.ndarray
+    a1: np.ndarray
+    b2: np.ndarray
+    b3: np.ndarray
+    ow: np.ndarray
+    w4u: np.ndarray
+    b4: np.ndarray
+    width: int
+
+
+def group_components(fcs: list[FoldedComponent]) -> list[FoldedGroup]:
+    """Group folded components by cell grid."""
+    groups: dict[tuple, list[FoldedComponent]] = {}
+    for fc in fcs:
+        key = (fc.dims.tobytes(), fc.k.tobytes(), fc.lo.tobytes(), fc.hi.tobytes())
+        groups.setdefault(key, []).append(fc)
+    out = []
+    for members in groups.values():
+        def cat(name: str, offsets: bool = False, members=members):
+            parts, base = [], 0
+            for fc in members:
+                a = getattr(fc, name)
+                if offsets:
+                    parts.append(a[:-1] + base)
+                    base += int(a[-1])
+                else:
+                    parts.append(a)
+            if offsets:
+                parts.append(np.array([base], dtype=np.int64))
+            return np.ascontiguousarray(np.concatenate(parts))
+        out.append(FoldedGroup(
+            grid=members[0], n1=cat("n1"), n2=cat("n2"), n3=cat("n3"),
+            o1=cat("o1", True), o2=cat("o2", True), o3=cat("o3", True),
+            a1=cat("a1"), b2=cat("b2"), b3=cat("b3"), ow=cat("ow", True), w4u=cat("w4u"),
+            b4=np.array([fc.b4 for fc in members], dtype=np.float32),
+            width=max(int((fc.n1 + fc.n2).max()) for fc in members) + len(members[0].dims) + 1 + _PAD,
+        ))
+    return out
+
+
+def folded_min(grp: FoldedGroup, q: np.ndarray, out: np.ndarray, n_threads: int = 1) -> np.ndarray:
+    """``out = min(out, the group's components)`` for the rows of ``q`` (B, D) inside the
+    grid's box (``out`` float32 (B,)), on ``n_threads`` threads (cells split into runs of
+    about equal rows); returns the indices of the rows outside the box (not updated)."""
+    fc = grp.grid
+    B = len(q)
+    cell = np.empty(B, dtype=np.int64)
+    _cells(q, fc.dims, fc.lo, fc.hi, fc.width, fc.k, fc.stride, cell)
+    order = np.empty(B, dtype=np.int64)
+    start = np.empty(fc.n_cells + 1, dtype=np.int64)
+    n_in = _cell_sort(cell, fc.n_cells, order, start)
+    n_threads = max(1, min(n_threads, n_in // 2048))
+    cuts = np.searchsorted(start, np.linspace(0, n_in, n_threads + 1)[1:-1])
+    runs = np.split(np.arange(fc.n_cells), cuts)
+
+    def run(cells: np.ndarray) -> None:
+        _rows_min(q, order, start, cells, fc.dims, fc.n_cells, grp.n1, grp.n2, grp.n3, grp.o1,
+                  grp.o2, grp.o3, grp.a1, grp.b2, grp.b3, grp.ow, grp.w4u, grp.b4, out,
+                  np.zeros(grp.width, dtype=np.float32), np.zeros(grp.width, dtype=np.float32))
+
+    if len(runs) > 1:
+        list(_pool(len(runs)).map(run, runs))
+    else:
+        run(runs[0])
+    return np.flatnonzero(cell < 0) if n_in < B else np.zeros(0, dtype=np.int64)
+
+
+def folded_values(fc: FoldedComponent, q: np.ndarray, n_threads: int = 1) -> np.ndarray:
+    """(B,) float32 values of one folded component (NaN outside its box)."""
+    out = np.full(len(q), np.inf, dtype=np.float32)
+    outside = folded_min(group_components([fc])[0], q, out, n_threads)
+    out[outside] = np.nan
+    return out
+
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+
+
+def _pool(n: int) -> ThreadPoolExecutor:
+    """A shared pool of ``n`` threads (the kernel releases the GIL)."""
+    if n not in _POOLS:
+        _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="nscdf-fold")
+    return _POOLS[n]
