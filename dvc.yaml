@@ -131,6 +131,7 @@ stages:
         - src/nscdf/collision
         - src/nscdf/systems
         - src/nscdf/learn/field.py
+        - src/nscdf/learn/folded.py
         - src/nscdf/learn/world_field.py
         - src/nscdf/learn/model.py
         - results/${item.system}/models
@@ -157,6 +158,7 @@ stages:
         - src/nscdf/collision
         - src/nscdf/systems
         - src/nscdf/learn/field.py
+        - src/nscdf/learn/folded.py
         - src/nscdf/learn/world_field.py
         - src/nscdf/learn/model.py
         - results/${item.system}/models

@@ -25,8 +25,7 @@ Evaluation has two paths, both without autograd:
   an optional intra-op thread count applied only during the call; values of a field with
   a ``box`` (the joint limits) through networks folded over a grid of cells
   (:mod:`nscdf.learn.folded`: per cell only the neurons whose sign the bounds leave open;
-  3-17x faster for the three-joint obstacle networks and the self networks), built at the
-  second bulk call.
+  10^5 values 2-4x faster for sc3, sc4 and wd), built at the second bulk call.
 
 The safety margin (:func:`calibrate_margin`) makes ``B(c) = {q : |q - c| <= psi(c) -
 margin}`` collision-free with the requested probability on held-out data.
@@ -809,12 +808,13 @@ class NeuralSCDF:
             fold the networks over cells (:mod:`nscdf.learn.folded`).
         fold: large-batch values through folded cells: ``"auto"`` (default: folded at the
             second call of at least ``torch_threshold`` values, when a world's field is
-            evaluated in bulk more than once; the build costs about 0.1-0.4 s), ``"now"``
+            evaluated in bulk more than once; the build costs about 1 s), ``"now"``
             (fold in the constructor) or ``"off"``. Gradients always take the dense path.
-        fold_cells: cell budget per network component.
+        fold_cells: cell budget per network component (default 1296: 10^3 cells for three
+            joints, 6^4 for four, 36^2 for two).
         fold_min_gain: a network is folded only if its dense multiply-adds per row are at
-            least this multiple of the folded ones (the four-joint obstacle networks of sc4
-            and mr gain 1.3-3x, too little to beat the dense products).
+            least this multiple of the folded ones (mr's obstacle network gains 3.8x, too
+            little to beat the dense products).
 
     Attributes:
         dim: configuration dimension D.
@@ -837,7 +837,7 @@ class NeuralSCDF:
         small_batch: str = "numba",
         box: tuple[np.ndarray, np.ndarray] | None = None,
         fold: str = "auto",
-        fold_cells: int = 1024,
+        fold_cells: int = 1296,
         fold_min_gain: float = 4.0,
     ) -> None:
         if obstacle_model is None and self_model is None:

@@ -8,27 +8,33 @@ component, keeps only the neurons whose sign the bounds cannot decide:
 
 * layer 1 is affine in ``q``, so its range over a cell is exact (centre +- |A| radius);
 * layer 2's pre-activation is ``W2[:, U1] relu(z1[U1]) + L2 q + m2`` with the always-on
-  layer-1 neurons folded into ``L2, m2``; its bounds take ``relu(z1[U1])`` in
-  ``[0, max z1]`` (interval arithmetic: sound, not tight);
-* layer 3 likewise, with the always-on layer-2 neurons folded into ``P u1 + R q + s``; the
-  always-on layer-3 neurons fold into one affine output term.
+  layer-1 neurons folded into ``L2, m2``; it is bounded two ways, both sound, and the
+  intersection kept: by intervals (``relu(z1[U1])`` in ``[0, max z1]``) and by linear
+  relaxations of the undecided ReLUs (``sl z <= relu(z) <= su z + iu``, DeepPoly), which
+  keep the dependence on ``q`` and are bounded exactly over the cell;
+* layer 3 likewise, with the always-on layer-2 neurons folded into ``P u1 + Q u2 + R q + s``
+  and the relaxations back-substituted through both ReLU layers (only the undecided
+  neurons need it, so the matrices are small); the always-on layer-3 neurons fold into
+  one affine output term.
 
 What is left per cell is a small network on the features ``f = (q, 1, u1, u2)`` (``u1, u2``
-the undecided neurons of layers 1 and 2). For sc3's trained sphere network (10^3 cells,
-one random obstacle) 10.4 / 17.4 / 24.2 of the 128 neurons per layer are left on average,
-28x fewer multiply-adds per row than the dense network (wd 22x; the 32-wide self networks
-7-114x); for the four-joint obstacle networks of sc4 and mr, whose 625 cells are coarser,
-only 3.2x and 1.3x, which does not beat the dense BLAS products, so the field keeps those
-dense (``NeuralSCDF(fold_min_gain=...)``). The values equal the dense network's up to
-float32 rounding of the folded weights (``tests/test_learn.py`` holds them to 1e-5, on
-cell faces and box corners too). Rows outside the box are not folded (the caller evaluates
-them densely).
+the undecided neurons of layers 1 and 2). Gains in multiply-adds per row (dense / folded)
+of the trained quick networks, one random obstacle, default budget of 1296 cells: sc3's
+sphere network 44.5x (10^3 cells), its self network 24.9x; wd 40.9x and 12.3x; sc4 11.6x
+and 7.7x (6^4 cells); mr's self network 141x (36^2 cells per robot), but its obstacle
+network only 3.8x (7.3x on 8^4 cells, at 95 MB and a 2.7 s build), too little to beat the
+dense BLAS products, so the field keeps that one dense (``NeuralSCDF(fold_min_gain=4)``;
+the gain is first estimated on 48 cells, so such a network is never built). The interval
+bounds alone (1024-cell budget) gave 28x, 20x, 22x, 7.3x, 3.2x, 2.3x, 114x and 1.3x. The values equal the
+dense network's up to float32 rounding of the folded weights (``tests/test_learn.py``
+holds them to 1e-5, on cell faces and box corners too). Rows outside the box are not
+folded (the caller evaluates them densely).
 
 The kernel sorts the rows by cell (counting sort), runs each cell's rows against that
 cell's weights (views made once per cell), pads rows to 32 entries so that LLVM's 8-lane x
 4-accumulator vectorised dot products have no scalar remainder, and splits the cells over
-threads (the kernel releases the GIL). The cells are built once per world (sc3 about
-0.35 s for both networks) and serve values only; gradients keep the dense path.
+threads (the kernel releases the GIL). The cells are built once per world (0.8 s for sc3's
+two networks, 1.2 s for sc4's) and serve values only; gradients keep the dense path.
 """
 
 from __future__ import annotations
@@ -105,6 +111,32 @@ def _pos(m: np.ndarray) -> np.ndarray:
 _PAD = 32
 
 
+def _relax(lo: np.ndarray, hi: np.ndarray):
+    """Linear bounds of ``relu(z)`` for ``z`` in ``[lo, hi]`` (DeepPoly):
+    ``sl z <= relu(z) <= su z + iu``, exact for decided neurons; an undecided one takes the
+    chord above and ``z`` or 0 below (the one with the smaller area)."""
+    und = (hi > 0.0) & (lo < 0.0)
+    su = np.where(hi <= 0.0, 0.0, 1.0)
+    su[und] = hi[und] / (hi[und] - lo[und])
+    iu = np.where(und, -su * lo, 0.0)
+    sl = np.where(hi <= 0.0, 0.0, 1.0)
+    sl[und] = (hi[und] > -lo[und]).astype(float)
+    return su, iu, sl
+
+
+def _relaxed_bounds(E, Lq, k, relax1, A1, c1, mid, rad):
+    """Bounds of ``E u1 + Lq q + k`` over the box ``mid +- rad``, ``u1 = relu(A1 q + c1)``
+    (the undecided layer-1 neurons) replaced by its upper or lower linear bound by the sign
+    of its coefficient: linear in q, then bounded exactly over the box."""
+    su, iu, sl = relax1
+    P, N = np.maximum(E, 0.0), np.minimum(E, 0.0)
+    cu, cl = P * su + N * sl, P * sl + N * su
+    mu, ml = cu @ A1 + Lq, cl @ A1 + Lq
+    hi = mu @ mid + np.abs(mu) @ rad + cu @ c1 + P @ iu + k
+    lo = ml @ mid - np.abs(ml) @ rad + cl @ c1 + N @ iu + k
+    return lo, hi
+
+
 def _pad(n: int, mult: int) -> int:
     return -(-n // mult) * mult
 
@@ -118,7 +150,7 @@ def _pad_rows(m: np.ndarray, mult: int) -> np.ndarray:
 
 def fold_component(A: np.ndarray, c: np.ndarray, w2: np.ndarray, b2: np.ndarray, w3: np.ndarray,
                    b3: np.ndarray, w4: np.ndarray, b4: float, lower: np.ndarray,
-                   upper: np.ndarray, max_cells: int = 1024, probe: int = 0):
+                   upper: np.ndarray, max_cells: int = 1296, probe: int = 0):
     """Fold one component ``v(q) = w4 . relu(W3 relu(W2 relu(A q + c) + b2) + b3) + b4``
     over a grid of at most ``max_cells`` cells covering ``[lower, upper]``.
 
@@ -179,6 +211,12 @@ def fold_component(A: np.ndarray, c: np.ndarray, w2: np.ndarray, b2: np.ndarray,
         rr2 = np.abs(L2) @ rad[ci]
         hi2 = cen2 + rr2 + _pos(W2u) @ u1hi
         lo2 = cen2 - rr2 - _pos(-W2u) @ u1hi
+        # tighter: linear relaxations of the undecided layer-1 ReLUs keep the dependence
+        # on q (DeepPoly); both bounds are sound, so is their intersection
+        relax1 = _relax(l1[ci, U1], u1[ci, U1])
+        A1, c1 = A[U1], c[U1]
+        dlo, dhi = _relaxed_bounds(W2u, L2, m2, relax1, A1, c1, mid[ci], rad[ci])
+        lo2, hi2 = np.maximum(lo2, dlo), np.minimum(hi2, dhi)
         on2, und2 = lo2 >= 0.0, (hi2 > 0.0) & (lo2 < 0.0)
         U2 = np.flatnonzero(und2)
         u2hi = hi2[U2]
@@ -192,6 +230,18 @@ def fold_component(A: np.ndarray, c: np.ndarray, w2: np.ndarray, b2: np.ndarray,
         rr3 = np.abs(R) @ rad[ci]
         hi3 = cen3 + rr3 + _pos(P) @ u1hi + _pos(Q) @ u2hi
         lo3 = cen3 - rr3 - _pos(-P) @ u1hi - _pos(-Q) @ u2hi
+        # and back-substituted: u2 = relu(z2[U2]) by its linear bounds in
+        # z2 = W2u u1 + L2 q + m2, then u1 as above (decided neurons are exact already)
+        su2, iu2, sl2 = _relax(lo2[U2], hi2[U2])
+        Qp, Qn = np.maximum(Q, 0.0), np.minimum(Q, 0.0)
+        W2U, L2U, m2U = W2u[U2], L2[U2], m2[U2]
+        G = Qp * su2 + Qn * sl2
+        _, dhi = _relaxed_bounds(P + G @ W2U, R + G @ L2U, s + G @ m2U + Qp @ iu2, relax1, A1,
+                                 c1, mid[ci], rad[ci])
+        G = Qp * sl2 + Qn * su2
+        dlo, _ = _relaxed_bounds(P + G @ W2U, R + G @ L2U, s + G @ m2U + Qn @ iu2, relax1, A1,
+                                 c1, mid[ci], rad[ci])
+        lo3, hi3 = np.maximum(lo3, dlo), np.minimum(hi3, dhi)
         on3, und3 = lo3 >= 0.0, (hi3 > 0.0) & (lo3 < 0.0)
         # features f = (q, 1, u1, u2): every layer reads a prefix; rows padded to 8
         F = np.concatenate([R, s[:, None], P, Q], axis=1)  # (H3, r + 1 + n1 + n2)
