@@ -608,6 +608,18 @@ def test_fold_policy_and_bad_arguments() -> None:
     never = NeuralSCDF(obs, OBSTACLES, slf, box=box, fold="now", fold_min_gain=1e9)
     assert never.folded == [None, None]  # no network gains enough: the dense products
     np.testing.assert_allclose(never(q), ref, rtol=1e-6, atol=1e-6)
+    # the memory budget: the size estimated on a few cells is close to the built one, and a
+    # budget below it keeps the network dense
+    built = NeuralSCDF(obs, OBSTACLES, slf, box=box, fold="now", fold_min_gain=1e-3).fold()
+    probe = NeuralSCDF(obs, OBSTACLES, slf, box=box, fold="off", fold_min_gain=1e-3, fold_max_mb=0.0)
+    est = probe.fold()
+    assert probe.folded == [None, None] and all(e["estimated"] for e in est)
+    for b, e in zip(built, est, strict=True):
+        assert 0.5 * b["megabytes"] <= e["megabytes"] <= 2.0 * b["megabytes"]
+    tight = NeuralSCDF(obs, OBSTACLES, slf, box=box, fold="now", fold_min_gain=1e-3,
+                       fold_max_mb=1.5 * built[1]["megabytes"])
+    assert tight.folded[0] is None and tight.folded[1] is not None  # only the small one fits
+    np.testing.assert_allclose(tight(q), ref, rtol=1e-5, atol=1e-5)
     with pytest.raises(ValueError, match="fold"):
         NeuralSCDF(obs, OBSTACLES, slf, box=box, fold="sometimes")
     with pytest.raises(ValueError, match="box"):

@@ -210,7 +210,7 @@ def run(args: argparse.Namespace) -> int:
           f"   target <= {t['values_1e5_ms']:.0f} ms: {ok(r['meets_targets']['values_1e5'])}")
     d, fo = r["values_1e5_dense"], r["fold"]
     nets = ", ".join(f"{n['width']}-wide {'folded' if n['folded'] else 'dense'} ({n['gain']:.1f}x fewer "
-                     f"multiply-adds{', estimated' if n['gain_estimated'] else ''})" for n in fo["networks"])
+                     f"multiply-adds{', estimated' if n['estimated'] else ''})" for n in fo["networks"])
     print(f"  10^5 values dense    median {d['median_ms']:8.2f} ms   folded / dense: "
           f"{d['folded_speedup']:.2f}x faster, max |difference| {d['max_abs_difference_folded']:.2g}")
     print(f"  fold (once per world) {fo['build_s'] * 1e3:.0f} ms: {nets}")

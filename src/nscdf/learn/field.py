@@ -815,6 +815,9 @@ class NeuralSCDF:
         fold_min_gain: a network is folded only if its dense multiply-adds per row are at
             least this multiple of the folded ones (mr's obstacle network gains 3.8x, too
             little to beat the dense products).
+        fold_max_mb: memory budget of the folded cells of all networks (sc4's obstacle
+            network takes about 19 MB per obstacle on 6^4 cells, sc3's 5 MB on 10^3); a
+            network that would exceed it stays dense.
 
     Attributes:
         dim: configuration dimension D.
@@ -839,6 +842,7 @@ class NeuralSCDF:
         fold: str = "auto",
         fold_cells: int = 1296,
         fold_min_gain: float = 4.0,
+        fold_max_mb: float = 512.0,
     ) -> None:
         if obstacle_model is None and self_model is None:
             raise ValueError("need at least one of obstacle_model and self_model")
@@ -851,9 +855,9 @@ class NeuralSCDF:
             raise ValueError(f"unknown small_batch {small_batch!r}; choose one of {list(_SMALL_BATCH)}")
         if fold not in _FOLD:
             raise ValueError(f"unknown fold {fold!r}; choose one of {list(_FOLD)}")
-        if fold_cells < 1 or not fold_min_gain > 0:
-            raise ValueError(f"fold_cells must be >= 1 and fold_min_gain > 0, got {fold_cells}, "
-                             f"{fold_min_gain}")
+        if fold_cells < 1 or not fold_min_gain > 0 or not fold_max_mb >= 0:
+            raise ValueError(f"fold_cells must be >= 1, fold_min_gain > 0 and fold_max_mb >= 0, "
+                             f"got {fold_cells}, {fold_min_gain}, {fold_max_mb}")
         self.large_batch_precision = large_batch_precision
         self.small_batch = small_batch
         self.margin = float(margin)
@@ -913,6 +917,7 @@ class NeuralSCDF:
                                  f"lower, got {lo} and {hi}")
             self.box = (lo, hi)
         self.fold_mode, self.fold_cells, self.fold_min_gain = fold, int(fold_cells), float(fold_min_gain)
+        self.fold_max_mb = float(fold_max_mb)
         #: per network its folded components, or None (dense); None until folded
         self.folded: list[list | None] | None = None
         self._fold_groups: list[FoldedGroup] = []
@@ -1204,29 +1209,34 @@ class NeuralSCDF:
         cells of :attr:`box` (:func:`nscdf.learn.folded.fold_component`); later large-batch
         value calls use the folded cells. The gain (dense / folded multiply-adds per row) is
         first estimated on 48 cells, so a network that would not pay is not built. Returns
-        one summary per network: width, components, folded, cells, gain (estimated if not
-        folded), megabytes, build seconds."""
+        one summary per network: width, components, folded, cells, gain and megabytes
+        (estimated if not folded), build seconds. Networks are folded in order (obstacles,
+        then self) while the total stays within ``fold_max_mb``."""
         if self.box is None:
             raise ValueError("fold needs the field's box (pass box=(lower, upper))")
         lo, hi = self.box
         self.folded, summary, self._fold_groups = [], [], []
+        total_mb = 0.0
         for n in self._nets:
             t0 = time.perf_counter()
             comp = lambda k, probe=0, n=n: fold_component(
                 n.a_q[min(k, len(n.a_q) - 1)], n.c[k], n.w2, n.b2, n.w3, n.b3, n.w4, n.b4, lo,
                 hi, self.fold_cells, probe)
             K = n.c.shape[0]
-            gain = comp(0, probe=48)  # estimated on 48 cells: skip builds that would not pay
-            keep = gain >= self.fold_min_gain
+            # estimated on 48 cells: skip builds that would not pay or not fit in memory
+            gain, mb = comp(0, probe=48)
+            mb *= K
+            keep = gain >= self.fold_min_gain and total_mb + mb <= self.fold_max_mb
             fcs = [comp(k) for k in range(K)] if keep else None
             if keep:
                 gain = min(fc.dense_macs / max(fc.macs, 1.0) for fc in fcs)
+                mb = sum(fc.nbytes for fc in fcs) / 1e6
+                total_mb += mb
             self.folded.append(fcs)
             summary.append({
                 "width": int(n.c.shape[1]), "components": K, "folded": bool(keep),
                 "cells": fcs[0].n_cells if keep else None, "gain": float(gain),
-                "gain_estimated": not keep,
-                "megabytes": sum(fc.nbytes for fc in fcs) / 1e6 if keep else 0.0,
+                "megabytes": float(mb), "estimated": not keep,
                 "build_s": time.perf_counter() - t0,
             })
         self._fold_groups = group_components([fc for f in self.folded if f for fc in f])

@@ -160,12 +160,12 @@ def fold_component(A: np.ndarray, c: np.ndarray, w2: np.ndarray, b2: np.ndarray,
         lower, upper: (D,) the box (joint limits).
         max_cells: cell budget; cells per coordinate ``floor(max_cells ** (1 / r))`` over
             the r coordinates the component reads.
-        probe: if positive, only the gain (dense / folded multiply-adds per row) estimated
-            on that many evenly spread cells is returned (a float): a cheap test before a
-            full build that would not pay.
+        probe: if positive, only estimates on that many evenly spread cells are returned: a
+            cheap test before a full build that would not pay or not fit.
 
     Returns:
-        The :class:`FoldedComponent` (or the estimated gain with ``probe``).
+        The :class:`FoldedComponent`; with ``probe``, ``(gain, megabytes)``: the estimated
+        dense / folded multiply-adds per row and the size of the full build.
     """
     A = np.asarray(A, dtype=np.float64)
     dims = np.flatnonzero(np.any(A != 0.0, axis=0))
@@ -253,7 +253,8 @@ def fold_component(A: np.ndarray, c: np.ndarray, w2: np.ndarray, b2: np.ndarray,
         n1s[ci], n2s[ci], n3s[ci] = len(U1), len(U2), int(und3.sum())
         macs += len(U1) * (r + 1) + len(U2) * (len(U1) + r + 1) + (n3s[ci] + 1) * F.shape[1]
     if probe > 0:
-        return dense_macs / max(macs / len(todo), 1.0)
+        floats = sum(len(x) for parts in (a1s, b2s, b3s, w4s) for x in parts)
+        return dense_macs / max(macs / len(todo), 1.0), 4.0 * floats * C / len(todo) / 1e6
     f32 = lambda parts: np.ascontiguousarray(np.concatenate(parts) if parts else np.zeros(0), dtype=np.float32)
     offs = lambda parts: np.concatenate([[0], np.cumsum([len(p) for p in parts])]).astype(np.int64)
     return FoldedComponent(
