@@ -25,10 +25,10 @@ and 7.7x (6^4 cells); mr's self network 141x (36^2 cells per robot), but its obs
 network only 3.8x (7.3x on 8^4 cells, at 95 MB and a 2.7 s build), too little to beat the
 dense BLAS products, so the field keeps that one dense (``NeuralSCDF(fold_min_gain=4)``;
 the gain is first estimated on 48 cells, so such a network is never built). The interval
-bounds alone (1024-cell budget) gave 28x, 20x, 22x, 7.3x, 3.2x, 2.3x, 114x and 1.3x. The values equal the
-dense network's up to float32 rounding of the folded weights (``tests/test_learn.py``
-holds them to 1e-5, on cell faces and box corners too). Rows outside the box are not
-folded (the caller evaluates them densely).
+bounds alone (1024-cell budget) gave 28x, 20x, 22x, 7.3x, 3.2x, 2.3x, 114x and 1.3x. The
+values equal the dense network's up to float32 rounding of the folded weights
+(``tests/test_learn.py`` holds them to 1e-5, on cell faces and box corners too). Rows
+outside the box are not folded (the caller evaluates them densely).
 
 The kernel sorts the rows by cell (counting sort), runs each cell's rows against that
 cell's weights (views made once per cell), pads rows to 32 entries so that LLVM's 8-lane x
@@ -50,33 +50,20 @@ __all__ = ["FoldedComponent", "FoldedGroup", "fold_component", "folded_min", "fo
 
 
 @dataclass
-class FoldedComponent:
-    """The folded cells of one network component (one obstacle, or one self group).
+class _CellArrays:
+    """Per-cell arrays of folded networks, cell (or component x cell) ``x`` at index ``x``.
 
     Attributes:
-        dims: (r,) input coordinates the component reads (the others have zero weight).
-        lo, width: (r,) lower corner of the cell grid and cell widths.
-        k: (r,) cells per coordinate; cell index ``sum_i idx_i * stride_i``.
-        stride: (r,) index strides.
-        hi: (r,) upper corner (rows outside ``[lo, hi]`` are not folded).
-        n1, n2, n3: (C,) undecided neurons of layers 1-3 per cell.
-        o1, o2, o3: (C + 1,) offsets of each cell's block in ``a1``, ``b2``, ``b3``.
+        n1, n2, n3: undecided neurons of layers 1-3.
+        o1, o2, o3: (n + 1,) offsets of each block in ``a1``, ``b2``, ``b3``.
         a1: flat float32, per cell ``n1`` rows ``(A[U1] (r), c[U1])``.
-        b2: flat float32, per cell ``n2`` rows over ``(u1, q, 1)``.
-        b3: flat float32, per cell ``n3 + 1`` rows over ``f = (u1, u2, q, 1)``: the
+        b2: flat float32, per cell ``n2`` rows over the features ``(q, 1, u1)``, padded.
+        b3: flat float32, per cell ``n3 + 1`` rows over ``f = (q, 1, u1, u2)``, padded: the
             undecided layer-3 neurons, then the folded always-on part of the output.
-        ow: (C + 1,) offsets into ``w4u``; w4u: flat float32 output weights of the
+        ow: (n + 1,) offsets into ``w4u``; w4u: flat float32 output weights of the
             undecided layer-3 neurons.
-        b4: output bias.
-        macs: mean multiply-adds per row over the cells (dense: ``dense_macs``).
     """
 
-    dims: np.ndarray
-    lo: np.ndarray
-    hi: np.ndarray
-    width: np.ndarray
-    k: np.ndarray
-    stride: np.ndarray
     n1: np.ndarray
     n2: np.ndarray
     n3: np.ndarray
@@ -88,6 +75,32 @@ class FoldedComponent:
     b3: np.ndarray
     ow: np.ndarray
     w4u: np.ndarray
+
+
+_CELL_FIELDS = ("n1", "n2", "n3", "o1", "o2", "o3", "a1", "b2", "b3", "ow", "w4u")
+
+
+@dataclass
+class FoldedComponent(_CellArrays):
+    """The folded cells of one network component (one obstacle, or one self group): the
+    per-cell arrays of :class:`_CellArrays` and the grid.
+
+    Attributes:
+        dims: (r,) input coordinates the component reads (the others have zero weight).
+        lo, hi: (r,) corners of the cell grid (rows outside ``[lo, hi]`` are not folded).
+        width: (r,) cell widths.
+        k: (r,) cells per coordinate; cell index ``sum_i idx_i * stride_i``.
+        stride: (r,) index strides.
+        b4: output bias.
+        macs: mean multiply-adds per row over the cells (dense: ``dense_macs``).
+    """
+
+    dims: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    width: np.ndarray
+    k: np.ndarray
+    stride: np.ndarray
     b4: float
     macs: float
     dense_macs: float
@@ -243,7 +256,8 @@ def fold_component(A: np.ndarray, c: np.ndarray, w2: np.ndarray, b2: np.ndarray,
                                  c1, mid[ci], rad[ci])
         lo3, hi3 = np.maximum(lo3, dlo), np.minimum(hi3, dhi)
         on3, und3 = lo3 >= 0.0, (hi3 > 0.0) & (lo3 < 0.0)
-        # features f = (q, 1, u1, u2): every layer reads a prefix; rows padded to 8
+        # features f = (q, 1, u1, u2): every layer reads a prefix; rows of layers 2 and 3
+        # zero-padded to _PAD entries
         F = np.concatenate([R, s[:, None], P, Q], axis=1)  # (H3, r + 1 + n1 + n2)
         out_lin = w4[on3] @ F[on3]
         a1s.append(np.concatenate([A[U1], c[U1, None]], axis=1).ravel())
@@ -360,23 +374,12 @@ def _cell_sort(cell, n_cells, order, start):
 
 
 @dataclass
-class FoldedGroup:
+class FoldedGroup(_CellArrays):
     """Folded components on one cell grid (the same coordinates and cells), evaluated in
     one pass over the rows: their per-cell arrays concatenated, component ``j``'s cell
     ``c`` at index ``j * C + c``."""
 
     grid: FoldedComponent  # the first component: dims, lo, hi, width, k, stride
-    n1: np.ndarray
-    n2: np.ndarray
-    n3: np.ndarray
-    o1: np.ndarray
-    o2: np.ndarray
-    o3: np.ndarray
-    a1: np.ndarray
-    b2: np.ndarray
-    b3: np.ndarray
-    ow: np.ndarray
-    w4u: np.ndarray
     b4: np.ndarray
     width: int
 
@@ -402,9 +405,7 @@ def group_components(fcs: list[FoldedComponent]) -> list[FoldedGroup]:
                 parts.append(np.array([base], dtype=np.int64))
             return np.ascontiguousarray(np.concatenate(parts))
         out.append(FoldedGroup(
-            grid=members[0], n1=cat("n1"), n2=cat("n2"), n3=cat("n3"),
-            o1=cat("o1", True), o2=cat("o2", True), o3=cat("o3", True),
-            a1=cat("a1"), b2=cat("b2"), b3=cat("b3"), ow=cat("ow", True), w4u=cat("w4u"),
+            **{f: cat(f, f in ("o1", "o2", "o3", "ow")) for f in _CELL_FIELDS}, grid=members[0],
             b4=np.array([fc.b4 for fc in members], dtype=np.float32),
             width=max(int((fc.n1 + fc.n2).max()) for fc in members) + len(members[0].dims) + 1 + _PAD,
         ))
