@@ -571,6 +571,7 @@ def test_folded_values_equal_the_dense_networks() -> None:
     q = _box_points(np.random.default_rng(7), lo, hi, 20000)
     dense = NeuralSCDF(obs, OBSTACLES, slf, fold="off")
     ref = dense(q)
+    _, g_ref = dense.value_and_grad(q)
     for cells in (1, 64, 1024):
         folded = NeuralSCDF(obs, OBSTACLES, slf, box=(lo, hi), fold="now", fold_cells=cells,
                             fold_min_gain=1e-3)
@@ -578,6 +579,12 @@ def test_folded_values_equal_the_dense_networks() -> None:
         got = folded(q)
         np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-5)
         assert np.array_equal(folded(q[:500]), dense(q[:500]))  # small batches: untouched
+        # gradients of the minimising component, backpropagated through the cells; a row
+        # may differ at a ReLU kink or a tie between components (a different subgradient)
+        v, g = folded.value_and_grad(q)
+        np.testing.assert_allclose(v, ref, rtol=1e-5, atol=1e-5)
+        close = np.all(np.abs(g - g_ref) <= 1e-4 * (1 + np.abs(g_ref)), axis=1)
+        assert close.mean() >= 0.999
     summary = folded.fold()
     assert [s["components"] for s in summary] == [2, 1] and summary[0]["cells"] == 1000
     assert summary[0]["gain"] > 1.0  # the fold removes work even for an untrained network
@@ -591,6 +598,9 @@ def test_folded_values_equal_the_dense_networks() -> None:
     f4 = NeuralSCDF(obs4, np.array([[0.6]]), slf2, box=(lo4, hi4), fold="now", fold_min_gain=1e-3)
     assert [list(fc.dims) for fc in f4.folded[1]] == [[0, 1], [2, 3]]
     np.testing.assert_allclose(f4(q4), ref4, rtol=1e-5, atol=1e-5)
+    _, g4 = f4.value_and_grad(q4)
+    _, g4_ref = NeuralSCDF(obs4, np.array([[0.6]]), slf2, fold="off").value_and_grad(q4)
+    assert np.mean(np.all(np.abs(g4 - g4_ref) <= 1e-4 * (1 + np.abs(g4_ref)), axis=1)) >= 0.999
 
 
 def test_fold_policy_and_bad_arguments() -> None:

@@ -9,11 +9,12 @@ exist, otherwise a freshly initialised, untrained network of the paper's archite
 identical, only the values are meaningless; the output says which was used. Targets:
 batch-1 value+gradient <= 30 us, 10^5 values <= 50 ms.
 
-The 10^5 values are timed three ways: with the default path (networks folded over cells
-of the joint limits where that pays, :mod:`nscdf.learn.folded`; the fold's build time is
-reported separately, it is paid once per world), with the dense float32 products only
-(``fold="off"``, the baseline of the same run; the largest difference between the two is
-reported) and with the opt-in bfloat16 hidden products (``NeuralSCDF(large_batch_precision="bf16")``); for the latter the
+The 10^5 values (and values with gradients) are timed with the default path (networks
+folded over cells of the joint limits where that pays, :mod:`nscdf.learn.folded`; the
+fold's build time is reported separately, it is paid once per world) and with the dense
+float32 products only (``fold="off"``, the baseline of the same run; the largest
+difference of the values is reported); the values also with the opt-in bfloat16 hidden
+products (``NeuralSCDF(large_batch_precision="bf16")``); for the latter the
 deviation from float32 on the same configurations is reported (max and 99.9th percentile
 of the absolute difference), so the speed is never quoted without its price.
 """
@@ -129,6 +130,7 @@ def bench_field(
     t_dense = _latencies(field_dense, [big] * repeats_1e5)
     fold_dev = np.abs(field(big).astype(np.float64) - field_dense(big))
     t_big_vg = _latencies(field.value_and_grad, [big] * max(1, repeats_1e5 // 2))
+    t_dense_vg = _latencies(field_dense.value_and_grad, [big] * max(1, repeats_1e5 // 2))
     dev = np.abs(field_bf16(big).astype(np.float64) - field_dense(big))  # also the bf16 warm-up
     t_big_bf16 = _latencies(field_bf16, [big] * repeats_1e5)
     bf16_ms = float(np.median(t_big_bf16) * 1e3)
@@ -155,7 +157,8 @@ def bench_field(
                              "folded_speedup": dense_ms / big_ms,
                              "max_abs_difference_folded": float(fold_dev.max())},
         "fold": {"build_s": fold_s, "networks": fold},
-        "value_grad_1e5": {"median_ms": float(np.median(t_big_vg) * 1e3), "calls": int(t_big_vg.size)},
+        "value_grad_1e5": {"median_ms": float(np.median(t_big_vg) * 1e3), "calls": int(t_big_vg.size),
+                           "dense_median_ms": float(np.median(t_dense_vg) * 1e3)},
         "values_1e5_bf16": {"median_ms": bf16_ms, "speedup_vs_fp32": dense_ms / bf16_ms,
                             "max_abs_deviation": float(dev.max()),
                             "p999_abs_deviation": float(np.quantile(dev, 0.999)),
@@ -218,7 +221,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"  10^5 values bf16     median {bf['median_ms']:8.2f} ms  ({bf['speedup_vs_fp32']:.1f}x dense fp32)"
           f"   target: {ok(r['meets_targets']['values_1e5_bf16'])}; |bf16 - fp32| max "
           f"{bf['max_abs_deviation']:.2g}, 99.9% {bf['p999_abs_deviation']:.2g}")
-    print(f"  10^5 value+grad      median {r['value_grad_1e5']['median_ms']:8.2f} ms")
+    vg = r["value_grad_1e5"]
+    print(f"  10^5 value+grad      median {vg['median_ms']:8.2f} ms   dense {vg['dense_median_ms']:.2f} ms")
     print(f"  torch threads {r['torch_threads']}, {r['cpu_count']} cores, {r['machine']}, "
           f"load average {r['load_average_1min']} (other processes distort the timings)")
     return 0

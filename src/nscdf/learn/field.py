@@ -25,7 +25,8 @@ Evaluation has two paths, both without autograd:
   an optional intra-op thread count applied only during the call; values of a field with
   a ``box`` (the joint limits) through networks folded over a grid of cells
   (:mod:`nscdf.learn.folded`: per cell only the neurons whose sign the bounds leave open;
-  10^5 values 2-4x faster for sc3, sc4 and wd), built at the second bulk call.
+  10^5 values 2-4x faster for sc3, sc4 and wd, values with gradients too), built at the
+  second bulk call.
 
 The safety margin (:func:`calibrate_margin`) makes ``B(c) = {q : |q - c| <= psi(c) -
 margin}`` collision-free with the requested probability on held-out data.
@@ -809,7 +810,8 @@ class NeuralSCDF:
         fold: large-batch values through folded cells: ``"auto"`` (default: folded at the
             second call of at least ``torch_threshold`` values, when a world's field is
             evaluated in bulk more than once; the build costs about 1 s), ``"now"``
-            (fold in the constructor) or ``"off"``. Gradients always take the dense path.
+            (fold in the constructor) or ``"off"``. Large-batch gradients
+            (:meth:`value_and_grad`) use the fold once it is built.
         fold_cells: cell budget per network component (default 1296: 10^3 cells for three
             joints, 6^4 for four, 36^2 for two).
         fold_min_gain: a network is folded only if its dense multiply-adds per row are at
@@ -1242,30 +1244,45 @@ class NeuralSCDF:
         self._fold_groups = group_components([fc for f in self.folded if f for fc in f])
         return summary
 
-    def _bulk_min(self, q: np.ndarray) -> np.ndarray:
-        """(B,) field values of a large batch: folded networks through their cells (rows
-        outside the box densely), the others through torch."""
+    def _bulk_min(self, q: np.ndarray, grad: bool = False):
+        """Field values (B,) of a large batch (and, with ``grad``, the gradients (B, D) of
+        the minimising components): folded networks through their cells (rows outside the
+        box densely), the others through torch."""
         if self.folded is None and self.box is not None and self.fold_mode == "auto":
             self._bulk_calls += 1
             if self._bulk_calls >= 2:
                 self.fold()
         if not self._fold_groups:
+            if grad:
+                return self._dense_value_and_grad(q)
             return self._components(q, grad=False)[0].min(axis=1)
+        B = len(q)
         dense = [i for i, f in enumerate(self.folded) if f is None]
-        if dense:
+        g = np.zeros((B, self.dim), dtype=np.float32) if grad else None
+        if dense and grad:
+            v, gd = self._dense_value_and_grad(q, nets=dense)
+            out, g[:] = np.ascontiguousarray(v, dtype=np.float32), gd
+        elif dense:
             out = np.ascontiguousarray(self._torch_components(q, False, nets=dense)[0].min(axis=1),
                                        dtype=np.float32)
         else:
-            out = np.full(len(q), np.inf, dtype=np.float32)
+            out = np.full(B, np.inf, dtype=np.float32)
         threads = self.torch_threads or min(os.cpu_count() or 1, 8)
-        outside = [folded_min(grp, q, out, threads) for grp in self._fold_groups]
+        outside = [folded_min(grp, q, out, threads, g) for grp in self._fold_groups]
         rows = np.unique(np.concatenate(outside))
         if len(rows):  # rows outside the box (in some group's coordinates): folded networks densely
             for i, f in enumerate(self.folded):
-                if f is not None:
-                    v = self._nets[i].forward(q[rows], False)[0].min(axis=1)
-                    out[rows] = np.minimum(out[rows], v)
-        return out.astype(self.dtype, copy=False)
+                if f is None:
+                    continue
+                v, gr = self._nets[i].forward(q[rows], grad)
+                k = v.argmin(axis=1)
+                v = v[np.arange(len(rows)), k]
+                better = v < out[rows]
+                out[rows[better]] = v[better]
+                if grad:
+                    g[rows[better]] = gr[np.flatnonzero(better), k[better]]
+        out = out.astype(self.dtype, copy=False)
+        return (out, g.astype(self.dtype, copy=False)) if grad else out
 
     def components(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Value and gradient of every component.
@@ -1307,7 +1324,14 @@ class NeuralSCDF:
             return self._value_and_grad_single(q[0])
         if q.shape[0] < self.torch_threshold:
             return self._value_and_grad_numpy(q)
-        vals, grads = self._components(q, grad=True)
+        if self._fold_groups:
+            return self._bulk_min(q, grad=True)
+        return self._dense_value_and_grad(q)
+
+    def _dense_value_and_grad(self, q: np.ndarray, nets: list[int] | None = None):
+        """Value and gradient of the minimising component of the networks ``nets`` (all by
+        default) through torch."""
+        vals, grads = self._torch_components(q, True, nets=nets)
         if vals.shape[1] == 1:
             return vals[:, 0], grads[:, 0]
         i = vals.argmin(axis=1)

@@ -1,4 +1,4 @@
-"""Cell-folded evaluation of the distance networks for large batches of values.
+"""Cell-folded evaluation of the distance networks for large batches (values, gradients).
 
 A ReLU network is affine wherever its activation pattern is fixed. Over a small box of
 configurations most neurons are provably fixed: always off (they contribute nothing) or
@@ -34,7 +34,11 @@ The kernel sorts the rows by cell (counting sort), runs each cell's rows against
 cell's weights (views made once per cell), pads rows to 32 entries so that LLVM's 8-lane x
 4-accumulator vectorised dot products have no scalar remainder, and splits the cells over
 threads (the kernel releases the GIL). The cells are built once per world (0.8 s for sc3's
-two networks, 1.2 s for sc4's) and serve values only; gradients keep the dense path.
+two networks, 1.2 s for sc4's). They serve values and, for :meth:`NeuralSCDF.value_and_grad
+<nscdf.learn.field.NeuralSCDF.value_and_grad>`, the gradient of the minimising component:
+a row whose minimum a component improves is backpropagated through that cell's network
+(the ReLU masks are the signs of the stored activations); rows whose minimum does not
+change cost no backward pass.
 """
 
 from __future__ import annotations
@@ -306,16 +310,22 @@ def _dot(w, f, n):
 
 @njit(cache=True, nogil=True)
 def _rows_min(q, order, start, cells, dims, C, n1, n2, n3, o1, o2, o3, a1, b2, b3, ow, w4u,
-              b4, out, f, g):
+              b4, out, grad, f, g):
     """``out[row] = min(out[row], v_1(row), ..., v_M(row))`` for the rows
     ``order[start[c]:start[c + 1]]`` of each cell ``c`` in ``cells``, ``v_j`` the folded
     component ``j`` of a group (its cell ``c`` at index ``j * C + c`` of the per-cell
     arrays). ``f`` (features ``(q, 1, u1, u2)``) and ``g`` are zeroed scratch vectors of
     the padded width; padded weights are zero and the features finite, so the padding adds
-    exact zeros."""
+    exact zeros. With ``grad`` of shape (B, D) (not (0, D)), a row whose minimum improves
+    also gets the gradient of the improving component (backpropagated through the cell's
+    network: the ReLU masks are the signs of ``u1``, ``u2`` and of the stored layer-3
+    pre-activations), zero on the coordinates it does not read."""
     r = dims.shape[0]
     M = b4.shape[0]
     zero = np.float32(0.0)
+    want = grad.shape[0] > 0
+    z3 = np.zeros(max(n3.max(), 1), dtype=np.float32)  # layer-3 pre-activations of a row
+    gf = np.zeros(f.shape[0], dtype=np.float32)
     for ci in cells:
         lo, hi = start[ci], start[ci + 1]
         if hi == lo:
@@ -349,8 +359,33 @@ def _rows_min(q, order, start, cells, dims, C, n1, n2, n3, o1, o2, o3, a1, b2, b
                     f[r + 1 + m1 + j] = g[j]
                 v = c4 + _dot(B3[m3], f, w3)
                 for j in range(m3):  # branch-free: the signs are unpredictable
-                    v += W4[j] * max(_dot(B3[j], f, w3), zero)
-                out[row] = min(out[row], v)
+                    z = _dot(B3[j], f, w3)
+                    z3[j] = z
+                    v += W4[j] * max(z, zero)
+                if v < out[row]:
+                    out[row] = v
+                    if want:  # d v / d f, then back through layers 2 and 1 to q
+                        for i in range(w3):
+                            gf[i] = B3[m3, i]
+                        for j in range(m3):
+                            if z3[j] > zero:
+                                wj = W4[j]
+                                for i in range(w3):
+                                    gf[i] += wj * B3[j, i]
+                        for j in range(m2):  # padded entries add zeros to the u2 slots
+                            if f[r + 1 + m1 + j] > zero:
+                                gj = gf[r + 1 + m1 + j]
+                                for i in range(w2):
+                                    gf[i] += gj * B2[j, i]
+                        for j in range(m1):
+                            if f[r + 1 + j] > zero:
+                                gj = gf[r + 1 + j]
+                                for i in range(r):
+                                    gf[i] += gj * A1[j, i]
+                        for d in range(grad.shape[1]):
+                            grad[row, d] = 0.0
+                        for i in range(r):
+                            grad[row, dims[i]] = gf[i]
 
 
 @njit(cache=True, nogil=True)
@@ -412,10 +447,13 @@ def group_components(fcs: list[FoldedComponent]) -> list[FoldedGroup]:
     return out
 
 
-def folded_min(grp: FoldedGroup, q: np.ndarray, out: np.ndarray, n_threads: int = 1) -> np.ndarray:
+def folded_min(grp: FoldedGroup, q: np.ndarray, out: np.ndarray, n_threads: int = 1,
+               grad: np.ndarray | None = None) -> np.ndarray:
     """``out = min(out, the group's components)`` for the rows of ``q`` (B, D) inside the
     grid's box (``out`` float32 (B,)), on ``n_threads`` threads (cells split into runs of
-    about equal rows); returns the indices of the rows outside the box (not updated)."""
+    about equal rows); with ``grad`` (float32 (B, D)), the rows whose minimum a component
+    of the group improves get that component's gradient. Returns the indices of the rows
+    outside the box (not updated)."""
     fc = grp.grid
     B = len(q)
     cell = np.empty(B, dtype=np.int64)
@@ -430,6 +468,7 @@ def folded_min(grp: FoldedGroup, q: np.ndarray, out: np.ndarray, n_threads: int 
     def run(cells: np.ndarray) -> None:
         _rows_min(q, order, start, cells, fc.dims, fc.n_cells, grp.n1, grp.n2, grp.n3, grp.o1,
                   grp.o2, grp.o3, grp.a1, grp.b2, grp.b3, grp.ow, grp.w4u, grp.b4, out,
+                  np.zeros((0, q.shape[1]), dtype=np.float32) if grad is None else grad,
                   np.zeros(grp.width, dtype=np.float32), np.zeros(grp.width, dtype=np.float32))
 
     if len(runs) > 1:
