@@ -607,11 +607,16 @@ def test_fold_policy_and_bad_arguments() -> None:
     obs, slf = _nets(2)
     box = (np.full(3, -1.0), np.full(3, 1.0))
     q = np.random.default_rng(9).uniform(-1, 1, size=(3000, 3)).astype(np.float32)
-    auto = NeuralSCDF(obs, OBSTACLES, slf, box=box, fold_min_gain=1e-3)
+    auto = NeuralSCDF(obs, OBSTACLES, slf, box=box, fold_min_gain=1e-3, fold_after_rows=8000)
     ref = auto(q)
-    assert auto.folded is None  # one bulk call: not worth a build
+    auto.value_and_grad(q)
+    assert auto.folded is None  # 6000 rows in bulk: not worth a build yet
     np.testing.assert_allclose(auto(q), ref, rtol=1e-5, atol=1e-5)
-    assert auto.folded is not None  # the second bulk call folded the networks
+    assert auto.folded is not None  # 9000 rows: the networks were folded for this call
+    default = NeuralSCDF(obs, OBSTACLES, slf, box=box, fold_min_gain=1e-3)
+    for _ in range(3):
+        default(q)
+    assert default.folded is None  # the default waits for 10^6 rows
     off = NeuralSCDF(obs, OBSTACLES, slf, box=box, fold="off")
     off(q), off(q)
     assert off.folded is None

@@ -25,8 +25,8 @@ Evaluation has two paths, both without autograd:
   an optional intra-op thread count applied only during the call; values of a field with
   a ``box`` (the joint limits) through networks folded over a grid of cells
   (:mod:`nscdf.learn.folded`: per cell only the neurons whose sign the bounds leave open;
-  10^5 values 2-4x faster for sc3, sc4 and wd, values with gradients too), built at the
-  second bulk call.
+  10^5 values 2-4x faster for sc3, sc4 and wd, values with gradients too), built once a
+  field has evaluated ``fold_after_rows`` rows in bulk.
 
 The safety margin (:func:`calibrate_margin`) makes ``B(c) = {q : |q - c| <= psi(c) -
 margin}`` collision-free with the requested probability on held-out data.
@@ -807,11 +807,14 @@ class NeuralSCDF:
         box: ``(lower, upper)`` of the configurations (the joint limits;
             :func:`~nscdf.learn.world_field.load_world_field` passes the system's), needed to
             fold the networks over cells (:mod:`nscdf.learn.folded`).
-        fold: large-batch values through folded cells: ``"auto"`` (default: folded at the
-            second call of at least ``torch_threshold`` values, when a world's field is
-            evaluated in bulk more than once; the build costs about 1 s), ``"now"``
-            (fold in the constructor) or ``"off"``. Large-batch gradients
-            (:meth:`value_and_grad`) use the fold once it is built.
+        fold: large batches through folded cells: ``"auto"`` (default: folded once the field
+            has evaluated ``fold_after_rows`` rows in calls of at least ``torch_threshold``
+            rows, values or gradients; the build costs about 1 s and saves about 0.4 us per
+            row, so it pays for bulk use only: a roadmap build evaluates about 10^5 rows
+            in bulk and is faster dense), ``"now"`` (fold in the constructor) or ``"off"``.
+            Large-batch gradients (:meth:`value_and_grad`) use the fold once it is built.
+        fold_after_rows: bulk rows after which ``"auto"`` folds (default 10^6: ten calls of
+            10^5).
         fold_cells: cell budget per network component (default 1296: 10^3 cells for three
             joints, 6^4 for four, 36^2 for two).
         fold_min_gain: a network is folded only if its dense multiply-adds per row are at
@@ -845,6 +848,7 @@ class NeuralSCDF:
         fold_cells: int = 1296,
         fold_min_gain: float = 4.0,
         fold_max_mb: float = 512.0,
+        fold_after_rows: int = 1_000_000,
     ) -> None:
         if obstacle_model is None and self_model is None:
             raise ValueError("need at least one of obstacle_model and self_model")
@@ -923,7 +927,8 @@ class NeuralSCDF:
         #: per network its folded components, or None (dense); None until folded
         self.folded: list[list | None] | None = None
         self._fold_groups: list[FoldedGroup] = []
-        self._bulk_calls = 0
+        self.fold_after_rows = int(fold_after_rows)
+        self._bulk_rows = 0
         if fold == "now" and self.box is not None:
             self.fold()
 
@@ -1249,8 +1254,8 @@ class NeuralSCDF:
         the minimising components): folded networks through their cells (rows outside the
         box densely), the others through torch."""
         if self.folded is None and self.box is not None and self.fold_mode == "auto":
-            self._bulk_calls += 1
-            if self._bulk_calls >= 2:
+            self._bulk_rows += len(q)
+            if self._bulk_rows >= self.fold_after_rows:
                 self.fold()
         if not self._fold_groups:
             if grad:
@@ -1324,9 +1329,7 @@ class NeuralSCDF:
             return self._value_and_grad_single(q[0])
         if q.shape[0] < self.torch_threshold:
             return self._value_and_grad_numpy(q)
-        if self._fold_groups:
-            return self._bulk_min(q, grad=True)
-        return self._dense_value_and_grad(q)
+        return self._bulk_min(q, grad=True)
 
     def _dense_value_and_grad(self, q: np.ndarray, nets: list[int] | None = None):
         """Value and gradient of the minimising component of the networks ``nets`` (all by
