@@ -809,7 +809,7 @@ class NeuralSCDF:
             fold the networks over cells (:mod:`nscdf.learn.folded`).
         fold: large batches through folded cells: ``"auto"`` (default: folded once the field
             has evaluated ``fold_after_rows`` rows in calls of at least ``torch_threshold``
-            rows, values or gradients; the build costs about 1 s and saves about 0.4 us per
+            rows, values or gradients; the build costs about 1 s and saves about 0.5 us per
             row, so it pays for bulk use only: a roadmap build evaluates about 10^5 rows
             in bulk and is faster dense), ``"now"`` (fold in the constructor) or ``"off"``.
             Large-batch gradients (:meth:`value_and_grad`) use the fold once it is built.
@@ -818,8 +818,8 @@ class NeuralSCDF:
         fold_cells: cell budget per network component (default 1296: 10^3 cells for three
             joints, 6^4 for four, 36^2 for two).
         fold_min_gain: a network is folded only if its dense multiply-adds per row are at
-            least this multiple of the folded ones (mr's obstacle network gains 3.8x, too
-            little to beat the dense products).
+            least this multiple of the folded ones (the lowest, mr's obstacle network,
+            gains 3.8x and is still 1.9x faster folded).
         fold_max_mb: memory budget of the folded cells of all networks (sc4's obstacle
             network takes about 19 MB per obstacle on 6^4 cells, sc3's 5 MB on 10^3); a
             network that would exceed it stays dense.
@@ -846,7 +846,7 @@ class NeuralSCDF:
         box: tuple[np.ndarray, np.ndarray] | None = None,
         fold: str = "auto",
         fold_cells: int = 1296,
-        fold_min_gain: float = 4.0,
+        fold_min_gain: float = 2.5,
         fold_max_mb: float = 512.0,
         fold_after_rows: int = 1_000_000,
     ) -> None:

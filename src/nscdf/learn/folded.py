@@ -22,18 +22,25 @@ the undecided neurons of layers 1 and 2). Gains in multiply-adds per row (dense 
 of the trained quick networks, one random obstacle, default budget of 1296 cells: sc3's
 sphere network 44.5x (10^3 cells), its self network 24.9x; wd 40.9x and 12.3x; sc4 11.6x
 and 7.7x (6^4 cells); mr's self network 141x (36^2 cells per robot), but its obstacle
-network only 3.8x (7.3x on 8^4 cells, at 95 MB and a 2.7 s build), too little to beat the
-dense BLAS products, so the field keeps that one dense (``NeuralSCDF(fold_min_gain=4)``;
-the gain is first estimated on 48 cells, so such a network is never built). The interval
+network only 3.8x (7.3x on 8^4 cells, at 95 MB and a 2.7 s build). With the value kernel
+below that is still 1.9x faster than the dense BLAS products (10^5 values 33 against 55-60
+ms), so the field folds networks from a gain of 2.5 (``NeuralSCDF(fold_min_gain=2.5)``; the
+gain is first estimated on 48 cells, so a network below it is never built). The interval
 bounds alone (1024-cell budget) gave 28x, 20x, 22x, 7.3x, 3.2x, 2.3x, 114x and 1.3x. The
 values equal the dense network's up to float32 rounding of the folded weights
 (``tests/test_learn.py`` holds them to 1e-5, on cell faces and box corners too). Rows
 outside the box are not folded (the caller evaluates them densely).
 
-The kernel sorts the rows by cell (counting sort), runs each cell's rows against that
-cell's weights (views made once per cell), pads rows to 32 entries so that LLVM's 8-lane x
-4-accumulator vectorised dot products have no scalar remainder, and splits the cells over
-threads (the kernel releases the GIL). The cells are built once per world (0.8 s for sc3's
+The kernels sort the rows by cell (counting sort) and split the cells over threads (they
+release the GIL). Values run transposed (:func:`_rows_min_lanes`): a cell's rows in blocks
+of up to 256, the features stored feature-major, so a layer is a sum of vector FMAs over
+the rows, four inputs per pass, with no horizontal sums; against the row kernel below (one
+dot product per row and neuron) that made 10^5 values of sc3's sphere network 14.5 -> 6.7
+ms, sc4's 33 -> 17, wd's 15 -> 7.5, mr's 51 -> 29-38 (two threads; one thread, mr: 98 ->
+58-65 ms, dense BLAS 87). Gradients use the row kernel (:func:`_rows_min`), which runs each
+cell's rows against that cell's weights, pads rows to 32 entries so that LLVM's 8-lane x
+4-accumulator vectorised dot products have no scalar remainder, and backpropagates the rows
+whose minimum a component improves. The cells are built once per world (0.8 s for sc3's
 two networks, 1.2 s for sc4's). They serve values and, for :meth:`NeuralSCDF.value_and_grad
 <nscdf.learn.field.NeuralSCDF.value_and_grad>`, the gradient of the minimising component:
 a row whose minimum a component improves is backpropagated through that cell's network
@@ -388,6 +395,102 @@ def _rows_min(q, order, start, cells, dims, C, n1, n2, n3, o1, o2, o3, a1, b2, b
                             grad[row, dims[i]] = gf[i]
 
 
+#: rows per block of :func:`_rows_min_lanes` (a cell's rows in blocks of this many lanes)
+_BLOCK = 256
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"})
+def _lanes_layer(W, X, k, m, Z, nb):
+    """``Z[j, :nb] = sum_{i < k} W[j, i] X[i, :nb]`` for ``j < m``: the rows of a block in
+    the vector lanes, four inputs per pass (``k`` a multiple of 4 within ``W``'s padded
+    rows), so each multiply-add is a vector FMA with no horizontal sum."""
+    for j in range(m):
+        z = Z[j]
+        for t in range(nb):
+            z[t] = 0.0
+    for i in range(0, k, 4):
+        x0, x1, x2, x3 = X[i], X[i + 1], X[i + 2], X[i + 3]
+        for j in range(m):
+            c0, c1, c2, c3 = W[j, i], W[j, i + 1], W[j, i + 2], W[j, i + 3]
+            z = Z[j]
+            for t in range(nb):
+                z[t] += c0 * x0[t] + c1 * x1[t] + c2 * x2[t] + c3 * x3[t]
+
+
+@njit(cache=True, nogil=True)
+def _rows_min_lanes(q, order, start, cells, dims, C, n1, n2, n3, o1, o2, o3, a1, b2, b3, ow,
+                    w4u, b4, out, xbuf, zbuf):
+    """Values only, as :func:`_rows_min` without ``grad``, transposed: a cell's rows in
+    blocks of up to :data:`_BLOCK`, the features of a block stored feature-major
+    (``X[feature, row]``), so every layer is a sum of vector FMAs over the rows
+    (:func:`_lanes_layer`) instead of one dot product per row and neuron. ``xbuf``,
+    ``zbuf``: float32 scratch of at least ``(group width) x _BLOCK`` and
+    ``(max(n2, n3 + 1)) x _BLOCK`` entries. (One thread, 10^5 rows, mr's obstacle network
+    on 6^4 cells: 2x faster than the row kernel, and faster than the dense BLAS products.)"""
+    r = dims.shape[0]
+    M = b4.shape[0]
+    zero = np.float32(0.0)
+    for ci in cells:
+        lo, hi = start[ci], start[ci + 1]
+        for b0 in range(lo, hi, _BLOCK):
+            nb = min(_BLOCK, hi - b0)
+            nbp = (nb + 7) // 8 * 8  # whole vectors; the extra lanes hold zeros
+            for comp in range(M):
+                x = comp * C + ci
+                m1, m2, m3 = n1[x], n2[x], n3[x]
+                w2 = (r + m1 + _PAD) // _PAD * _PAD
+                w3 = (r + m1 + m2 + _PAD) // _PAD * _PAD
+                k2 = (r + 1 + m1 + 3) // 4 * 4  # <= w2: padded weights are zero
+                k3 = (r + 1 + m1 + m2 + 3) // 4 * 4  # <= w3
+                A1 = a1[o1[x]:o1[x + 1]].reshape((m1, r + 1))
+                B2 = b2[o2[x]:o2[x + 1]].reshape((m2, w2))
+                B3 = b3[o3[x]:o3[x + 1]].reshape((m3 + 1, w3))
+                W4 = w4u[ow[x]:ow[x + 1]]
+                X = xbuf[: k3 * nbp].reshape((k3, nbp))
+                if comp == 0:  # features (q, 1): shared by the group's components
+                    for i in range(r):
+                        xi = X[i]
+                        for t in range(nb):
+                            xi[t] = q[order[b0 + t], dims[i]]
+                        for t in range(nb, nbp):
+                            xi[t] = 0.0
+                    for t in range(nbp):
+                        X[r, t] = 1.0
+                for j in range(m1):  # layer 1: r axpys per neuron
+                    xj = X[r + 1 + j]
+                    c = A1[j, r]
+                    for t in range(nbp):
+                        xj[t] = c
+                    for i in range(r):
+                        a, xi = A1[j, i], X[i]
+                        for t in range(nbp):
+                            xj[t] += a * xi[t]
+                    for t in range(nbp):
+                        xj[t] = max(xj[t], zero)
+                for i in range(r + 1 + m1, k3):  # slots the padded weights read: zeros
+                    xi = X[i]
+                    for t in range(nbp):
+                        xi[t] = 0.0
+                if m2 > 0:
+                    Z = zbuf[: m2 * nbp].reshape((m2, nbp))
+                    _lanes_layer(B2, X, k2, m2, Z, nbp)
+                    for j in range(m2):
+                        xj, zj = X[r + 1 + m1 + j], Z[j]
+                        for t in range(nbp):
+                            xj[t] = max(zj[t], zero)
+                Z = zbuf[: (m3 + 1) * nbp].reshape((m3 + 1, nbp))
+                _lanes_layer(B3, X, k3, m3 + 1, Z, nbp)
+                v = Z[m3]  # the folded always-on part, then the undecided neurons
+                for j in range(m3):
+                    wj, zj = W4[j], Z[j]
+                    for t in range(nbp):
+                        v[t] += wj * max(zj[t], zero)
+                c4 = b4[comp]
+                for t in range(nb):
+                    row = order[b0 + t]
+                    out[row] = min(out[row], v[t] + c4)
+
+
 @njit(cache=True, nogil=True)
 def _cell_sort(cell, n_cells, order, start):
     """Counting sort of the rows with ``cell >= 0``: ``order[start[c]:start[c + 1]]`` are
@@ -466,9 +569,15 @@ def folded_min(grp: FoldedGroup, q: np.ndarray, out: np.ndarray, n_threads: int 
     runs = np.split(np.arange(fc.n_cells), cuts)
 
     def run(cells: np.ndarray) -> None:
+        if grad is None:  # values: the transposed kernel
+            z_rows = max(int(grp.n2.max()), int(grp.n3.max()) + 1)
+            _rows_min_lanes(q, order, start, cells, fc.dims, fc.n_cells, grp.n1, grp.n2, grp.n3,
+                            grp.o1, grp.o2, grp.o3, grp.a1, grp.b2, grp.b3, grp.ow, grp.w4u,
+                            grp.b4, out, np.zeros(grp.width * _BLOCK, dtype=np.float32),
+                            np.zeros(z_rows * _BLOCK, dtype=np.float32))
+            return
         _rows_min(q, order, start, cells, fc.dims, fc.n_cells, grp.n1, grp.n2, grp.n3, grp.o1,
-                  grp.o2, grp.o3, grp.a1, grp.b2, grp.b3, grp.ow, grp.w4u, grp.b4, out,
-                  np.zeros((0, q.shape[1]), dtype=np.float32) if grad is None else grad,
+                  grp.o2, grp.o3, grp.a1, grp.b2, grp.b3, grp.ow, grp.w4u, grp.b4, out, grad,
                   np.zeros(grp.width, dtype=np.float32), np.zeros(grp.width, dtype=np.float32))
 
     if len(runs) > 1:
