@@ -8,6 +8,7 @@ import itertools
 import numpy as np
 import pytest
 
+from nscdf.plan._kernels import stored_chain_edge
 from nscdf.plan.analytic import BoxWorldField, SphereWorldField
 from nscdf.plan.corridor import CorridorSolver, project_into_lens
 from nscdf.plan.field import DistanceField
@@ -229,6 +230,64 @@ def test_pbrm_star_uses_stored_chains_and_old_roadmaps_still_work(world3):
         for res in (a, b):
             assert field(densify(res.path, 2e-3)).min() > 0.0 and res.length <= ref + 1e-9
     assert used > 0  # stored chains replaced some online tracing
+
+
+def test_compiled_optimise_equals_the_general_code(world3, monkeypatch):
+    """PBRM*'s compiled corridor step (stored chains, chains traced between two compiled
+    calls, pruning and the closed-form run answers) gives the general code's paths and
+    corridors bit for bit: with stored chains (both orientations), with traced ones (a
+    roadmap without chains), and when a run needs the conic program (few pull sweeps: the
+    general code takes over)."""
+    import nscdf.plan.pbrm as pbrm_mod
+
+    field, lower, upper, rm = world3
+    bare = Roadmap(rm.centres, rm.radii, rm.edges, rm.edge_kinds, rm.lower, rm.upper,
+                   rm.margin, dict(rm.stats))
+    statuses = []
+    real = pbrm_mod.optimise_corridor
+
+    def spy(*args):
+        out = real(*args)
+        statuses.append(int(out[0]))
+        return out
+
+    monkeypatch.setattr(pbrm_mod, "optimise_corridor", spy)
+    queries = free_queries(field, lower, upper, 30, np.random.default_rng(11))
+    n_ok = 0
+    for roadmap, sweeps in ((rm, None), (bare, None), (rm, 1)):
+        fast, general = (PBRMPlanner(field, lower, upper, roadmap, star=True, compiled_optimise=c)
+                         for c in (True, False))
+        for p in (fast, general):
+            if sweeps is not None:
+                p.corridor.pull_sweeps = sweeps
+        for s, g in queries:
+            a, b = fast.plan(s, g), general.plan(s, g)
+            assert a.success == b.success and a.message == b.message
+            if a.success:
+                n_ok += 1
+                np.testing.assert_array_equal(a.path, b.path)
+                np.testing.assert_array_equal(a.corridor_centres, b.corridor_centres)
+                np.testing.assert_array_equal(a.corridor_radii, b.corridor_radii)
+                assert a.length == b.length
+    assert n_ok >= 60
+    assert {0, 1, 2} <= set(statuses), sorted(set(statuses))  # every branch was taken
+    # the chain lookup: each stored chain from either end, nothing for other pairs or for
+    # an invalidated edge
+    (ptr, nb, sgn), _ = pbrm_mod._chain_arrays(rm)
+    alive = np.ones(len(rm.edge_kinds), dtype=bool)
+    has = np.flatnonzero(np.diff(rm.chain_ptr) > 0)
+    assert len(has) > 5
+    for e in has[:40].tolist():
+        u, v = (int(x) for x in rm.edges[e])
+        assert stored_chain_edge(u, v, ptr, nb, sgn, alive) == e + 1
+        assert stored_chain_edge(v, u, ptr, nb, sgn, alive) == -(e + 1)
+        alive[e] = False
+        assert stored_chain_edge(u, v, ptr, nb, sgn, alive) == 0
+        alive[e] = True
+    no_chain = [k for k in range(len(rm.edge_kinds)) if k not in set(has.tolist())]
+    u, v = (int(x) for x in rm.edges[no_chain[0]])
+    assert stored_chain_edge(u, v, ptr, nb, sgn, alive) == 0
+    assert stored_chain_edge(-1, v, ptr, nb, sgn, alive) == 0
 
 
 def _margin_disc_world():

@@ -675,3 +675,134 @@ def straight_or_pulled(start, goal, centres, radii, shrink, lower, upper, tol, r
     if status != 1 or not np.all(lens_inside(X, centres, radii, lower, upper, tol)):
         return -1, np.inf, -np.inf
     return 1, length, bound
+
+
+@njit(cache=True, nogil=True)
+def stored_chain_edge(u, v, adj_ptr, adj_v, adj_e, edge_alive):
+    """The live stored-chain edge joining roadmap vertices ``u`` and ``v``: ``e + 1`` if it
+    runs ``u -> v``, ``-(e + 1)`` if ``v -> u`` (its chain reversed), 0 if there is none.
+    ``adj_*``: CSR adjacency of the edges with chains, both directions (``adj_e`` signed the
+    same way); a forward edge wins over a reversed one."""
+    if u < 0 or v < 0:
+        return 0
+    found = 0
+    for k in range(adj_ptr[u], adj_ptr[u + 1]):
+        if adj_v[k] != v:
+            continue
+        e = adj_e[k]
+        if not edge_alive[abs(e) - 1]:
+            continue
+        if e > 0:
+            return e
+        found = e
+    return found
+
+
+@njit(cache=True, nogil=True)
+def optimise_corridor(centres, radii, joins, node_ids, cover, adj_ptr, adj_v, adj_e,
+                      edge_alive, chain_ptr, chain_c, chain_r, traced, extra_ptr, extra_c,
+                      extra_r, ball, segment, tol, shrink, lower, upper, lens_tol, rel_tol,
+                      max_sweeps, need):
+    """PBRM*'s optimisation of a corridor in one call when the closed forms answer it (the
+    common case): the segment joins between two certified balls covered by their stored
+    polytope-edge chains (or by the chains traced for them, ``traced``), redundant balls
+    pruned (:func:`prune_corridor`), and each run of intersecting balls solved by
+    :func:`straight_or_pulled`; the same arithmetic as ``PBRMPlanner._cover_segments``,
+    ``_prune_corridor`` and the runs of ``PBRMPlanner._optimise`` with the straight and
+    pulled answers of :class:`~nscdf.plan.corridor.CorridorSolver`.
+
+    Args:
+        cover: cover segment joins with chains (else they stay segments).
+        adj_*, edge_alive, chain_*: stored chains (:func:`stored_chain_edge`) and the
+            roadmap's chain arrays.
+        traced: (n - 1,) int8 per join: 0 not traced, 1 traced (its chain, without ball i,
+            is ``extra_*[extra_ptr[i]:extra_ptr[i + 1]]``, possibly empty), 2 traced and not
+            coverable.
+        need: (n - 1,) int64 output, the joins that need a traced chain (status 1).
+
+    Returns:
+        ``(status, path, corridor centres, corridor radii, n_need)``: status 0 solved (the
+        path with repeated consecutive points dropped), 1 some joins need tracing
+        (``need[:n_need]``), 2 a run needs a conic program.
+    """
+    n, d = centres.shape
+    empty = np.zeros((0, d))
+    # ---- cover: count the balls, note the joins that need a traced chain
+    n_need = 0
+    total = n
+    for i in range(n - 1):
+        if not (cover and joins[i] == segment and radii[i] > 0 and radii[i + 1] > 0):
+            continue
+        e = stored_chain_edge(node_ids[i], node_ids[i + 1], adj_ptr, adj_v, adj_e, edge_alive)
+        if e != 0:
+            k = abs(e) - 1
+            total += chain_ptr[k + 1] - chain_ptr[k]
+        elif traced[i] == 1:
+            total += extra_ptr[i + 1] - extra_ptr[i]
+        elif traced[i] == 0:
+            need[n_need] = i
+            n_need += 1
+    if n_need:
+        return 1, empty, empty, np.zeros(0), n_need
+    cc = np.empty((total, d))
+    cr = np.empty(total)
+    cj = np.empty(max(total - 1, 0), dtype=joins.dtype)
+    cc[0] = centres[0]
+    cr[0] = radii[0]
+    m = 1
+    for i in range(n - 1):
+        join = joins[i]
+        if cover and joins[i] == segment and radii[i] > 0 and radii[i + 1] > 0:
+            e = stored_chain_edge(node_ids[i], node_ids[i + 1], adj_ptr, adj_v, adj_e,
+                                  edge_alive)
+            if e != 0:
+                k = abs(e) - 1
+                a, b = chain_ptr[k], chain_ptr[k + 1]
+                for t in range(b - a):
+                    s = a + t if e > 0 else b - 1 - t
+                    cc[m] = chain_c[s]
+                    cr[m] = chain_r[s]
+                    cj[m - 1] = ball
+                    m += 1
+                join = ball
+            elif traced[i] == 1:
+                for s in range(extra_ptr[i], extra_ptr[i + 1]):
+                    cc[m] = extra_c[s]
+                    cr[m] = extra_r[s]
+                    cj[m - 1] = ball
+                    m += 1
+                join = ball  # (an empty chain: ball i already overlaps ball i + 1)
+        cj[m - 1] = join
+        cc[m] = centres[i + 1]
+        cr[m] = radii[i + 1]
+        m += 1
+    # ---- prune
+    keep, pj = prune_corridor(cc, cr, cj, ball, tol)
+    pc = cc[keep]
+    pr = cr[keep]
+    nk = pc.shape[0]
+    # ---- runs between segment joins
+    path = np.empty((2 * nk, d))
+    n_path = 0
+    a = 0
+    for b in range(1, nk + 1):
+        if b < nk and pj[b - 1] != segment:
+            continue
+        # run a .. b - 1
+        if b - a == 1:
+            path[n_path] = pc[a]
+            path[n_path + 1] = pc[b - 1]
+            n_path += 2
+        else:
+            X = np.empty((b - a - 1, d))
+            code, _, _ = straight_or_pulled(pc[a], pc[b - 1], pc[a:b], pr[a:b], shrink, lower,
+                                            upper, lens_tol, rel_tol, max_sweeps, X)
+            if code < 0:
+                return 2, empty, pc, pr, 0
+            path[n_path] = pc[a]
+            path[n_path + 1 : n_path + b - a] = X
+            path[n_path + b - a] = pc[b - 1]
+            n_path += b - a + 1
+        a = b
+    path = path[:n_path]
+    return 0, path[distinct_consecutive(path)], pc, pr, 0

@@ -55,6 +55,7 @@ from nscdf.plan._kernels import (
     distinct_consecutive,
     lens_inside,
     nearest_keys,
+    optimise_corridor,
     prune_corridor,
     surface_targets,
 )
@@ -130,6 +131,10 @@ class PBRMPlanner:
         lazy_links: trace a query end's candidate links only as the search needs them
             (see the module docstring; needs ``search="apsp"``, otherwise every candidate
             is traced first). The same paths as eager tracing, which False forces.
+        compiled_optimise: PBRM*'s corridor cover, pruning and closed-form run answers in
+            compiled calls (:meth:`_optimise_compiled`); a corridor with a run that needs a
+            conic program goes through the general code. The same paths as that code,
+            which False forces.
     """
 
     def __init__(
@@ -154,6 +159,7 @@ class PBRMPlanner:
         rrt_bridge_time: float = 0.0,
         compiled_connect: bool = True,
         lazy_links: bool = True,
+        compiled_optimise: bool = True,
     ) -> None:
         if shortcut and segment_checker is None:
             raise ValueError("shortcut needs a segment_checker (the conventional checker)")
@@ -205,6 +211,8 @@ class PBRMPlanner:
             has = np.flatnonzero(np.diff(roadmap.chain_ptr) > 0)
             e = roadmap.edges.reshape(-1, 2)
             self._edge_index = {(int(e[k, 0]), int(e[k, 1])): int(k) for k in has}
+        self.compiled_optimise = bool(compiled_optimise)
+        self._chains = _chain_arrays(roadmap)
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -866,6 +874,16 @@ class PBRMPlanner:
             in, if every run solved and verified and the result is not longer than
             ``ref_length``; otherwise None (caller keeps the centre path).
         """
+        if self.compiled_optimise and self.corridor.straight:
+            found = self._optimise_compiled(centres, radii, joins, node_ids)
+            if found is not None:  # else a run needs a conic program: the general path
+                path, c_opt, r_opt = found
+                length = path_length(path)
+                if not length <= ref_length + 1e-9:
+                    logger.info("PBRM*: optimised length %.6g > centre path %.6g; keeping the "
+                                "centre path", length, ref_length)
+                    return None
+                return path, length, c_opt, r_opt
         centres, radii, joins = self._cover_segments(centres, radii, joins, node_ids)
         centres, radii, joins = _prune_corridor(centres, radii, joins)
         n = len(radii)
@@ -897,6 +915,57 @@ class PBRMPlanner:
             )
             return None
         return path, length, centres, radii
+
+    def _optimise_compiled(
+        self,
+        centres: np.ndarray,
+        radii: np.ndarray,
+        joins: np.ndarray,
+        node_ids: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """:meth:`_cover_segments`, :func:`_prune_corridor` and the runs' closed-form
+        answers (straight or certified pulled path) in compiled calls
+        (:func:`~nscdf.plan._kernels.optimise_corridor`): one call, or two when a join
+        needs a traced chain (traced in between, as :meth:`_cover_segments` does). The
+        same path as the general code of :meth:`_optimise`.
+
+        Returns:
+            ``(path, corridor centres, corridor radii)``, or None if some run needs a conic
+            program.
+        """
+        n = len(radii)
+        ids = node_ids if node_ids is not None else np.full(n, -1, dtype=np.int64)
+        traced = np.zeros(max(n - 1, 0), dtype=np.int8)
+        extra_ptr = np.zeros(n, dtype=np.int64)
+        extra_c, extra_r = np.zeros((0, self.dim)), np.zeros(0)
+        need = np.empty(max(n - 1, 0), dtype=np.int64)
+        co = self.corridor
+        adj, chains = self._chains
+        args = (self.cover_segments, *adj, self._edge_alive, *chains)
+        tail = (_BALL, _SEGMENT, OVERLAP_TOL, co.shrink, self.lower, self.upper, co.tol,
+                co.pull_tol, co.pull_sweeps if co.pull else 0, need)
+        status, path, c, r, n_need = optimise_corridor(
+            centres, radii, joins, ids, *args, traced, extra_ptr, extra_c, extra_r, *tail)
+        if status == 1:  # joins without a stored chain: traced now, in one call
+            idx = need[:n_need].copy()
+            chains = trace_chains(self.field, centres[idx], centres[idx + 1],
+                                  end_radius=radii[idx + 1], start_radius=radii[idx])
+            sizes = np.zeros(max(n - 1, 0), dtype=np.int64)
+            parts_c, parts_r = [], []
+            for i, ch in zip(idx.tolist(), chains, strict=True):
+                if ch is None:
+                    traced[i] = 2  # cannot be covered: stays a segment
+                    continue
+                traced[i] = 1
+                sizes[i] = len(ch[1]) - 1  # [0] is ball i
+                parts_c.append(ch[0][1:])
+                parts_r.append(ch[1][1:])
+            if parts_c:  # chains in join order (idx is increasing)
+                extra_c, extra_r = np.vstack(parts_c), np.concatenate(parts_r)
+            extra_ptr[1:] = np.cumsum(sizes)
+            status, path, c, r, _ = optimise_corridor(
+                centres, radii, joins, ids, *args, traced, extra_ptr, extra_c, extra_r, *tail)
+        return (path, c, r) if status == 0 else None
 
     def _cover_segments(
         self,
@@ -962,6 +1031,28 @@ class PBRMPlanner:
             return None
         c, r = self.roadmap.edge_chain(e)
         return c[::-1], r[::-1]
+
+
+def _chain_arrays(roadmap: Roadmap):
+    """The stored ball chains for :func:`~nscdf.plan._kernels.optimise_corridor`:
+    ``((ptr, neighbour, signed edge), (chain_ptr, chain_centres, chain_radii))``, the first
+    the CSR adjacency of the roadmap edges that store a chain, both directions (``e + 1``
+    from the edge's first vertex, ``-(e + 1)`` from its second)."""
+    m = roadmap.n_balls
+    i64 = lambda n: np.zeros(n, dtype=np.int64)
+    if roadmap.chain_ptr is None:
+        return (i64(m + 1), i64(0), i64(0)), (i64(1), np.zeros((0, roadmap.dim)), np.zeros(0))
+    chains = (roadmap.chain_ptr, np.ascontiguousarray(roadmap.chain_centres, dtype=float),
+              np.ascontiguousarray(roadmap.chain_radii, dtype=float))
+    has = np.flatnonzero(np.diff(roadmap.chain_ptr) > 0)
+    e = roadmap.edges.reshape(-1, 2)[has].astype(np.int64)
+    src = np.concatenate([e[:, 0], e[:, 1]])
+    dst = np.concatenate([e[:, 1], e[:, 0]])
+    sgn = np.concatenate([has + 1, -(has + 1)]).astype(np.int64)
+    order = np.argsort(src, kind="stable")
+    ptr = np.zeros(m + 1, dtype=np.int64)
+    np.add.at(ptr, src + 1, 1)
+    return (np.cumsum(ptr), dst[order], sgn[order]), chains
 
 
 def _prune_corridor(
