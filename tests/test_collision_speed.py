@@ -291,6 +291,7 @@ def test_compiled_shortcut_equals_the_greedy_loop(sid):
     s = systems.get(sid)
     world = _world(s, rng, n=5)
     chk, exact = CompiledChecker(s), ExactChecker(s)
+    bound = chk.shortcut_validator(world, 0.02)
     n_skips = 0
     for trial in range(12):
         n = int(rng.integers(1, 14))
@@ -298,6 +299,9 @@ def test_compiled_shortcut_equals_the_greedy_loop(sid):
         steps = 0.25 * (s.sample_uniform(n, rng) - s.sample_uniform(n, rng))
         path = np.clip(q0 + np.cumsum(steps, axis=0), s.lower, s.upper)
         keep, checked = chk.shortcut(path, world, 0.02)
+        k1, c1 = bound(path)  # the form bound to the world: the same answer
+        np.testing.assert_array_equal(k1, keep)
+        assert c1 == checked
         want, want_checked = greedy_shortcut(
             path, lambda a, b: chk.segments_valid(a, b, world, 0.02, first_only=True))
         np.testing.assert_array_equal(keep, want)
@@ -318,3 +322,9 @@ def test_compiled_shortcut_equals_the_greedy_loop(sid):
         chk.shortcut(path, world, float("nan"))
     with pytest.raises(ValueError, match="path"):
         chk.shortcut(np.full((3, s.dof), np.nan), world, 0.02)
+    with pytest.raises(ValueError, match="path"):  # the bound form names it the same way
+        bound(np.full((3, s.dof), np.nan))
+    with pytest.raises(ValueError, match="outside its limits"):
+        bound(np.vstack([path[:1], s.upper + 1.0, path[-1:]]))
+    with pytest.raises(ValueError, match="resolution"):
+        chk.shortcut_validator(world, 0.0)

@@ -1021,6 +1021,39 @@ class CompiledChecker:
         self._raise_on(err)
         return keep[:nk], int(checked)
 
+    def shortcut_validator(self, world: World, resolution: float):
+        """:meth:`shortcut` for one world and resolution with the kernel's world arguments
+        bound: ``f(path) -> (kept indices, segments checked)``, for a planner shortening a
+        few short paths per query. Inputs are still checked (one compiled pass; anything
+        unusual goes through :meth:`shortcut`, which names the problem)."""
+        if not (resolution > 0 and math.isfinite(resolution)):
+            raise ValueError(f"resolution must be a positive finite number, got {resolution}")
+        if self._seg_feasibility is None:
+            return lambda path: self.shortcut(path, world, resolution)
+        G = self._world_G(world)
+        err = np.zeros(1, dtype=np.int64)
+        fixed = self._fixed_hit(G, err)
+        fmask, flo, fhi = self._seg_feasibility
+        lo, hi = self.system._limits_tol
+        dof, res = self.system.dof, float(resolution)
+        family, model, moving = self._family, self._model, self._moving_links
+
+        def short(path) -> tuple[np.ndarray, int]:
+            if (type(path) is not np.ndarray or path.dtype != np.float64 or path.ndim != 2
+                    or path.shape[1] != dof or not path.flags.c_contiguous
+                    or not _rows_inside(path, path, lo, hi)):
+                return self.shortcut(path, world, resolution)
+            n = len(path)
+            if n < 3:
+                return np.arange(n, dtype=np.int64), 0
+            keep = np.empty(n, dtype=np.int64)
+            nk, checked = _shortcut_kernel(path, res, fmask, flo, fhi, G, family, model, moving,
+                                           fixed, err, keep)
+            self._raise_on(err)
+            return keep[:nk], int(checked)
+
+        return short
+
     def collide_self(self, q) -> np.ndarray:
         """(B, D) -> (B,) self-collision or kinematic infeasibility."""
         q = self.system.check_q(q)

@@ -244,6 +244,7 @@ class _PBRMBackend:
         self._valid = None  # hybrid checker, created on first use
         self._seg_checker = None  # its whole-segment form, if it has one
         self._seg_valid = None  # that form's segments_valid, bound to the world
+        self._seg_short = None  # and its shortcut
 
     def build(self) -> dict:
         p = self.p
@@ -308,12 +309,13 @@ class _PBRMBackend:
             if self._seg_checker is not None:
                 self._seg_checker = self._seg_checker(p.system, n_threads=1)
                 self._seg_valid = self._seg_checker.segments_validator(p.world, p.settings.resolution)
+                self._seg_short = self._seg_checker.shortcut_validator(p.world, p.settings.resolution)
 
     def _path_shortcut(self, path: np.ndarray) -> tuple[np.ndarray, int]:
         """Greedy checked shortcuts of a path (:meth:`PBRMPlanner._shortcut`) in one call
         of the hybrid checker's whole-segment form (only given to the planner if it has one)."""
         self._checkers()
-        return self._seg_checker.shortcut(path, self.p.world, self.p.settings.resolution)
+        return self._seg_short(path)
 
     def _segments_valid(self, a: np.ndarray, b: np.ndarray, first_only: bool) -> np.ndarray:
         """(S,) True where the straight segment ``a[k] -> b[k]``, densified at the
