@@ -256,6 +256,11 @@ class PBRMPlanner:
                                     self.lower, self.upper, self.trace_eps, self.trace_max_steps)
         if self.star:
             self.corridor.warm_up(self.dim)
+            if self.compiled_optimise and self._radii[i] > 0:  # a ball join, a traced one
+                r2 = np.full(2, self._radii[i])
+                for join in (_BALL, _SEGMENT):
+                    self._optimise_compiled(np.vstack([c, c]), r2, np.array([join], dtype=np.int8),
+                                            np.array([i, i]))
 
     @property
     def name(self) -> str:
@@ -948,11 +953,11 @@ class PBRMPlanner:
             centres, radii, joins, ids, *args, traced, extra_ptr, extra_c, extra_r, *tail)
         if status == 1:  # joins without a stored chain: traced now, in one call
             idx = need[:n_need].copy()
-            chains = trace_chains(self.field, centres[idx], centres[idx + 1],
-                                  end_radius=radii[idx + 1], start_radius=radii[idx])
+            traced_chains = trace_chains(self.field, centres[idx], centres[idx + 1],
+                                         end_radius=radii[idx + 1], start_radius=radii[idx])
             sizes = np.zeros(max(n - 1, 0), dtype=np.int64)
             parts_c, parts_r = [], []
-            for i, ch in zip(idx.tolist(), chains, strict=True):
+            for i, ch in zip(idx.tolist(), traced_chains, strict=True):
                 if ch is None:
                     traced[i] = 2  # cannot be covered: stays a segment
                     continue
