@@ -954,23 +954,30 @@ class CompiledChecker:
         self._raise_on(err)
         return free
 
+    def _bound_world(self, world: World, resolution: float):
+        """The kernels' world arguments of a bound validator: ``(G, err, fixed_hit,
+        feasibility, limits with tolerance, resolution)``, or None when states must go
+        through ``system.to_urdf`` (no compiled segment form)."""
+        if not (resolution > 0 and math.isfinite(resolution)):
+            raise ValueError(f"resolution must be a positive finite number, got {resolution}")
+        if self._seg_feasibility is None:
+            return None
+        G = self._world_G(world)
+        err = np.zeros(1, dtype=np.int64)
+        return (G, err, self._fixed_hit(G, err), self._seg_feasibility, self.system._limits_tol,
+                float(resolution))
+
     def segments_validator(self, world: World, resolution: float):
         """:meth:`segments_valid` for one world and resolution, with the kernel's world
         arguments bound: ``f(a, b, first_only=False) -> (S,) bool``. For callers checking a
         few short segments per call (a planner's query links), where validation and set-up
         cost more than the states; inputs are still checked (in one compiled pass; anything
         unusual goes through :meth:`segments_valid`, which names the problem)."""
-        if not (resolution > 0 and math.isfinite(resolution)):
-            raise ValueError(f"resolution must be a positive finite number, got {resolution}")
-        if self._seg_feasibility is None:
+        bound = self._bound_world(world, resolution)
+        if bound is None:
             return lambda a, b, first_only=False: self.segments_valid(a, b, world, resolution, first_only)
-        G = self._world_G(world)
-        err = np.zeros(1, dtype=np.int64)
-        fixed = self._fixed_hit(G, err)
-        fmask, flo, fhi = self._seg_feasibility
-        lo, hi = self.system._limits_tol
-        dof, res = self.system.dof, float(resolution)
-        family, model, moving = self._family, self._model, self._moving_links
+        G, err, fixed, (fmask, flo, fhi), (lo, hi), res = bound
+        dof, family, model, moving = self.system.dof, self._family, self._model, self._moving_links
 
         def valid(a, b, first_only: bool = False) -> np.ndarray:
             if (type(a) is not np.ndarray or type(b) is not np.ndarray or a.dtype != np.float64
@@ -1026,17 +1033,11 @@ class CompiledChecker:
         bound: ``f(path) -> (kept indices, segments checked)``, for a planner shortening a
         few short paths per query. Inputs are still checked (one compiled pass; anything
         unusual goes through :meth:`shortcut`, which names the problem)."""
-        if not (resolution > 0 and math.isfinite(resolution)):
-            raise ValueError(f"resolution must be a positive finite number, got {resolution}")
-        if self._seg_feasibility is None:
+        bound = self._bound_world(world, resolution)
+        if bound is None:
             return lambda path: self.shortcut(path, world, resolution)
-        G = self._world_G(world)
-        err = np.zeros(1, dtype=np.int64)
-        fixed = self._fixed_hit(G, err)
-        fmask, flo, fhi = self._seg_feasibility
-        lo, hi = self.system._limits_tol
-        dof, res = self.system.dof, float(resolution)
-        family, model, moving = self._family, self._model, self._moving_links
+        G, err, fixed, (fmask, flo, fhi), (lo, hi), res = bound
+        dof, family, model, moving = self.system.dof, self._family, self._model, self._moving_links
 
         def short(path) -> tuple[np.ndarray, int]:
             if (type(path) is not np.ndarray or path.dtype != np.float64 or path.ndim != 2
