@@ -426,7 +426,8 @@ def _rows_min_lanes(q, order, start, cells, dims, C, n1, n2, n3, o1, o2, o3, a1,
     (:func:`_lanes_layer`) instead of one dot product per row and neuron. ``xbuf``,
     ``zbuf``: float32 scratch of at least ``(group width) x _BLOCK`` and
     ``(max(n2, n3 + 1)) x _BLOCK`` entries. (One thread, 10^5 rows, mr's obstacle network
-    on 6^4 cells: 2x faster than the row kernel, and faster than the dense BLAS products.)"""
+    on 6^4 cells: 58-65 ms against 98 for the row kernel and 87 for the dense BLAS
+    products.)"""
     r = dims.shape[0]
     M = b4.shape[0]
     zero = np.float32(0.0)
