@@ -471,3 +471,24 @@ def test_pbrm_star_hybrid_shortcut_in_one_checker_call_matches_the_loop():
             assert r.length <= r0.length + 1e-9
             n_shorter += name == "pbrm_star" and r.length < r0.length - 1e-6
     assert n_shorter > 0
+
+
+def test_bench_plan_warm_repeats_report_cached_latency_without_changing_answers():
+    """``warm_repeats`` answers each query again back to back and reports the fastest as
+    ``time_warm_ms`` / ``median_warm_ms``; the timed answers themselves are unchanged."""
+    from nscdf.bench.plan_bench import format_table, run_plan_benchmark
+
+    kw = dict(n_worlds=1, n_queries=3, planners=("pbrm", "pbrm_star", "prm"), checkers=("fastest",),
+              n_balls=40, prm_vertices=40)
+    cold = run_plan_benchmark("sc3", **kw)
+    warm = run_plan_benchmark("sc3", **kw, warm_repeats=2)
+    assert warm["config"]["warm_repeats"] == 2
+    for a, b in zip(cold["queries"], warm["queries"], strict=True):
+        assert (a["label"], a["success"], a["length"]) == (b["label"], b["success"], b["length"])
+        assert "time_warm_ms" not in a and b["time_warm_ms"] > 0
+    for lab, s in warm["summary"].items():
+        assert 0 < s["median_warm_ms"] < float("inf"), lab
+        assert "median_warm_ms" not in cold["summary"][lab]
+    assert "warm ms" in format_table(warm) and "warm ms" not in format_table(cold)
+    with pytest.raises(ValueError, match="warm_repeats"):
+        run_plan_benchmark("sc3", **kw, warm_repeats=-1)

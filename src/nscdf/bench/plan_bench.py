@@ -80,6 +80,7 @@ def run_plan_benchmark(
     metadata_params: dict | None = None,
     roadmap_dir: str | Path | None = None,
     planner_options: dict | None = None,
+    warm_repeats: int = 0,
 ) -> dict:
     """Run the benchmark; returns a JSON-ready dict ``{"config", "summary", "queries"}``.
 
@@ -104,13 +105,23 @@ def run_plan_benchmark(
         planner_options: further :class:`~nscdf.plan.api.PlannerSettings` fields (hybrid
             connections, RRT budgets, bridges, repairs), e.g. params.yaml's
             ``benchmark.pbrm``; an unknown name is a ``ValueError``.
+        warm_repeats: if > 0, every query is answered that many more times right after its
+            timed answer, back to back (the planner's own timed part only: no input check
+            and no exact re-check in between), and the fastest of them is kept as
+            ``time_warm_ms``: the query's latency with its code and data in the caches.
+            The timed answer (``time_ms``, the targets) follows the exact re-check of the
+            previous path, about 8 ms of other work, after which this machine's caches no
+            longer hold the planner's working set.
 
     ``summary[label]``: ``n_queries``, ``success_rate``, ``median_ms``, ``p95_ms``,
     ``mean_length_common`` (over the ``n_common`` queries every configuration solved),
     ``mean_length_own``, ``exact_reject_rate`` (of successful paths), ``build_s_mean``,
     ``build_s_total``, ``phase_median_ms`` (median time of each phase of the planner's
-    ``PlanResult.phases_ms``, e.g. PBRM's connect / search / optimize / shortcut).
+    ``PlanResult.phases_ms``, e.g. PBRM's connect / search / optimize / shortcut), and with
+    ``warm_repeats`` ``median_warm_ms`` (median over the queries of ``time_warm_ms``).
     """
+    if not (isinstance(warm_repeats, int) and warm_repeats >= 0):
+        raise ValueError(f"warm_repeats must be a non-negative integer, got {warm_repeats!r}")
     from nscdf.plan.cli import load_field
 
     system = get(system_id)
@@ -125,7 +136,7 @@ def run_plan_benchmark(
         "planners": list(planners), "checkers": list(checkers), "prm_star_time": prm_star_time,
         "n_balls": n_balls, "prm_vertices": prm_vertices, "k_neighbors": k_neighbors,
         "field": field, "seed": seed, "n_obstacles": n_obstacles, "resolution": resolution,
-        "planner_options": dict(planner_options or {}),
+        "planner_options": dict(planner_options or {}), "warm_repeats": warm_repeats,
     }
     PlannerSettings.with_options(planner_options)  # a bad option fails before any work
     writers = {}
@@ -169,6 +180,7 @@ def run_plan_benchmark(
                     builds[lab].append(planner.build_info["build_s"])
                 for qi, (a, b) in enumerate(queries):
                     res = planner.plan(a, b)
+                    warm = {"time_warm_ms": _warm_time(planner, a, b, warm_repeats)} if warm_repeats else {}
                     rows.append({
                         "world_id": wi, "query_id": qi, "label": lab, "success": bool(res.success),
                         "time_ms": float(res.time_ms),
@@ -176,6 +188,7 @@ def run_plan_benchmark(
                         "fcl_collision_free": res.fcl_collision_free,
                         "n_collision_checks": int(res.n_collision_checks), "message": res.message,
                         "phases_ms": {k: float(v) for k, v in res.phases_ms.items()},
+                        **warm,
                     })
                     if lab in writers:
                         writers[lab].write_result(res, world_id=wi, query_id=qi, system=system.id,
@@ -194,6 +207,18 @@ def run_plan_benchmark(
         "summary": summary,
         "queries": rows,
     }
+
+
+def _warm_time(planner: Planner, start: np.ndarray, goal: np.ndarray, repeats: int) -> float:
+    """Fastest of ``repeats`` back-to-back answers of a query (ms; the planner's timed part,
+    as ``PlanResult.time_ms``); NaN if the planner rejects the query's ends."""
+    best = float("inf")
+    for _ in range(repeats):
+        try:
+            best = min(best, float(planner._backend.plan(start, goal).time_ms))
+        except ValueError:
+            return float("nan")
+    return best
 
 
 def load_world_roadmap(roadmap_dir: Path, world_id: int, world) -> Roadmap:
@@ -274,20 +299,29 @@ def _summarise(rows: list[dict], builds: dict[str, list[float]]) -> dict:
             "build_s_total": float(np.sum(builds[lab])),
             "phase_median_ms": {k: float(np.median(v)) for k, v in phases.items()},
         }
+        warm = [r["time_warm_ms"] for r in rs if "time_warm_ms" in r]
+        if warm:
+            out[lab]["median_warm_ms"] = float(np.nanmedian(warm)) if np.isfinite(warm).any() else float("nan")
     return out
 
 
 def format_table(result: dict) -> str:
     """Plain-text summary table (times in ms, lengths in planned units)."""
     cols = ["planner", "success", "median ms", "p95 ms", "len common", "len own", "exact reject", "build s"]
+    warm = any("median_warm_ms" in s for s in result["summary"].values())
+    if warm:
+        cols.insert(4, "warm ms")
     lines = []
     for lab, s in result["summary"].items():
         f = lambda v, fmt: "-" if v is None else format(v, fmt)
-        lines.append([
+        row = [
             lab, f"{s['success_rate']:.0%}", f(s["median_ms"], ".2f"), f(s["p95_ms"], ".2f"),
             f(s["mean_length_common"], ".3f"), f(s["mean_length_own"], ".3f"),
             f"{s['exact_reject_rate']:.0%}", f(s["build_s_mean"], ".2f"),
-        ])
+        ]
+        if warm:
+            row.insert(4, f(s.get("median_warm_ms"), ".3f"))
+        lines.append(row)
     widths = [max(len(c), *(len(r[i]) for r in lines)) for i, c in enumerate(cols)]
     fmt = lambda r: "  ".join(v.rjust(w) if i else v.ljust(w) for i, (v, w) in enumerate(zip(r, widths)))
     cfg = result["config"]
@@ -320,6 +354,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pbrm", type=planner_option, action="append", default=[], metavar="KEY=VALUE",
                    help="a PBRM setting of params.yaml's benchmark.pbrm (PlannerSettings), e.g. "
                         "--pbrm bridge_time=0 --pbrm rrt_time=0.05; repeatable")
+    p.add_argument("--warm", type=int, default=0, metavar="N",
+                   help="also answer every query N more times back to back and report the "
+                        "fastest (median_warm_ms: latency with warm caches; PRM* spends its "
+                        "budget each time)")
     p.add_argument("--json", action="store_true", help="print the full result as JSON")
 
 
@@ -330,7 +368,7 @@ def run(args: argparse.Namespace) -> int:
         planners=args.planners, checkers=args.checker, prm_star_time=args.prm_star_time,
         n_balls=args.balls, prm_vertices=args.prm_vertices, field=args.field,
         models_dir=args.models, seed=args.seed, n_obstacles=args.obstacles, mcap_dir=args.mcap_dir,
-        planner_options=dict(args.pbrm),
+        planner_options=dict(args.pbrm), warm_repeats=args.warm,
     )
     res["config"]["wall_s"] = time.perf_counter() - t0
     if args.json:
