@@ -478,8 +478,8 @@ def test_bench_plan_warm_repeats_report_cached_latency_without_changing_answers(
     ``time_warm_ms`` / ``median_warm_ms``; the timed answers themselves are unchanged."""
     from nscdf.bench.plan_bench import format_table, run_plan_benchmark
 
-    kw = dict(n_worlds=1, n_queries=3, planners=("pbrm", "pbrm_star", "prm"), checkers=("fastest",),
-              n_balls=40, prm_vertices=40)
+    kw = {"n_worlds": 1, "n_queries": 3, "planners": ("pbrm", "pbrm_star", "prm"),
+          "checkers": ("fastest",), "n_balls": 40, "prm_vertices": 40}
     cold = run_plan_benchmark("sc3", **kw)
     warm = run_plan_benchmark("sc3", **kw, warm_repeats=2)
     assert warm["config"]["warm_repeats"] == 2
