@@ -492,3 +492,25 @@ def test_bench_plan_warm_repeats_report_cached_latency_without_changing_answers(
     assert "warm ms" in format_table(warm) and "warm ms" not in format_table(cold)
     with pytest.raises(ValueError, match="warm_repeats"):
         run_plan_benchmark("sc3", **kw, warm_repeats=-1)
+
+
+def test_hybrid_checker_is_set_up_offline_not_in_the_first_query(sc3, sc3_pbrm, sc3_queries, monkeypatch):
+    """A PBRM* planner on a given roadmap creates its hybrid checker when it is built: no
+    checker is constructed while it answers queries (it once cost the first query of every
+    world 30-50 ms)."""
+    from nscdf.collision import CompiledChecker
+
+    made = []
+    orig = CompiledChecker.__init__
+
+    def counting(self, *a, **k):
+        made.append(1)
+        orig(self, *a, **k)
+
+    monkeypatch.setattr(CompiledChecker, "__init__", counting)
+    star = make_planner("pbrm_star", sc3, SC3_WORLD, roadmap=sc3_pbrm.roadmap)
+    assert made  # built with the planner
+    made.clear()
+    for a, b in sc3_queries:
+        star.plan(a, b)
+    assert not made

@@ -293,6 +293,13 @@ class _PBRMBackend:
                            and p.settings.hybrid_checker in _SEGMENT_CHECKERS else None),
             rrt_bridge_time=p.settings.rrt_bridge_time, lazy_links=p.settings.lazy_links,
         )
+        if p.settings.hybrid:  # the hybrid checker's set-up (50-90 ms: bounds, feasibility
+            # map, world binding) and first calls are offline work, not the first query's
+            self._checkers()
+            if self._seg_checker is not None:
+                q = np.ascontiguousarray(((p.system.lower + p.system.upper) / 2)[None], dtype=float)
+                self._seg_valid(q, q)
+                self._seg_short(np.vstack([q, q, q]))
         return {"build_s": time.perf_counter() - t0, **{
             k: v for k, v in p.roadmap.stats.items() if isinstance(v, (int, float, bool))
         }}
