@@ -75,3 +75,26 @@ def test_segment_distance_against_dense_sampling(rng):
         step = (np.linalg.norm(d[0]) + np.linalg.norm(d[1])) / 800
         assert gap <= dense + 1e-12
         assert gap >= dense - step - 1e-12
+
+
+def test_link_capsule_cache_returns_the_search_result_per_geometry():
+    """Cached capsules equal a fresh search, are copies (editing one changes no later
+    answer), and a moved primitive gets its own capsule."""
+    import copy
+
+    from nscdf.collision import bounds
+
+    prims = [p for p in systems.get("wd").model.primitives if p.link == "link3"]
+    fresh = bounds._link_capsule(prims, 0.05, 41)
+    e0, e1, r = link_capsule(prims)
+    np.testing.assert_array_equal(e0, fresh[0])
+    np.testing.assert_array_equal(e1, fresh[1])
+    assert r == fresh[2]
+    e0[:] = 99.0
+    np.testing.assert_array_equal(link_capsule(prims)[0], fresh[0])
+    moved = copy.deepcopy(prims)
+    moved[0].origin[0, 3] += 0.1
+    e0m, e1m, rm = link_capsule(moved)
+    want = bounds._link_capsule(moved, 0.05, 41)
+    np.testing.assert_array_equal(e0m, want[0])
+    assert rm == want[2] and not (np.array_equal(e0m, fresh[0]) and rm == r)

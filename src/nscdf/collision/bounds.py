@@ -78,9 +78,31 @@ def link_capsule(
     the axis of each cylinder; the line runs through the middle of the points' extent across
     it. Along it the segment ends are searched on a grid (``steps`` x ``steps``). The kept
     capsule minimises the volume of the capsule grown by ``obstacle_radius``.
+
+    The search costs about 10 ms per link; results are cached by the primitives' kinds,
+    sizes and origins (every checker of a system builds the same capsules).
     """
     if not prims:
         raise ValueError("a capsule needs at least one primitive")
+    key = (float(obstacle_radius), int(steps),
+           tuple((p.kind, tuple(float(x) for x in p.size), np.asarray(p.origin, dtype=float).tobytes())
+                 for p in prims))
+    hit = _CAPSULES.get(key)
+    if hit is None:
+        hit = _link_capsule(prims, obstacle_radius, steps)
+        if len(_CAPSULES) >= 512:
+            _CAPSULES.clear()
+        _CAPSULES[key] = hit
+    e0, e1, radius = hit
+    return e0.copy(), e1.copy(), radius
+
+
+#: link_capsule results by the primitives' (kind, size, origin)
+_CAPSULES: dict[tuple, tuple[np.ndarray, np.ndarray, float]] = {}
+
+
+def _link_capsule(prims: Sequence[Primitive], obstacle_radius: float, steps: int):
+    """:func:`link_capsule` without the cache."""
     pts, rad = map(np.concatenate, zip(*(primitive_hull_points(p) for p in prims)))
     axes = [np.eye(3)[i] for i in range(3)]
     centred = pts - pts.mean(axis=0)

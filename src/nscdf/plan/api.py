@@ -293,8 +293,8 @@ class _PBRMBackend:
                            and p.settings.hybrid_checker in _SEGMENT_CHECKERS else None),
             rrt_bridge_time=p.settings.rrt_bridge_time, lazy_links=p.settings.lazy_links,
         )
-        if p.settings.hybrid:  # the hybrid checker's set-up (50-90 ms: bounds, feasibility
-            # map, world binding) and first calls are offline work, not the first query's
+        if p.settings.hybrid:  # the hybrid checker's set-up (feasibility map, world
+            # binding, first-call dispatch) is offline work, not the first query's
             self._checkers()
             if self._seg_checker is not None:
                 q = np.ascontiguousarray(((p.system.lower + p.system.upper) / 2)[None], dtype=float)
