@@ -97,4 +97,5 @@ def test_link_capsule_cache_returns_the_search_result_per_geometry():
     e0m, e1m, rm = link_capsule(moved)
     want = bounds._link_capsule(moved, 0.05, 41)
     np.testing.assert_array_equal(e0m, want[0])
+    np.testing.assert_array_equal(e1m, want[1])
     assert rm == want[2] and not (np.array_equal(e0m, fresh[0]) and rm == r)
