@@ -206,3 +206,46 @@ def test_densify_resolution_and_endpoints():
     assert np.all(np.linalg.norm(np.diff(d, axis=0), axis=1) <= 0.1 + 1e-12)
     for w in path:  # every waypoint is among the densified states
         assert np.min(np.linalg.norm(d - w, axis=1)) < 1e-12
+
+
+def _dijkstra_reference(p: PRMBaseline, start, goal):
+    """The query's shortest path by Dijkstra on the roadmap plus the query's links (the
+    search before the all-pairs table): ``(length, path)`` or ``(inf, None)``."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    s_to, s_len = p._connect(start)
+    g_to, g_len = p._connect(goal, extra=start)
+    n = len(p.vertices)
+    s, g = n, n + 1
+    gt = [s if j < 0 else j for j in g_to]
+    rows = np.concatenate([p._rows, [s] * len(s_to), s_to, [g] * len(g_to), gt]).astype(int)
+    cols = np.concatenate([p._cols, s_to, [s] * len(s_to), gt, [g] * len(g_to)]).astype(int)
+    w = np.concatenate([p._weights, np.maximum(np.array(s_len + s_len + g_len + g_len, float), 1e-12)])
+    dist, pred = dijkstra(csr_matrix((w, (rows, cols)), shape=(n + 2, n + 2)), indices=s,
+                          return_predecessors=True)
+    if not np.isfinite(dist[g]):
+        return np.inf, None
+    nodes = [g]
+    while nodes[-1] != s:
+        nodes.append(int(pred[nodes[-1]]))
+    verts = [start if v == s else goal if v == g else p.vertices[v] for v in nodes[::-1]]
+    return float(dist[g]), np.array(verts)
+
+
+def test_prm_search_over_the_all_pairs_table_equals_dijkstra(prm2):
+    """The fixed-roadmap query's search (min over link pairs of the offline all-pairs
+    table) returns Dijkstra's shortest path on the roadmap plus the query's links."""
+    rng = np.random.default_rng(5)
+    q = rng.uniform(LO2, HI2, (400, 2))
+    q = q[discs_valid(q)]
+    n_solved = 0
+    for a, b in zip(q[0::2][:60], q[1::2][:60], strict=False):
+        res = prm2.plan(a, b)
+        length, path = _dijkstra_reference(prm2, a, b)
+        assert res.success == np.isfinite(length)
+        if res.success:
+            n_solved += 1
+            assert res.length == pytest.approx(path_length(path), abs=1e-9)
+            np.testing.assert_allclose(res.path, path, atol=1e-12)
+    assert n_solved >= 40

@@ -346,8 +346,10 @@ class PRMBaseline(_Baseline):
     10 nearest neighbours online", Appendix D): start and goal are each connected to at
     most ``k_neighbors`` nearest roadmap vertices by motion checks (the goal may also
     connect to the start, as when OMPL adds both as milestones), then the shortest path
-    over the roadmap plus those edges is found with Dijkstra (edge weight = Euclidean
-    length). The returned path is the roadmap polyline, not simplified.
+    over the roadmap plus those edges is found from the roadmap's all-pairs shortest paths
+    (Dijkstra once, offline; edge weight = Euclidean length): the best (start link, goal
+    link) pair, or the direct link. The returned path is the roadmap polyline, not
+    simplified.
 
     :meth:`plan_ompl_solve` is the comparison variant that calls OMPL's own ``PRM.solve``
     on the OMPL planner: it GROWS the planner's internal roadmap until start and goal
@@ -448,6 +450,11 @@ class PRMBaseline(_Baseline):
         self._cols = np.concatenate([self.edges[:, 1], self.edges[:, 0]])
         self._weights = np.concatenate([w, w])
         self._tree = cKDTree(self.vertices)
+        # all-pairs shortest paths over the fixed roadmap (offline; 500 vertices: 2 MB), so a
+        # query's search is a min over its (start link, goal link) pairs, as OMPL's own PRM
+        # search is C++ (a per-query sparse graph and Dijkstra cost 0.4-0.5 ms in Python)
+        graph = csr_matrix((self._weights, (self._rows, self._cols)), shape=(n, n))
+        self._apsp, self._pred = dijkstra(graph, directed=True, return_predecessors=True)
 
     def _connect(self, q: np.ndarray, extra: np.ndarray | None = None) -> tuple[list, list]:
         """Motion-check q against its k nearest roadmap vertices (and ``extra``, if nearer).
@@ -510,31 +517,34 @@ class PRMBaseline(_Baseline):
             )
 
         t2 = time.perf_counter()
-        n = len(self.vertices)
-        s_node, g_node = n, n + 1
-        g_targets = [s_node if j < 0 else j for j in g_to]
-        rows = np.concatenate(
-            [self._rows, [s_node] * len(s_to), s_to, [g_node] * len(g_to), g_targets]
-        ).astype(np.int64)
-        cols = np.concatenate(
-            [self._cols, s_to, [s_node] * len(s_to), g_targets, [g_node] * len(g_to)]
-        ).astype(np.int64)
-        # zero-length edges would vanish from a sparse matrix: keep them tiny but positive
-        new_w = np.maximum(np.array(s_len + s_len + g_len + g_len, dtype=float), 1e-12)
-        w = np.concatenate([self._weights, new_w])
-        graph = csr_matrix((w, (rows, cols)), shape=(n + 2, n + 2))
-        dist, pred = dijkstra(graph, directed=True, indices=s_node, return_predecessors=True)
+        # the shortest path over the roadmap plus the query's links: start -> a (a roadmap
+        # vertex in s_to), the roadmap path a -> b (all-pairs table), b -> goal; or the
+        # direct start -> goal link (target -1). Link lengths as before: at least 1e-12.
+        a_ids = np.asarray(s_to, dtype=np.int64)
+        a_len = np.maximum(np.asarray(s_len, dtype=float), 1e-12)
+        on = [j for j, t in enumerate(g_to) if t >= 0]
+        b_ids = np.asarray([g_to[j] for j in on], dtype=np.int64)
+        b_len = np.maximum(np.asarray([g_len[j] for j in on], dtype=float), 1e-12)
+        direct = [max(g_len[j], 1e-12) for j, t in enumerate(g_to) if t < 0]
+        best, pair = math.inf, None
+        if a_ids.size and b_ids.size:
+            cost = a_len[:, None] + self._apsp[np.ix_(a_ids, b_ids)] + b_len[None, :]
+            i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
+            best, pair = float(cost[i, j]), (int(a_ids[i]), int(b_ids[j]))
+        if direct and direct[0] <= best:
+            best, pair = direct[0], None
         phases["search"] = _ms(t2)
-        if not np.isfinite(dist[g_node]):
+        if not math.isfinite(best):
             return fail("start and goal connect to different components of the roadmap")
-
-        nodes = [g_node]
-        while nodes[-1] != s_node:
-            nodes.append(int(pred[nodes[-1]]))
-        nodes.reverse()
-        path = np.array(
-            [start if v == s_node else goal if v == g_node else self.vertices[v] for v in nodes]
-        )
+        if pair is None:
+            path = np.stack([start, goal])
+        else:
+            a, b = pair
+            nodes = [b]
+            while nodes[-1] != a:
+                nodes.append(int(self._pred[a, nodes[-1]]))
+            nodes.reverse()
+            path = np.vstack([start[None], self.vertices[nodes], goal[None]])
         return PlanResult(
             success=True,
             path=path,
