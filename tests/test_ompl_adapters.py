@@ -233,9 +233,18 @@ def _dijkstra_reference(p: PRMBaseline, start, goal):
     return float(dist[g]), np.array(verts)
 
 
-def test_prm_search_over_the_all_pairs_table_equals_dijkstra(prm2):
+@pytest.mark.parametrize("table", [True, False])
+def test_prm_search_over_the_all_pairs_table_equals_dijkstra(prm2, table, monkeypatch):
     """The fixed-roadmap query's search (min over link pairs of the offline all-pairs
-    table) returns Dijkstra's shortest path on the roadmap plus the query's links."""
+    table, or for a roadmap too large for the table one Dijkstra per start link) returns
+    Dijkstra's shortest path on the roadmap plus the query's links."""
+    if not table:
+        import nscdf.plan.ompl_adapters as oa
+
+        monkeypatch.setattr(oa, "APSP_MAX_VERTICES", 10)
+        prm2 = PRMBaseline(LO2, HI2, discs_valid)
+        prm2.build(n_vertices=500, seed=11)
+        assert prm2._apsp is None
     rng = np.random.default_rng(5)
     q = rng.uniform(LO2, HI2, (400, 2))
     q = q[discs_valid(q)]

@@ -334,6 +334,11 @@ class _Baseline:
 # --------------------------------------------------------------------------------------
 
 
+#: PRMBaseline roadmaps up to this size keep an all-pairs shortest-path table (4,000
+#: vertices: 128 MB of distances, 64 MB of predecessors); larger ones search per query
+APSP_MAX_VERTICES = 4000
+
+
 class PRMBaseline(_Baseline):
     """OMPL PRM as a multi-query baseline over a FIXED roadmap (planner ``"prm"``).
 
@@ -453,8 +458,11 @@ class PRMBaseline(_Baseline):
         # all-pairs shortest paths over the fixed roadmap (offline; 500 vertices: 2 MB), so a
         # query's search is a min over its (start link, goal link) pairs, as OMPL's own PRM
         # search is C++ (a per-query sparse graph and Dijkstra cost 0.4-0.5 ms in Python)
-        graph = csr_matrix((self._weights, (self._rows, self._cols)), shape=(n, n))
-        self._apsp, self._pred = dijkstra(graph, directed=True, return_predecessors=True)
+        # (larger roadmaps, whose table would not fit comfortably: Dijkstra per query)
+        self._graph = csr_matrix((self._weights, (self._rows, self._cols)), shape=(n, n))
+        self._apsp = self._pred = None
+        if n <= APSP_MAX_VERTICES:
+            self._apsp, self._pred = dijkstra(self._graph, directed=True, return_predecessors=True)
 
     def _connect(self, q: np.ndarray, extra: np.ndarray | None = None) -> tuple[list, list]:
         """Motion-check q against its k nearest roadmap vertices (and ``extra``, if nearer).
@@ -526,11 +534,17 @@ class PRMBaseline(_Baseline):
         b_ids = np.asarray([g_to[j] for j in on], dtype=np.int64)
         b_len = np.maximum(np.asarray([g_len[j] for j in on], dtype=float), 1e-12)
         direct = [max(g_len[j], 1e-12) for j, t in enumerate(g_to) if t < 0]
-        best, pair = math.inf, None
+        best, pair, pred = math.inf, None, None
         if a_ids.size and b_ids.size:
-            cost = a_len[:, None] + self._apsp[np.ix_(a_ids, b_ids)] + b_len[None, :]
+            if self._apsp is not None:
+                table, pred = self._apsp[np.ix_(a_ids, b_ids)], self._pred
+            else:  # one Dijkstra per start link
+                table, pred = dijkstra(self._graph, directed=True, indices=a_ids,
+                                       return_predecessors=True)
+                table = table[:, b_ids]
+            cost = a_len[:, None] + table + b_len[None, :]
             i, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
-            best, pair = float(cost[i, j]), (int(a_ids[i]), int(b_ids[j]))
+            best, pair = float(cost[i, j]), (int(i), int(j))
         if direct and direct[0] <= best:
             best, pair = direct[0], None
         phases["search"] = _ms(t2)
@@ -539,10 +553,12 @@ class PRMBaseline(_Baseline):
         if pair is None:
             path = np.stack([start, goal])
         else:
-            a, b = pair
+            i, j = pair
+            a, b = int(a_ids[i]), int(b_ids[j])
+            row = pred[a] if self._apsp is not None else pred[i]
             nodes = [b]
             while nodes[-1] != a:
-                nodes.append(int(self._pred[a, nodes[-1]]))
+                nodes.append(int(row[nodes[-1]]))
             nodes.reverse()
             path = np.vstack([start[None], self.vertices[nodes], goal[None]])
         return PlanResult(
