@@ -65,7 +65,10 @@ _CHUNK = 2048
 # ------------------------------------------------------------------ scalar geometry
 # The tests take scalars only. Passing arrays (or row views) into a helper with branches
 # leaves numba's reference counting in the hot loop and made every test 10-15x slower
-# (measured 35-50 ns against 3-5 ns per primitive pair).
+# (measured 35-50 ns against 3-5 ns per primitive pair). The two helpers that do take
+# arrays, once or a few times per configuration (_fk, _pose), are inlined by numba
+# (``inline="always"``), which takes the reference counting of their array arguments out
+# of the loop: in_collision per configuration 5-16 % faster on every system (paired).
 _JIT = {"cache": True, "nogil": True}
 
 
@@ -233,7 +236,7 @@ def _pair(
 
 
 # --------------------------------------------------------------------- kinematics
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, tmp):
     """Link frames for URDF joint values ``jv`` (J,) (root frame preset to the identity).
     ``jtype``: 0 fixed, 1 revolute, 2 prismatic; plus 3 where the joint's origin has no
@@ -276,7 +279,7 @@ def _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, tmp):
             LR[ch, a, 2] = t0 * A02 + t1 * A12 + t2 * A22
 
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _pose(i, pl, pR, pT, LR, Lt, W):
     """World pose row of primitive i: centre (3) then rotation (9, row-major)."""
     lk = pl[i]
