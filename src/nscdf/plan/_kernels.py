@@ -2,6 +2,13 @@
 and a precomputed distance table, and in numpy each of those steps costs a handful of
 small-array calls (2-5 us each on the reference machine), which is most of a query's time.
 Each function here replaces such a sequence by one call with the same result.
+
+The small helpers that take arrays or row views and run inside loops (lens geometry,
+projection and support, ball intervals, the stored-chain lookup) are inlined by numba
+(``inline="always"``): called, each call counted references of its array arguments, and
+the corridor optimisation (:func:`optimise_corridor`) ran 1.47-1.56x slower (paired, on the
+corridors of the benchmark's sc3, sc4 and mr queries). Inlining the larger functions too
+(the sweeps, the bound, the pull) was 7 % slower again.
 """
 
 from __future__ import annotations
@@ -178,7 +185,7 @@ def predecessor_path(pred_row, s, g):
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")  # (module docstring)
 def lens_pair_inside(x, ca, ra, cb, rb, lower, upper, tol):
     """(k,) whether each ``x[i]`` lies in ``B(ca_i, ra_i + tol) ∩ B(cb_i, rb_i + tol)`` and
     inside ``[lower, upper]`` (any lenses, :func:`lens_inside` for consecutive balls)."""
@@ -205,7 +212,7 @@ def lens_inside(x, centres, radii, lower, upper, tol):
     return lens_pair_inside(x, centres[:-1], radii[:-1], centres[1:], radii[1:], lower, upper, tol)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")  # (module docstring)
 def _ball_interval(p, e, dd, c, r):
     """Parameter interval ``[lo, hi]`` of ``p + t e`` inside ``B(c, r)`` (empty: lo > hi;
     always for ``r < 0``, a ball thinner than the shrink slack)."""
@@ -325,7 +332,7 @@ def fill_lens_pieces(start, goal, centres, radii, shrink, kept, X, missed):
     return n_missed
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")  # (module docstring)
 def _lens_geometry(ca, ra, cb, rb):
     """Distance of the centres, and the centre offset ``a`` (from ``ca`` along the axis)
     and radius ``rho`` of the sphere where the two balls' surfaces meet (``rho < 0``: they
@@ -341,7 +348,7 @@ def _lens_geometry(ca, ra, cb, rb):
     return dist, a, (np.sqrt(rho2) if rho2 >= 0.0 else -1.0)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")  # (module docstring)
 def _project_lens(y, ca, ra, cb, rb, tmp):
     """Euclidean projection of ``y`` onto ``B(ca, ra) ∩ B(cb, rb)`` (non-empty), in place:
     ``y`` itself, its projection onto one ball if that lies in the other, else the nearest
@@ -396,7 +403,7 @@ def _project_lens(y, ca, ra, cb, rb, tmp):
         y[j] = ca[j] + a * (cb[j] - ca[j]) / dist + (rho * tmp[j] / nn if nn > 0.0 else 0.0)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")  # (module docstring)
 def _lens_support(w, ca, ra, cb, rb, tmp):
     """``min w . x`` over ``x in B(ca, ra) ∩ B(cb, rb)`` (a lower bound of it, up to
     rounding): the minimiser over one ball if it lies in the other (a minimum over a
@@ -677,7 +684,7 @@ def straight_or_pulled(start, goal, centres, radii, shrink, lower, upper, tol, r
     return 1, length, bound
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")  # (module docstring)
 def stored_chain_edge(u, v, adj_ptr, adj_v, adj_e, edge_alive):
     """The live stored-chain edge joining roadmap vertices ``u`` and ``v``: ``e + 1`` if it
     runs ``u -> v``, ``-(e + 1)`` if ``v -> u`` (its chain reversed), 0 if there is none.
