@@ -1036,6 +1036,45 @@ def test_hybrid_shortcut_shortens_only_the_checked_pieces():
         PBRMPlanner(field, lower, upper, rm, star=True, hybrid_shortcut=True)
 
 
+_FRESH_PROCESS_SOLVE = """
+import numba, numpy as np
+import nscdf.plan._kernels as K
+from nscdf.plan.corridor import CorridorSolver
+
+def signatures():
+    return {n: len(f.signatures) for n in dir(K)
+            if isinstance(f := getattr(K, n), numba.core.registry.CPUDispatcher)}
+
+dim = 3
+cs = CorridorSolver()
+cs.warm_up(dim)
+before = signatures()
+# a bent corridor of twelve balls: the closed forms off, so the reduced program keeps the
+# corner lenses and fills the straight ones
+e = np.eye(dim)
+c = np.array([i * e[0] for i in range(5)] + [4 * e[0] + j * e[1] for j in range(1, 4)]
+             + [4 * e[0] + 3 * e[1] + k * e[2] for k in range(1, 5)])
+cs.straight = cs.pull = False
+sol = cs.solve(c[0], c[-1], c, np.full(len(c), 0.6), -np.full(dim, 10.0), np.full(dim, 10.0))
+assert sol.ok and sol.n_lenses < len(c) - 1, (sol.status, sol.n_lenses)
+after = signatures()
+print({k: (before.get(k, 0), v) for k, v in after.items() if v != before.get(k, 0)})
+"""
+
+
+def test_corridor_warm_up_covers_the_reduced_program():
+    """In a fresh process, a corridor solved through the reduced program (kept and filled
+    lenses) after ``warm_up`` needs no kernel compiled or loaded from numba's cache (each
+    cost the first query that needed it 5-12 ms)."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _FRESH_PROCESS_SOLVE], capture_output=True,
+                         text=True, timeout=300, check=False)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip() == "{}", f"kernels compiled after warm_up: {out.stdout}"
+
+
 def test_corridor_warm_up_builds_every_length_once():
     """warm_up leaves a solved Clarabel program for every corridor length and both forms
     (with and without limit rows); a second call does nothing."""

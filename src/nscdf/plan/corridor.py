@@ -426,14 +426,17 @@ class CorridorSolver:
                 c = np.arange(n)[:, None] * e  # balls of radius 1 on a line, 1 apart
                 for lo in (-np.full(dim, 1e3), np.full(dim, -0.5)):  # without / with limit rows
                     self.solve(c[0], c[-1], c, np.ones(n), lo, np.full(dim, 1e3))
-            if dim >= 2:  # an L-shaped corridor: the reduced program's kernels, the pull's
-                c = np.zeros((3, dim))
-                c[1:, 0] = 1.0
-                c[2, 1] = 1.0
+            if dim >= 2:  # an L-shaped corridor: the reduced program's kernels, the pull's.
+                # Seven balls, so that the reduced program keeps the corner's lens and fills
+                # the straight ones (a three-ball L keeps both lenses and never reaches the
+                # filling and containment kernels, whose cache load then cost the first
+                # query that needed them 5-12 ms, measured)
+                e = np.eye(dim)[:2]
+                c = np.array([i * e[0] for i in range(4)] + [3 * e[0] + j * e[1] for j in (1, 2, 3)])
                 for self.reduce, self.pull, self.straight in ((reduce, False, False),
                                                               (False, pull, True)):
                     if self.reduce or self.pull:  # (the second: the fused closed forms)
-                        self.solve(c[0], c[2], c, np.full(3, 0.55))
+                        self.solve(c[0], c[-1], c, np.full(len(c), 0.6))
         finally:
             self.straight, self.reduce, self.pull = straight, reduce, pull
 
