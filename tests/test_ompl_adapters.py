@@ -189,6 +189,44 @@ def test_bad_construction_raises_value_error():
         PRMBaseline(LO2, HI2, discs_valid).plan(START2, GOAL2)
 
 
+def discs_segments_valid(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Segment form of ``discs_valid``: states t = i / m, i = 0..m (the start too)."""
+    out = np.empty(len(a), dtype=bool)
+    for k in range(len(a)):
+        m = max(1, int(np.ceil(np.linalg.norm(b[k] - a[k]) / DEFAULT_RESOLUTION)))
+        t = np.arange(m + 1)[:, None] / m
+        out[k] = discs_valid(a[k] + t * (b[k] - a[k])).all()
+    return out
+
+
+def test_segment_form_gives_the_batch_forms_roadmap_and_answers():
+    """A ``segment_valid`` function replaces the per-state batch for every motion (build
+    and query links): the same roadmap, paths and counted states when it decides motions
+    as the batch does; a non-callable one is refused."""
+    calls = []
+
+    def seg(a, b):
+        calls.append(len(a))
+        return discs_segments_valid(a, b)
+
+    plain, fused = PRMBaseline(LO2, HI2, discs_valid), PRMBaseline(LO2, HI2, discs_valid, segment_valid=seg)
+    plain.build(n_vertices=120, seed=5)
+    fused.build(n_vertices=120, seed=5)
+    np.testing.assert_array_equal(plain.vertices, fused.vertices)
+    assert len(calls) > 100  # the build's motions went through it
+    calls.clear()
+    r0, r1 = plain.plan(START2, GOAL2), fused.plan(START2, GOAL2)
+    assert r1.success and r0.success
+    np.testing.assert_array_equal(r0.path, r1.path)
+    assert calls and max(calls) > 1  # the query's links: one call for all candidates
+    assert r1.n_collision_checks == r0.n_collision_checks
+    _assert_valid_path(fused, r1, START2, GOAL2, discs_valid)
+    star = PRMStarBaseline(LO2, HI2, discs_valid, seed=2, segment_valid=seg)
+    _assert_valid_path(star, star.plan(START2, GOAL2, time_limit=0.2), START2, GOAL2, discs_valid)
+    with pytest.raises(ValueError, match="segment_valid must be callable"):
+        PRMBaseline(LO2, HI2, discs_valid, segment_valid=3)
+
+
 def test_build_is_reproducible_with_seed():
     a = PRMBaseline(LO2, HI2, discs_valid)
     a.build(n_vertices=50, seed=123)

@@ -211,6 +211,25 @@ def test_ompl_baselines_report_checker(sc3, sc3_queries, checker):
             assert r.fcl_collision_free is True
 
 
+def test_prm_fastest_motions_use_the_compiled_segment_form(sc3, sc3_queries, monkeypatch):
+    """PRM with the fastest checker validates motions by the compiled segment kernel: the
+    same roadmap and paths as checking every state of each motion in one batch."""
+    from nscdf.plan import api
+
+    fused = make_planner("prm", sc3, SC3_WORLD, prm_vertices=60, checker="fastest", seed=4)
+    assert fused._backend.impl._space.segment_valid is not None
+    monkeypatch.setattr(api, "_segment_form", lambda p: None)
+    plain = make_planner("prm", sc3, SC3_WORLD, prm_vertices=60, checker="fastest", seed=4)
+    assert plain._backend.impl._space.segment_valid is None
+    np.testing.assert_array_equal(fused._backend.impl.vertices, plain._backend.impl.vertices)
+    for a, b in sc3_queries:
+        r1, r0 = fused.plan(a, b), plain.plan(a, b)
+        assert r1.success == r0.success
+        if r1.success:
+            np.testing.assert_array_equal(r1.path, r0.path)
+            assert r1.fcl_collision_free is True
+
+
 # ------------------------------------------------------------------ command line
 def test_cli_plan_json(sc3, sc3_queries, tmp_path, capsys):
     wpath = tmp_path / "world.json"

@@ -356,6 +356,16 @@ class _PBRMBackend:
         return self._segments_valid(a, b, first_only=True)
 
 
+def _segment_form(p: Planner):
+    """The OMPL baselines' motion validation: the checker's compiled segment form (the
+    same states, one call per motion, stopping at the first colliding state) for the
+    checkers that have one, else None (every state of a motion in one batch)."""
+    cls = _SEGMENT_CHECKERS.get(p.settings.checker)
+    if cls is None:
+        return None
+    return cls(p.system, n_threads=1).segments_validator(p.world, p.settings.resolution)
+
+
 class _PRMBackend:
     uses_field = False
     uses_checker = True
@@ -365,6 +375,7 @@ class _PRMBackend:
         self.impl = PRMBaseline(
             p.system.lower, p.system.upper, CHECKERS[p.settings.checker](p.system, p.world),
             resolution=p.settings.resolution, k_neighbors=p.settings.k_neighbors,
+            segment_valid=_segment_form(p),
         )
 
     def build(self) -> dict:
@@ -385,6 +396,7 @@ class _PRMStarBackend:
         self.impl = PRMStarBaseline(
             p.system.lower, p.system.upper, CHECKERS[p.settings.checker](p.system, p.world),
             resolution=p.settings.resolution, seed=p.settings.seed,
+            segment_valid=_segment_form(p),
         )
 
     def build(self) -> dict:

@@ -10,7 +10,12 @@ Motion validation. A segment ``a -> b`` is checked at the states
 checked states are at most ``resolution`` apart in planned coordinates (Euclidean), the
 end state ``b`` is checked and ``a`` is assumed valid (OMPL's convention: it is always a
 state that was checked before). All states of one segment go to ``is_valid`` in one
-vectorised call, through a Python subclass of ``ompl.base.MotionValidator``. The same
+vectorised call, through a Python subclass of ``ompl.base.MotionValidator``; with a
+``segment_valid`` function (a checker's compiled segment form, which makes the same
+states and stops at the first colliding one, coarse to fine) the motion is one call of
+it instead: 1.7x less time per motion than the batch for the compiled checker (recorded
+PRM motions, sc3 and wd). It checks ``a`` as well, so a motion from an invalid state (which
+OMPL does not make) is invalid rather than decided by its other states. The same
 resolution is also handed to OMPL (``setStateValidityCheckingResolution``) and is exposed
 as ``adapter.resolution`` and :meth:`densify` / :func:`densify` so that paths can be
 re-checked (e.g. by the exact checker) at exactly the resolution the planner used.
@@ -22,7 +27,8 @@ than OMPL's own default (1 % of the C-space diagonal: 0.07 for the SCARA, 0.15 f
 6-axis arm).
 
 Counting. ``n_collision_checks`` of a result is the number of configurations passed to
-``is_valid`` during that query (states, not calls).
+``is_valid`` during that query (states, not calls); a motion through ``segment_valid``
+counts its ``m`` states, whether or not the check stopped early.
 
 Console output. OMPL prints to stderr itself; the adapters set OMPL's log level from the
 effective level of the ``nscdf.plan.ompl`` logger (WARNING by default, so OMPL's
@@ -77,6 +83,10 @@ DEFAULT_RESOLUTION = 0.02
 """Default max Euclidean step (planned coordinates) between checked states on a segment."""
 
 ValidityFn = Callable[[np.ndarray], np.ndarray]
+#: ``segment_valid(a (S, D), b (S, D)) -> (S,) bool``: every state of motion ``a[k] ->
+#: b[k]`` at the adapter's resolution is free (a compiled checker's segment form, e.g.
+#: :meth:`nscdf.collision.CompiledChecker.segments_validator`)
+SegmentFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 # --------------------------------------------------------------------------------------
@@ -177,6 +187,9 @@ class _SegmentMotionValidator(ob.MotionValidator):
         if sp is None:
             return False
         a, b = sp.from_state(s1), sp.from_state(s2)
+        if sp.segment_valid is not None:  # the checker's own segment form, one call
+            sp.n_checks += max(1, math.ceil(math.dist(a.tolist(), b.tolist()) / sp.resolution))
+            return bool(sp.segment_valid(a[None], b[None])[0])
         return bool(sp.valid(_segment_states(a, b, sp.resolution)).all())
 
 
@@ -199,6 +212,7 @@ class _Space:
         upper: np.ndarray,
         is_valid: ValidityFn,
         resolution: float,
+        segment_valid: SegmentFn | None = None,
     ):
         lower = np.asarray(lower, dtype=float)
         upper = np.asarray(upper, dtype=float)
@@ -214,6 +228,8 @@ class _Space:
             raise ValueError(f"upper must exceed lower for every joint; violated at {bad}")
         if not callable(is_valid):
             raise ValueError("is_valid must be callable: (B, D) -> bool (B,)")
+        if segment_valid is not None and not callable(segment_valid):
+            raise ValueError("segment_valid must be callable: (a (S, D), b (S, D)) -> (S,) bool")
         resolution = float(resolution)
         if not (resolution > 0 and math.isfinite(resolution)):
             raise ValueError("resolution must be a positive finite number")
@@ -221,6 +237,7 @@ class _Space:
         self.dim = int(lower.size)
         self.resolution = resolution
         self._is_valid = is_valid
+        self.segment_valid = segment_valid
         self.n_checks = 0
 
         self.space = ob.RealVectorStateSpace(self.dim)
@@ -261,6 +278,24 @@ class _Space:
     def check_state(self, s) -> bool:
         return bool(self.valid(self.from_state(s)[None])[0])
 
+    def segments_valid(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """(S,) every state of motion ``a[k] -> b[k]`` free: ``segment_valid`` in one call
+        (counting each motion's ``m`` states), else the states in one ``valid`` call."""
+        if self.segment_valid is None:
+            segs = [_segment_states(x, y, self.resolution) for x, y in zip(a, b)]
+            ok = self.valid(np.vstack(segs))
+            bounds = np.cumsum([0] + [len(q) for q in segs])
+            return np.array([ok[bounds[j] : bounds[j + 1]].all() for j in range(len(segs))],
+                            dtype=bool)
+        a = np.ascontiguousarray(a, dtype=float)
+        b = np.ascontiguousarray(b, dtype=float)
+        self.n_checks += int(np.maximum(
+            1, np.ceil(np.linalg.norm(b - a, axis=1) / self.resolution)).sum())
+        out = np.asarray(self.segment_valid(a, b), dtype=bool).reshape(-1)
+        if out.shape != (len(a),):
+            raise ValueError(f"segment_valid returned shape {out.shape} for {len(a)} motions")
+        return out
+
     def check_query_state(self, name: str, q) -> np.ndarray:
         """Validate a start/goal: shape (D,), finite, inside limits, collision-free."""
         q = np.asarray(q, dtype=float)
@@ -298,9 +333,10 @@ class _Baseline:
         upper,
         is_valid: ValidityFn,
         resolution: float = DEFAULT_RESOLUTION,
+        segment_valid: SegmentFn | None = None,
     ):
         set_ompl_log_level()
-        self._space = _Space(lower, upper, is_valid, resolution)
+        self._space = _Space(lower, upper, is_valid, resolution, segment_valid)
 
     @property
     def dim(self) -> int:
@@ -371,8 +407,9 @@ class PRMBaseline(_Baseline):
         is_valid: ValidityFn,
         resolution: float = DEFAULT_RESOLUTION,
         k_neighbors: int = 10,
+        segment_valid: SegmentFn | None = None,
     ):
-        super().__init__(lower, upper, is_valid, resolution)
+        super().__init__(lower, upper, is_valid, resolution, segment_valid)
         if int(k_neighbors) < 1:
             raise ValueError("k_neighbors must be >= 1")
         self.k_neighbors = int(k_neighbors)
@@ -468,7 +505,7 @@ class PRMBaseline(_Baseline):
         """Motion-check q against its k nearest roadmap vertices (and ``extra``, if nearer).
 
         Returns (targets, lengths) of the valid connections; a target ``-1`` is ``extra``.
-        All candidate segments are checked in one vectorised call.
+        All candidate segments are checked in one call (:meth:`_Space.segments_valid`).
         """
         k = min(self.k_neighbors, len(self.vertices))
         dist, idx = self._tree.query(q, k=k)
@@ -477,11 +514,9 @@ class PRMBaseline(_Baseline):
         if extra is not None:
             cand.append((float(np.linalg.norm(extra - q)), -1))
             cand = sorted(cand)[:k]
-        targets = [self.vertices[i] if i >= 0 else extra for _, i in cand]
-        segs = [_segment_states(q, t, self.resolution) for t in targets]
-        ok = self._space.valid(np.vstack(segs))
-        bounds = np.cumsum([0] + [len(s) for s in segs])
-        good = [j for j in range(len(segs)) if ok[bounds[j] : bounds[j + 1]].all()]
+        targets = np.array([self.vertices[i] if i >= 0 else extra for _, i in cand], dtype=float)
+        ok = self._space.segments_valid(np.repeat(q[None], len(targets), axis=0), targets)
+        good = np.flatnonzero(ok).tolist()
         return [cand[j][1] for j in good], [cand[j][0] for j in good]
 
     def plan(self, start, goal) -> PlanResult:
@@ -621,6 +656,8 @@ class PRMStarBaseline(_Baseline):
     Args:
         seed: if given, re-seeds OMPL's global RNG once here (OMPL's seed is process-wide;
             every planner created afterwards derives its RNG from it).
+        segment_valid: optional segment form of the checker for motion validation (module
+            docstring); PRM takes it too.
     """
 
     planner_name = "prm_star"
@@ -632,8 +669,9 @@ class PRMStarBaseline(_Baseline):
         is_valid: ValidityFn,
         resolution: float = DEFAULT_RESOLUTION,
         seed: int | None = None,
+        segment_valid: SegmentFn | None = None,
     ):
-        super().__init__(lower, upper, is_valid, resolution)
+        super().__init__(lower, upper, is_valid, resolution, segment_valid)
         if seed is not None:
             _seed_ompl(seed)
         self.last_milestone_count = 0
