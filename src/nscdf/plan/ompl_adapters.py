@@ -13,9 +13,10 @@ state that was checked before). All states of one segment go to ``is_valid`` in 
 vectorised call, through a Python subclass of ``ompl.base.MotionValidator``; with a
 ``segment_valid`` function (a checker's compiled segment form, which makes the same
 states and stops at the first colliding one, coarse to fine) the motion is one call of
-it instead: 1.7x less time per motion than the batch for the compiled checker (recorded
-PRM motions, sc3 and wd). It checks ``a`` as well, so a motion from an invalid state (which
-OMPL does not make) is invalid rather than decided by its other states. The same
+it instead: 1.8x less time per motion than the batch for the compiled checker (recorded
+PRM motions, sc3 and wd, the same verdicts). It checks ``a`` as well, so a motion from an
+invalid state (which OMPL does not make) is invalid rather than decided by its other
+states. The same
 resolution is also handed to OMPL (``setStateValidityCheckingResolution``) and is exposed
 as ``adapter.resolution`` and :meth:`densify` / :func:`densify` so that paths can be
 re-checked (e.g. by the exact checker) at exactly the resolution the planner used.
