@@ -25,10 +25,17 @@ def test_systems_stage_writes_pictures_and_summary(tmp_path):
 
 def test_bench_collision_cli_json(capsys):
     assert main(["bench", "collision", "--system", "wd", "--samples", "2000", "--obstacles", "4",
-                 "--exact-samples", "200", "--json"]) == 0
+                 "--exact-samples", "200", "--rounds", "3", "--json"]) == 0
     r = json.loads(capsys.readouterr().out)
     assert r["system"] == "wd" and r["mismatches_obstacles"] == 0 and r["mismatches_self"] == 0
     assert r["batched_checks_per_s"] > 0 and r["speedup"] > 1
+    # speed-ups are the median of paired rounds; the best rounds' ratio is kept beside it
+    rounds = r["compiled_speedup_rounds"]
+    assert r["rounds"] == 3 and len(rounds) == 3
+    assert min(rounds) <= r["compiled_speedup"] <= max(rounds)
+    assert r["compiled_speedup_best"] > 0 and r["compiled_self_speedup_best"] > 0
+    assert main(["bench", "collision", "--system", "wd", "--rounds", "0"]) == 2
+    assert "--rounds" in capsys.readouterr().err
 
 
 def test_cli_bad_system_is_a_clear_error(capsys):
