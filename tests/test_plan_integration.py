@@ -200,7 +200,7 @@ def test_saved_roadmap_answers_identically(sc3, sc3_pbrm, sc3_queries, tmp_path)
         assert r1.length == r2.length
 
 
-@pytest.mark.parametrize("checker", ["batched", "fcl"])
+@pytest.mark.parametrize("checker", ["batched", "fcl", "fastest"])
 def test_ompl_baselines_report_checker(sc3, sc3_queries, checker):
     prm = make_planner("prm", sc3, SC3_WORLD, prm_vertices=40, checker=checker, seed=1)
     assert prm.label == f"prm_{checker}"
