@@ -270,3 +270,73 @@ def test_compiled_checker_rejects_unknown_joint_types():
     s = _variant("sc3", planar_joint)
     with pytest.raises(NotImplementedError, match="joint type 'planar' is not supported"):
         CompiledChecker(s)
+
+
+def test_interval_masks_give_every_overlapping_box(rng):
+    """The box family's broad phase for many boxes (``compiled._interval_masks``): the
+    boxes outside ``left | right`` of a query interval's bins include every box it overlaps
+    (also for queries partly or wholly outside the grid, and across two mask words), and,
+    for queries inside the grid, not many more: none further than two bins away on any axis."""
+    from nscdf.collision.compiled import _MASK_BINS, _bin, _interval_masks
+
+    N = 100
+    centre = rng.uniform(-0.6, 0.6, (N, 3))
+    centre[7] = [5.0, -3.0, 2.0]  # an outlier stretches the grid
+    half = rng.uniform(0.01, 0.1, (N, 3))
+    lo, hi = centre - half, centre + half
+    left, right, g0, inv = _interval_masks(lo, hi, _MASK_BINS, 1e-9)
+    assert left.shape == right.shape == (3, _MASK_BINS, 2)
+    width = 1.0 / inv
+
+    def members(word_row):
+        return np.array([(int(word_row[n // 64]) >> (n % 64)) & 1 for n in range(N)], dtype=bool)
+
+    inside = 0
+    for _ in range(300):
+        qc = rng.uniform(-1.0, 1.5, 3) * rng.choice([1.0, 4.0])
+        qh = rng.uniform(0.0, 0.3, 3)
+        q0, q1 = qc - qh, qc + qh
+        cand = np.ones(N, dtype=bool)
+        for a in range(3):
+            k0, k1 = _bin(q0[a], g0[a], inv[a], _MASK_BINS), _bin(q1[a], g0[a], inv[a], _MASK_BINS)
+            cand &= ~members(left[a, k0]) & ~members(right[a, k1])
+        overlap = np.all((lo <= q1) & (hi >= q0), axis=1)
+        assert not (overlap & ~cand).any(), "a box the query overlaps is missing"
+        if np.all(q0 >= g0) and np.all(q1 <= g0 + _MASK_BINS * width):  # inside the grid
+            inside += 1
+            near = np.all((lo <= q1 + 2 * width) & (hi >= q0 - 2 * width), axis=1)
+            assert not (cand & ~near).any(), "a candidate far from the query"
+    assert inside > 50
+
+
+@pytest.mark.parametrize("sid", ["wd", "arm6"])
+def test_compiled_many_boxes_broad_phase_keeps_every_verdict(sid):
+    """Kernel calls with many boxes take the interval-mask broad phase (at least
+    ``_MASK_MIN_N`` boxes and ``_MASK_MIN_CHECKS`` configuration x box pairs), smaller ones
+    the pass over every box: on 100 boxes (two mask words) both give python-fcl's verdicts,
+    per box and per configuration, on random configurations and on both sides of contacts
+    found by bisection."""
+    from nscdf.collision import compiled
+
+    rng = np.random.default_rng(zlib.crc32(f"masks-{sid}".encode()))
+    s = systems.get(sid)
+    comp, exact = CompiledChecker(s, n_threads=1), ExactChecker(s)
+    G = s.sample_obstacles(100, rng)
+    world = World(s.id, [Obstacle(s.family, g) for g in G])
+    q = s.sample_uniform(2000, rng)
+    small = 40  # configurations per call below the threshold
+    assert len(G) >= compiled._MASK_MIN_N and small * len(G) < compiled._MASK_MIN_CHECKS <= len(q) * len(G)
+
+    def per_call(f, x):
+        return np.concatenate([f(c) for c in np.array_split(x, -(-len(x) // small))])
+
+    want = exact.collide_obstacles(q, G)
+    assert 0.005 < want.mean() < 0.2
+    np.testing.assert_array_equal(comp.collide_obstacles(q, G), want)
+    np.testing.assert_array_equal(per_call(lambda c: comp.collide_obstacles(c, G), q), want)
+    qc = _bisect_to_contact(s, comp, world, rng, n_pairs=300)
+    want = exact.in_collision(qc, world)
+    assert 0.3 < want.mean() < 0.7
+    np.testing.assert_array_equal(comp.in_collision(qc, world), want)
+    np.testing.assert_array_equal(per_call(lambda c: comp.in_collision(c, world), qc), want)
+    np.testing.assert_array_equal(comp.collide_obstacles(qc, G), exact.collide_obstacles(qc, G))

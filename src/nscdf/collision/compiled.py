@@ -7,7 +7,12 @@ checkers, with the closed-form tests of :mod:`nscdf.collision.primitives` writte
 scalar code. Per configuration the kernel runs forward kinematics once and shares it
 between the self-collision pairs and every obstacle; each moving link's bounding sphere is
 tested against all obstacles in a branch-free loop over contiguous columns, sphere
-obstacles it meets are tested against the link's bounding capsule (:mod:`.bounds`), and only
+obstacles it meets are tested against the link's bounding capsule (:mod:`.bounds`); with
+many boxes (at least ``_MASK_MIN_N`` per call and ``_MASK_MIN_CHECKS`` configuration x box
+pairs) a link's candidate boxes come instead from per-axis interval masks
+(:func:`_interval_masks`, six table lookups for the link's box as a world-aligned box,
+whatever the number of boxes: wd 1.6x, arm6 1.46x faster against 64 boxes, one thread),
+then face that box and the link's sphere exactly; only
 the obstacles left go on to the link's primitives, whose world poses are computed on first
 use; self pairs (and mr's robot pairs) are culled by link spheres, then capsules; a (configuration, obstacle) test stops at the first touching primitive pair, and
 ``in_collision`` at the first hit of the configuration. Links that never move are decided
@@ -60,6 +65,12 @@ _IN_COLLISION, _PER_OBSTACLE, _SELF = 0, 1, 2
 _EPS_CULL = 1e-9  # bounding-sphere slack, as in the numpy checker
 #: configurations per kernel call when a batch is split over threads
 _CHUNK = 2048
+#: boxes: interval masks (:func:`_interval_masks`) in kernel calls with at least
+#: ``_MASK_MIN_N`` obstacles and ``_MASK_MIN_CHECKS`` configuration x obstacle pairs (below,
+#: building them cost more than they saved: wd, one thread, paired)
+_MASK_MIN_N, _MASK_MIN_CHECKS = 8, 4096
+#: bins per axis of the interval masks
+_MASK_BINS = 128
 
 
 # ------------------------------------------------------------------ scalar geometry
@@ -170,6 +181,75 @@ def _prim_vs_aabb(k, cx, cy, cz, r00, r01, r02, r10, r11, r12, r20, r21, r22, s0
     if abs(r22) < 1.0 - VERTICAL_TOL:
         return np.nan
     return _vcyl_zbox(cx, cy, cz, s0, s1, bx, by, bz, 1.0, 0.0, 0.0, 1.0, hx, hy, hz)
+
+
+@njit(**_JIT)
+def _interval_masks(lo, hi, nb, slack):
+    """Per-axis interval masks of N boxes (``lo``, ``hi``: (N, 3) world bounds): a grid of
+    ``nb`` bins per axis over the boxes' extent, bin k of axis a from ``start(k) = origin[a]
+    + k w`` to ``start(k + 1)``, and for every axis, bin and 64-box word
+
+    - ``left[a, k, w]``: the boxes whose upper bound on axis a is below ``start(k) - slack``,
+    - ``right[a, k, w]``: the boxes whose lower bound is above ``start(k + 1) + slack``
+
+    (bit ``n % 64`` of word ``n // 64`` is box n). A world-aligned box whose axis-a interval
+    has its lower end in bin k0 and its upper end in bin k1 can only overlap boxes outside
+    ``left[a, k0] | right[a, k1]`` on that axis, so three axes give a superset of the boxes
+    it overlaps in 6 lookups, whatever the number of boxes (bins are clamped at the grid's
+    ends, which keeps the superset; ``slack`` covers the rounding of a coordinate's bin).
+    Returns ``(left, right, origin (3,), inverse bin width (3,))``. Each box marks the first
+    bin of ``left`` (the last of ``right``) it belongs to, then a prefix (suffix) OR over the
+    bins: O(N + nb N / 64)."""
+    N = lo.shape[0]
+    W = (N + 63) // 64
+    left = np.zeros((3, nb, W), dtype=np.uint64)
+    right = np.zeros((3, nb, W), dtype=np.uint64)
+    g0, inv = np.zeros(3), np.zeros(3)
+    one = np.uint64(1)
+    for a in range(3):
+        a0, a1 = lo[0, a], hi[0, a]
+        for n in range(N):
+            a0, a1 = min(a0, lo[n, a]), max(a1, hi[n, a])
+        width = max((a1 - a0) / nb, 1e-9)
+        g0[a], inv[a] = a0, 1.0 / width
+        for n in range(N):
+            bit = one << np.uint64(n % 64)
+            # left: the first k with hi < start(k) - slack (the estimate, then exact)
+            k = int(min(max(math.floor((hi[n, a] + slack - a0) * inv[a]) + 1.0, 0.0), float(nb)))
+            while k > 0 and hi[n, a] < a0 + (k - 1) * width - slack:
+                k -= 1
+            while k < nb and not hi[n, a] < a0 + k * width - slack:
+                k += 1
+            if k < nb:
+                left[a, k, n // 64] |= bit
+            # right: the last k with lo > start(k + 1) + slack
+            k = int(min(max(math.floor((lo[n, a] - slack - a0) * inv[a]) - 1.0, -1.0), nb - 1.0))
+            while k < nb - 1 and lo[n, a] > a0 + (k + 2) * width + slack:
+                k += 1
+            while k >= 0 and not lo[n, a] > a0 + (k + 1) * width + slack:
+                k -= 1
+            if k >= 0:
+                right[a, k, n // 64] |= bit
+        for k in range(1, nb):
+            for w in range(W):
+                left[a, k, w] |= left[a, k - 1, w]
+        for k in range(nb - 2, -1, -1):
+            for w in range(W):
+                right[a, k, w] |= right[a, k + 1, w]
+    return left, right, g0, inv
+
+
+#: de Bruijn sequence and table: the index of a word's lowest set bit in two operations
+_DEBRUIJN = np.uint64(0x03F79D71B4CB0A89)
+_DEBRUIJN_INDEX = np.zeros(64, dtype=np.int64)
+for _i in range(64):
+    _DEBRUIJN_INDEX[((1 << _i) * 0x03F79D71B4CB0A89 % (1 << 64)) >> 58] = _i
+
+
+@njit(inline="always", **_JIT)
+def _bin(x, g0, inv, nb):
+    """The interval-mask bin of coordinate x (clamped to the grid)."""
+    return int(min(max((x - g0) * inv, 0.0), nb - 1.0))
 
 
 @njit(**_JIT)
@@ -308,7 +388,7 @@ def _make_kernel(family_id: int):
         ``fixed_hit`` (N,) marks obstacles already known to touch a link that never moves."""
         family = family_id
         (jpar, jchild, jtype, jR, jT, jax, jq, root, lc, lrad, lps, lpe,
-         K, pl, pR, pT, S, pbound, _, other, sa, sb, Aq, cq, ce0, ced, crad, cinv) = M
+         K, pl, pR, pT, S, pbound, _, other, sa, sb, Aq, cq, ce0, ced, crad, cinv, lbc, lbh) = M
         B = q.shape[0]
         J, D = Aq.shape
         jv = np.zeros(J)
@@ -337,6 +417,25 @@ def _make_kernel(family_id: int):
                 gx[n], gy[n], gz[n] = G[n, 0], G[n, 1], G[n, 2]
                 ghx[n], ghy[n], ghz[n] = 0.5 * G[n, 3], 0.5 * G[n, 4], 0.5 * G[n, 5]
                 gr[n] = math.sqrt(ghx[n] * ghx[n] + ghy[n] * ghy[n] + ghz[n] * ghz[n])
+        # many boxes: each link's candidates from the interval masks (a few lookups) instead
+        # of a pass over every box
+        masks = family == 1 and N >= _MASK_MIN_N and B * N >= _MASK_MIN_CHECKS
+        nb = _MASK_BINS if masks else 1
+        NW = (N + 63) // 64
+        if masks:
+            blo, bhi = np.empty((N, 3)), np.empty((N, 3))
+            for n in range(N):
+                blo[n, 0], blo[n, 1], blo[n, 2] = gx[n] - ghx[n], gy[n] - ghy[n], gz[n] - ghz[n]
+                bhi[n, 0], bhi[n, 1], bhi[n, 2] = gx[n] + ghx[n], gy[n] + ghy[n], gz[n] + ghz[n]
+            mleft, mright, m0, minv = _interval_masks(blo, bhi, nb, 1e-9)
+        else:
+            mleft = mright = np.zeros((3, 1, 1), dtype=np.uint64)
+            m0, minv = np.zeros(3), np.ones(3)
+        fixw = np.zeros(NW, dtype=np.uint64)  # decided obstacles as mask words
+        hitw = np.zeros(NW, dtype=np.uint64)
+        for n in range(N):
+            if fixed_hit[n]:
+                fixw[n // 64] |= np.uint64(1) << np.uint64(n % 64)
         for b in range(B):
             if stop_first and b > 0 and out[b - 1, 0]:
                 return b - 1
@@ -407,13 +506,52 @@ def _make_kernel(family_id: int):
                 for n in range(N):
                     hits[n] = fixed_hit[n]
                     n_hit += fixed_hit[n]
+                if masks:
+                    for w in range(NW):
+                        hitw[w] = fixw[w]
                 for m in range(robot.shape[0]):
                     lk = robot[m]
                     lx, ly, lz, lr = cw[lk, 0], cw[lk, 1], cw[lk, 2], lrad[lk]
+                    if masks:
+                        # the link's box as a world-aligned box: its bins on each axis give
+                        # the boxes it may overlap, which then face that box and the link's
+                        # bounding sphere exactly (both are bounds: a box meets the link only
+                        # where it passes both)
+                        ox = LR[lk, 0, 0] * lbc[lk, 0] + LR[lk, 0, 1] * lbc[lk, 1] + LR[lk, 0, 2] * lbc[lk, 2] + Lt[lk, 0]
+                        oy = LR[lk, 1, 0] * lbc[lk, 0] + LR[lk, 1, 1] * lbc[lk, 1] + LR[lk, 1, 2] * lbc[lk, 2] + Lt[lk, 1]
+                        oz = LR[lk, 2, 0] * lbc[lk, 0] + LR[lk, 2, 1] * lbc[lk, 1] + LR[lk, 2, 2] * lbc[lk, 2] + Lt[lk, 2]
+                        ex = abs(LR[lk, 0, 0]) * lbh[lk, 0] + abs(LR[lk, 0, 1]) * lbh[lk, 1] + abs(LR[lk, 0, 2]) * lbh[lk, 2] + _EPS_CULL
+                        ey = abs(LR[lk, 1, 0]) * lbh[lk, 0] + abs(LR[lk, 1, 1]) * lbh[lk, 1] + abs(LR[lk, 1, 2]) * lbh[lk, 2] + _EPS_CULL
+                        ez = abs(LR[lk, 2, 0]) * lbh[lk, 0] + abs(LR[lk, 2, 1]) * lbh[lk, 1] + abs(LR[lk, 2, 2]) * lbh[lk, 2] + _EPS_CULL
+                        kx0, kx1 = _bin(ox - ex, m0[0], minv[0], nb), _bin(ox + ex, m0[0], minv[0], nb)
+                        ky0, ky1 = _bin(oy - ey, m0[1], minv[1], nb), _bin(oy + ey, m0[1], minv[1], nb)
+                        kz0, kz1 = _bin(oz - ez, m0[2], minv[2], nb), _bin(oz + ez, m0[2], minv[2], nb)
+                        lim = lr * lr + _EPS_CULL
+                        nc = 0
+                        for w in range(NW):
+                            word = ~(mleft[0, kx0, w] | mright[0, kx1, w] | mleft[1, ky0, w] | mright[1, ky1, w]
+                                     | mleft[2, kz0, w] | mright[2, kz1, w] | hitw[w])
+                            if w == NW - 1 and N % 64:
+                                word &= (np.uint64(1) << np.uint64(N % 64)) - np.uint64(1)
+                            while word:
+                                low = word & (~word + np.uint64(1))
+                                word ^= low
+                                n = w * 64 + _DEBRUIJN_INDEX[(low * _DEBRUIJN) >> np.uint64(58)]
+                                dx = max(abs(lx - gx[n]) - ghx[n], 0.0)
+                                dy = max(abs(ly - gy[n]) - ghy[n], 0.0)
+                                dz = max(abs(lz - gz[n]) - ghz[n], 0.0)
+                                if (dx * dx + dy * dy + dz * dz <= lim and abs(ox - gx[n]) <= ex + ghx[n]
+                                        and abs(oy - gy[n]) <= ey + ghy[n] and abs(oz - gz[n]) <= ez + ghz[n]):
+                                    cand[nc] = n
+                                    nc += 1
+                        if nc == 0:
+                            continue
                     # pass 1, branch-free over contiguous columns (SIMD): how far each
                     # obstacle is inside the link's bounding sphere (>= 0: they meet)
                     n_near = 0
-                    if family == 0:
+                    if masks:
+                        pass
+                    elif family == 0:
                         for n in range(N):
                             dx, dy, dz = lx - gx[n], ly - gy[n], lz - gz[n]
                             rr = lr + gr[n]
@@ -429,13 +567,14 @@ def _make_kernel(family_id: int):
                             v = lim - (dx * dx + dy * dy + dz * dz)
                             near[n] = v
                             n_near += v >= 0.0
-                    if n_near == 0:  # the link meets no obstacle (the common case): no compaction
-                        continue
-                    # compact the obstacles that meet the link and are not decided yet
-                    nc = 0
-                    for n in range(N):
-                        cand[nc] = n
-                        nc += (near[n] >= 0.0) & (not hits[n])
+                    if not masks:
+                        if n_near == 0:  # the link meets no obstacle (the common case): no compaction
+                            continue
+                        # compact the obstacles that meet the link and are not decided yet
+                        nc = 0
+                        for n in range(N):
+                            cand[nc] = n
+                            nc += (near[n] >= 0.0) & (not hits[n])
                     if family == 0:
                         # pass 1b, the candidates against the link's bounding capsule (several
                         # times tighter than its sphere for an elongated link): the distance of
@@ -496,6 +635,8 @@ def _make_kernel(family_id: int):
                             if s <= 0.0:
                                 hits[n] = True
                                 n_hit += 1
+                                if masks:
+                                    hitw[n // 64] |= np.uint64(1) << np.uint64(n % 64)
                             else:
                                 cand[keep] = n
                                 keep += 1
@@ -781,6 +922,21 @@ class CompiledChecker:
                 ce0[lk], ced[lk] = e0, e1 - e0
                 dd = float(ced[lk] @ ced[lk])
                 cinv[lk] = 1.0 / dd if dd > 0 else 0.0
+        # bounding box of each link's primitives in the link frame (centre, half extents):
+        # each primitive's own box (a sphere's cube, a cylinder's box) moved to the link frame
+        lbc, lbh = np.zeros((L, 3)), np.zeros((L, 3))
+        for lk in range(L):
+            if lpe[lk] > lps[lk]:
+                lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+                for pos in range(lps[lk], lpe[lk]):
+                    e = np.array(psz[pos], dtype=float)
+                    if pk[pos] == _SPHERE:
+                        e = np.full(3, e[0])
+                    elif pk[pos] == _CYL:
+                        e = np.array([e[0], e[0], e[1]])
+                    reach = np.abs(pR[pos]) @ e
+                    lo, hi = np.minimum(lo, pT_arr[pos] - reach), np.maximum(hi, pT_arr[pos] + reach)
+                lbc[lk], lbh[lk] = (lo + hi) / 2, (hi - lo) / 2
         have = set(m.collision_links())
         if system.family == "offset":
             robot = [m.link_index[n] for n in m.groups["robot_a"] if n in have]
@@ -797,7 +953,7 @@ class CompiledChecker:
             np.array(robot, dtype=i64), np.array(other, dtype=i64),
             np.array([m.link_index[a] for a, _ in pairs], dtype=i64),
             np.array([m.link_index[b] for _, b in pairs], dtype=i64),
-            Aq, cq, ce0, ced, crad, cinv,
+            Aq, cq, ce0, ced, crad, cinv, lbc, lbh,
         )
         self._family = _FAMILY[system.family]
         self._empty_G = np.zeros((0, system.geom_dim))
