@@ -212,6 +212,37 @@ def test_compiled_forward_kinematics_equals_the_urdf_model(sid, rng):
         np.testing.assert_allclose(Lt, np.stack([t[b] for t in ts]), rtol=0, atol=1e-12)
 
 
+def test_compiled_forward_kinematics_for_negative_and_general_axes(rng):
+    """The kernel's unit-axis shortcut (x, y or z, either sign) and its general Rodrigues
+    path give the URDF model's link frames: arm6 with one axis negated and one tilted."""
+    import dataclasses
+
+    from nscdf.collision.compiled import _fk
+
+    def edit_axes(model):
+        names = [j.name for j in model.movable_joints]
+        tilt = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+        new = {names[1]: np.array([0.0, -1.0, 0.0]), names[3]: tilt}
+        joints = [dataclasses.replace(j, axis=new[j.name]) if j.name in new else j for j in model.joints]
+        return dataclasses.replace(model, joints=joints)
+
+    s = _variant("arm6", edit_axes)
+    M = CompiledChecker(s)._model
+    jpar, jchild, jtype, jR, jT, jax, jq, root, lc = M[:9]
+    kinds = set(jtype.tolist())
+    assert kinds & {1, 4} and kinds & {7, 10, 13, 16, 19, 22}  # both paths are used
+    Aq, cq = M[22:24]
+    q = s.sample_uniform(100, rng)
+    Rs, ts = s.model.link_frames(s.to_urdf(q, 0.0))
+    L = len(lc)
+    for b in range(len(q)):
+        LR, Lt = np.zeros((L, 3, 3)), np.zeros((L, 3))
+        LR[root] = np.eye(3)
+        _fk(Aq @ q[b] + cq, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, np.zeros((3, 3)))
+        np.testing.assert_allclose(LR, np.stack([R[b] for R in Rs]), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(Lt, np.stack([t[b] for t in ts]), rtol=0, atol=1e-12)
+
+
 def _variant(system_id, edit):
     """A copy of a system whose robot model is edited by ``edit(model) -> model``."""
     import copy
@@ -309,23 +340,24 @@ def test_interval_masks_give_every_overlapping_box(rng):
     assert inside > 50
 
 
-@pytest.mark.parametrize("sid", ["wd", "arm6"])
-def test_compiled_many_boxes_broad_phase_keeps_every_verdict(sid):
-    """Kernel calls with many boxes take the interval-mask broad phase (at least
-    ``_MASK_MIN_N`` boxes and ``_MASK_MIN_CHECKS`` configuration x box pairs), smaller ones
-    the pass over every box: on 100 boxes (two mask words) both give python-fcl's verdicts,
-    per box and per configuration, on random configurations and on both sides of contacts
-    found by bisection."""
+@pytest.mark.parametrize("sid", ["sc3", "sc4", "wd", "arm6"])
+def test_compiled_many_obstacles_broad_phase_keeps_every_verdict(sid):
+    """Kernel calls with many obstacles take the interval-mask broad phase (at least
+    ``_MASK_MIN_N`` obstacles and ``_MASK_MIN_CHECKS`` configuration x obstacle pairs),
+    smaller ones the pass over every obstacle: on 100 obstacles (two mask words) both give
+    python-fcl's verdicts, per obstacle and per configuration, on random configurations,
+    and each other's on both sides of contacts found by bisection (python-fcl's there too
+    where it decides every pair in closed form: boxes and spheres, wd and arm6)."""
     from nscdf.collision import compiled
 
     rng = np.random.default_rng(zlib.crc32(f"masks-{sid}".encode()))
     s = systems.get(sid)
     comp, exact = CompiledChecker(s, n_threads=1), ExactChecker(s)
     G = s.sample_obstacles(100, rng)
-    world = World(s.id, [Obstacle(s.family, g) for g in G])
+    world = World(s.id, [Obstacle(s.family, g) for g in G[:16]])  # 100 would leave nothing free
     q = s.sample_uniform(2000, rng)
     small = 40  # configurations per call below the threshold
-    assert len(G) >= compiled._MASK_MIN_N and small * len(G) < compiled._MASK_MIN_CHECKS <= len(q) * len(G)
+    assert 16 >= compiled._MASK_MIN_N and small * len(G) < compiled._MASK_MIN_CHECKS <= 300 * 16
 
     def per_call(f, x):
         return np.concatenate([f(c) for c in np.array_split(x, -(-len(x) // small))])
@@ -334,9 +366,38 @@ def test_compiled_many_boxes_broad_phase_keeps_every_verdict(sid):
     assert 0.005 < want.mean() < 0.2
     np.testing.assert_array_equal(comp.collide_obstacles(q, G), want)
     np.testing.assert_array_equal(per_call(lambda c: comp.collide_obstacles(c, G), q), want)
+    np.testing.assert_array_equal(comp.in_collision(q, world), exact.in_collision(q, world))
     qc = _bisect_to_contact(s, comp, world, rng, n_pairs=300)
-    want = exact.in_collision(qc, world)
-    assert 0.3 < want.mean() < 0.7
-    np.testing.assert_array_equal(comp.in_collision(qc, world), want)
-    np.testing.assert_array_equal(per_call(lambda c: comp.in_collision(c, world), qc), want)
-    np.testing.assert_array_equal(comp.collide_obstacles(qc, G), exact.collide_obstacles(qc, G))
+    got = comp.in_collision(qc, world)
+    assert 0.3 < got.mean() < 0.7
+    np.testing.assert_array_equal(per_call(lambda c: comp.in_collision(c, world), qc), got)
+    np.testing.assert_array_equal(per_call(lambda c: comp.collide_obstacles(c, G), qc), comp.collide_obstacles(qc, G))
+    if not any(p.kind == "cylinder" for p in s.model.primitives):
+        np.testing.assert_array_equal(got, exact.in_collision(qc, world))
+        np.testing.assert_array_equal(comp.collide_obstacles(qc, G), exact.collide_obstacles(qc, G))
+
+
+def test_compiled_sincos_is_within_an_ulp_of_libm(rng):
+    """The kernel's forward kinematics takes cos and sin from ``compiled._sincos``: within
+    one ulp of libm's on joint-range angles, at the quadrant boundaries and signed zeros,
+    and libm itself beyond its reduction's range."""
+    import math
+
+    from numba import njit
+
+    from nscdf.collision.compiled import _sincos
+
+    @njit
+    def both(x, out):
+        for i in range(x.shape[0]):
+            out[i, 0], out[i, 1] = _sincos(x[i])
+
+    x = np.concatenate([rng.uniform(-4 * np.pi, 4 * np.pi, 200_000), np.arange(-16, 17) * (np.pi / 4),
+                        np.nextafter(np.pi / 4, [0.0, 1.0]), [0.0, -0.0, 1e-300, 3e4, -9.9e4, 1e5, -2e7, 1e300]])
+    got = np.zeros((len(x), 2))
+    both(x, got)
+    want = np.array([(math.cos(v), math.sin(v)) for v in x])
+    ulps = np.abs(got - want) / np.spacing(np.abs(want))
+    assert ulps.max() <= 1.0, f"{ulps.max()} ulps at x = {x[np.argmax(ulps.max(axis=1))]}"
+    assert ulps[-3:].max() == 0.0  # |x| >= 1e5: libm's values
+    assert (got[:, 0] ** 2 + got[:, 1] ** 2 - 1.0).__abs__().max() < 4e-16

@@ -6,13 +6,14 @@ for whole densified segments) from the same URDF primitives and SRDF pairs as th
 checkers, with the closed-form tests of :mod:`nscdf.collision.primitives` written out as
 scalar code. Per configuration the kernel runs forward kinematics once and shares it
 between the self-collision pairs and every obstacle; each moving link's bounding sphere is
-tested against all obstacles in a branch-free loop over contiguous columns, sphere
-obstacles it meets are tested against the link's bounding capsule (:mod:`.bounds`); with
-many boxes (at least ``_MASK_MIN_N`` per call and ``_MASK_MIN_CHECKS`` configuration x box
-pairs) a link's candidate boxes come instead from per-axis interval masks
-(:func:`_interval_masks`, six table lookups for the link's box as a world-aligned box,
-whatever the number of boxes: wd 1.6x, arm6 1.46x faster against 64 boxes, one thread),
-then face that box and the link's sphere exactly; only
+tested against all obstacles in a branch-free loop over contiguous columns; with many
+obstacles (at least ``_MASK_MIN_N`` per call and ``_MASK_MIN_CHECKS`` configuration x
+obstacle pairs) a link's candidates come instead from per-axis interval masks of the
+obstacles' boxes (:func:`_interval_masks`: six table lookups for the link's box as a
+world-aligned box, whatever the number of obstacles; against 64 obstacles, one thread,
+paired: wd 1.6x, arm6 1.46x, sc3 1.36x, sc4 1.32x faster), then face that box and the
+link's sphere exactly. Sphere obstacles the link meets are tested against its bounding
+capsule (:mod:`.bounds`), and only
 the obstacles left go on to the link's primitives, whose world poses are computed on first
 use; self pairs (and mr's robot pairs) are culled by link spheres, then capsules; a (configuration, obstacle) test stops at the first touching primitive pair, and
 ``in_collision`` at the first hit of the configuration. Links that never move are decided
@@ -316,14 +317,49 @@ def _pair(
 
 
 # --------------------------------------------------------------------- kinematics
+# pi / 2 in three parts of 33, 33 and 53 bits (k * part exact for |k| < 2**20), and the
+# Taylor coefficients of sin and cos to degree 17 and 16: on |r| <= pi / 4 the truncation
+# is below 1e-19, so the error is the rounding of Horner's scheme
+_TWO_OVER_PI = 0.6366197723675814
+_PIO2_1, _PIO2_2, _PIO2_3 = 1.5707963267341256, 6.077100506303966e-11, 2.0222662487959506e-21
+
+
+@njit(inline="always", **_JIT)
+def _sincos(x):
+    """``(cos x, sin x)`` within an ulp of libm's (tested), branch-free: libm's ``sincos``
+    took 20-25 ns per joint and a fifth of arm6's forward kinematics; this one, about 10
+    (measured in a loop). Reduction by ``k pi / 2`` (Cody-Waite, exact for |x| < 1e5; libm
+    beyond), polynomials on ``[-pi / 4, pi / 4]``, the quadrant by selects."""
+    if not abs(x) < 1e5:
+        return math.cos(x), math.sin(x)
+    k = math.floor(x * _TWO_OVER_PI + 0.5)
+    r = ((x - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3
+    z = r * r
+    s = r + r * z * (-0.16666666666666666 + z * (0.008333333333333333 + z * (-0.0001984126984126984 + z * (
+        2.7557319223985893e-06 + z * (-2.505210838544172e-08 + z * (1.6059043836821613e-10 + z * (
+            -7.647163731819816e-13 + z * 2.8114572543455206e-15)))))))
+    c = 1.0 + z * (-0.5 + z * (0.041666666666666664 + z * (-0.001388888888888889 + z * (2.48015873015873e-05 + z * (
+        -2.755731922398589e-07 + z * (2.08767569878681e-09 + z * (-1.1470745597729725e-11 + z * 4.779477332387385e-14)))))))
+    n = int(k) & 3  # the quadrant: cos, sin = (c, s), (-s, c), (-c, -s), (s, -c)
+    odd = (n & 1) == 1
+    cc = s if odd else c
+    ss = c if odd else s
+    return (-cc if ((n + 1) & 2) != 0 else cc), (-ss if (n & 2) != 0 else ss)
+
+
 @njit(inline="always", **_JIT)
 def _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, tmp):
     """Link frames for URDF joint values ``jv`` (J,) (root frame preset to the identity).
     ``jtype``: 0 fixed, 1 revolute, 2 prismatic; plus 3 where the joint's origin has no
-    rotation (the parent's rotation is copied, not multiplied)."""
+    rotation (the parent's rotation is copied, not multiplied); plus 6 (x), 12 (y) or 18
+    (z) for a revolute joint about a unit axis (``jax[k]`` is +-1 there: the rotation's
+    zero entries are not multiplied, its entry 1 is exact where the general formula's
+    ``cos + (1 - cos)`` may round by an ulp; arm6 FK 3 % faster)."""
     for k in range(jpar.shape[0]):
         p, ch = jpar[k], jchild[k]
         ty = jtype[k]
+        unit = ty // 6 - 1  # the unit axis of a revolute joint, -1: a general axis
+        ty -= 6 * (unit + 1)
         if ty >= 3:  # the joint's origin has no rotation: the parent's frame, moved
             ty -= 3
             for a in range(3):
@@ -347,7 +383,31 @@ def _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, tmp):
         # revolute: R_joint @ Rodrigues(axis, x)
         x = jv[jq[k]]
         ux, uy, uz = jax[k, 0], jax[k, 1], jax[k, 2]
-        cs, sn = math.cos(x), math.sin(x)
+        cs, sn = _sincos(x)
+        if unit == 0:
+            s = ux * sn
+            for a in range(3):
+                t0, t1, t2 = tmp[a, 0], tmp[a, 1], tmp[a, 2]
+                LR[ch, a, 0] = t0
+                LR[ch, a, 1] = t1 * cs + t2 * s
+                LR[ch, a, 2] = t1 * -s + t2 * cs
+            continue
+        if unit == 1:
+            s = uy * sn
+            for a in range(3):
+                t0, t1, t2 = tmp[a, 0], tmp[a, 1], tmp[a, 2]
+                LR[ch, a, 0] = t0 * cs + t2 * -s
+                LR[ch, a, 1] = t1
+                LR[ch, a, 2] = t0 * s + t2 * cs
+            continue
+        if unit == 2:
+            s = uz * sn
+            for a in range(3):
+                t0, t1, t2 = tmp[a, 0], tmp[a, 1], tmp[a, 2]
+                LR[ch, a, 0] = t0 * cs + t1 * s
+                LR[ch, a, 1] = t0 * -s + t1 * cs
+                LR[ch, a, 2] = t2
+            continue
         C = 1.0 - cs
         A00, A01, A02 = cs + ux * ux * C, ux * uy * C - uz * sn, ux * uz * C + uy * sn
         A10, A11, A12 = uy * ux * C + uz * sn, cs + uy * uy * C, uy * uz * C - ux * sn
@@ -417,16 +477,20 @@ def _make_kernel(family_id: int):
                 gx[n], gy[n], gz[n] = G[n, 0], G[n, 1], G[n, 2]
                 ghx[n], ghy[n], ghz[n] = 0.5 * G[n, 3], 0.5 * G[n, 4], 0.5 * G[n, 5]
                 gr[n] = math.sqrt(ghx[n] * ghx[n] + ghy[n] * ghy[n] + ghz[n] * ghz[n])
-        # many boxes: each link's candidates from the interval masks (a few lookups) instead
-        # of a pass over every box
-        masks = family == 1 and N >= _MASK_MIN_N and B * N >= _MASK_MIN_CHECKS
+        # many obstacles: each link's candidates from the interval masks of the obstacles'
+        # boxes (a few lookups) instead of a pass over every obstacle
+        masks = family != 2 and N >= _MASK_MIN_N and B * N >= _MASK_MIN_CHECKS
         nb = _MASK_BINS if masks else 1
         NW = (N + 63) // 64
         if masks:
             blo, bhi = np.empty((N, 3)), np.empty((N, 3))
             for n in range(N):
-                blo[n, 0], blo[n, 1], blo[n, 2] = gx[n] - ghx[n], gy[n] - ghy[n], gz[n] - ghz[n]
-                bhi[n, 0], bhi[n, 1], bhi[n, 2] = gx[n] + ghx[n], gy[n] + ghy[n], gz[n] + ghz[n]
+                if family == 0:
+                    hx = hy = hz = gr[n]
+                else:
+                    hx, hy, hz = ghx[n], ghy[n], ghz[n]
+                blo[n, 0], blo[n, 1], blo[n, 2] = gx[n] - hx, gy[n] - hy, gz[n] - hz
+                bhi[n, 0], bhi[n, 1], bhi[n, 2] = gx[n] + hx, gy[n] + hy, gz[n] + hz
             mleft, mright, m0, minv = _interval_masks(blo, bhi, nb, 1e-9)
         else:
             mleft = mright = np.zeros((3, 1, 1), dtype=np.uint64)
@@ -537,11 +601,19 @@ def _make_kernel(family_id: int):
                                 low = word & (~word + np.uint64(1))
                                 word ^= low
                                 n = w * 64 + _DEBRUIJN_INDEX[(low * _DEBRUIJN) >> np.uint64(58)]
-                                dx = max(abs(lx - gx[n]) - ghx[n], 0.0)
-                                dy = max(abs(ly - gy[n]) - ghy[n], 0.0)
-                                dz = max(abs(lz - gz[n]) - ghz[n], 0.0)
-                                if (dx * dx + dy * dy + dz * dz <= lim and abs(ox - gx[n]) <= ex + ghx[n]
-                                        and abs(oy - gy[n]) <= ey + ghy[n] and abs(oz - gz[n]) <= ez + ghz[n]):
+                                if family == 0:  # spheres: the link's sphere and box
+                                    dx, dy, dz = lx - gx[n], ly - gy[n], lz - gz[n]
+                                    rr = lr + gr[n]
+                                    r = gr[n]
+                                    ok = (dx * dx + dy * dy + dz * dz <= rr * rr + _EPS_CULL and abs(ox - gx[n]) <= ex + r
+                                          and abs(oy - gy[n]) <= ey + r and abs(oz - gz[n]) <= ez + r)
+                                else:
+                                    dx = max(abs(lx - gx[n]) - ghx[n], 0.0)
+                                    dy = max(abs(ly - gy[n]) - ghy[n], 0.0)
+                                    dz = max(abs(lz - gz[n]) - ghz[n], 0.0)
+                                    ok = (dx * dx + dy * dy + dz * dz <= lim and abs(ox - gx[n]) <= ex + ghx[n]
+                                          and abs(oy - gy[n]) <= ey + ghy[n] and abs(oz - gz[n]) <= ez + ghz[n])
+                                if ok:
                                     cand[nc] = n
                                     nc += 1
                         if nc == 0:
@@ -880,6 +952,9 @@ class CompiledChecker:
         for k in range(len(order)):  # an unrotated origin: _fk copies the parent's rotation
             if np.array_equal(jR[k], np.eye(3)):  # (every wd joint: FK 338 -> 292 ns)
                 jtype[k] += 3
+            unit = np.flatnonzero(np.abs(jax[k]) == 1.0)  # a revolute joint about x, y or z
+            if jtype[k] % 3 == 1 and len(unit) == 1 and np.count_nonzero(jax[k]) == 1:
+                jtype[k] += 6 * (int(unit[0]) + 1)
         # primitives grouped by link, so a link's primitives are a contiguous range
         L = len(m.links)
         prims = sorted(range(len(m.primitives)), key=lambda i: m.link_index[m.primitives[i].link])
