@@ -420,11 +420,17 @@ def _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, tmp):
 
 
 @njit(inline="always", **_JIT)
-def _pose(i, pl, pR, pT, LR, Lt, W):
-    """World pose row of primitive i: centre (3) then rotation (9, row-major)."""
+def _pose(i, pl, pR, pT, pid, LR, Lt, W):
+    """World pose row of primitive i: centre (3) then rotation (9, row-major); ``pid[i]``:
+    the primitive is not rotated in its link's frame (every primitive of the five robots),
+    so its rotation is the link's, copied."""
     lk = pl[i]
     for a in range(3):
         W[i, a] = LR[lk, a, 0] * pT[i, 0] + LR[lk, a, 1] * pT[i, 1] + LR[lk, a, 2] * pT[i, 2] + Lt[lk, a]
+        if pid[i]:
+            for c in range(3):
+                W[i, 3 + 3 * a + c] = LR[lk, a, c]
+            continue
         for c in range(3):
             W[i, 3 + 3 * a + c] = LR[lk, a, 0] * pR[i, 0, c] + LR[lk, a, 1] * pR[i, 1, c] + LR[lk, a, 2] * pR[i, 2, c]
 
@@ -448,7 +454,7 @@ def _make_kernel(family_id: int):
         ``fixed_hit`` (N,) marks obstacles already known to touch a link that never moves."""
         family = family_id
         (jpar, jchild, jtype, jR, jT, jax, jq, root, lc, lrad, lps, lpe,
-         K, pl, pR, pT, S, pbound, _, other, sa, sb, Aq, cq, ce0, ced, crad, cinv, lbc, lbh) = M
+         K, pl, pR, pT, S, pbound, _, other, sa, sb, Aq, cq, ce0, ced, crad, cinv, lbc, lbh, pid) = M
         B = q.shape[0]
         J, D = Aq.shape
         jv = np.zeros(J)
@@ -541,11 +547,11 @@ def _make_kernel(family_id: int):
                             continue
                     for i in range(lps[la], lpe[la]):
                         if not have[i]:
-                            _pose(i, pl, pR, pT, LR, Lt, W)
+                            _pose(i, pl, pR, pT, pid, LR, Lt, W)
                             have[i] = True
                         for j in range(lps[lb], lpe[lb]):
                             if not have[j]:
-                                _pose(j, pl, pR, pT, LR, Lt, W)
+                                _pose(j, pl, pR, pT, pid, LR, Lt, W)
                                 have[j] = True
                             s = _pair(
                                 K[i], W[i, 0], W[i, 1], W[i, 2], W[i, 3], W[i, 4], W[i, 5], W[i, 6], W[i, 7],
@@ -674,7 +680,7 @@ def _make_kernel(family_id: int):
                         if nc == 0:
                             break
                         if not have[i]:
-                            _pose(i, pl, pR, pT, LR, Lt, W)
+                            _pose(i, pl, pR, pT, pid, LR, Lt, W)
                             have[i] = True
                         ki, bi = K[i], pbound[i]
                         cx, cy, cz = W[i, 0], W[i, 1], W[i, 2]
@@ -745,11 +751,11 @@ def _make_kernel(family_id: int):
                             continue
                         for i in range(lps[la], lpe[la]):
                             if not have[i]:
-                                _pose(i, pl, pR, pT, LR, Lt, W)
+                                _pose(i, pl, pR, pT, pid, LR, Lt, W)
                                 have[i] = True
                             for j in range(lps[lb], lpe[lb]):
                                 if not have[j]:
-                                    _pose(j, pl, pR, pT, LR, Lt, W)
+                                    _pose(j, pl, pR, pT, pid, LR, Lt, W)
                                     have[j] = True
                                 bx, by, bz = W[j, 0] + p, W[j, 1], W[j, 2]
                                 dx, dy, dz = W[i, 0] - bx, W[i, 1] - by, W[i, 2] - bz
@@ -1029,6 +1035,7 @@ class CompiledChecker:
             np.array([m.link_index[a] for a, _ in pairs], dtype=i64),
             np.array([m.link_index[b] for _, b in pairs], dtype=i64),
             Aq, cq, ce0, ced, crad, cinv, lbc, lbh,
+            np.array([np.array_equal(r, np.eye(3)) for r in pR], dtype=np.bool_),
         )
         self._family = _FAMILY[system.family]
         self._empty_G = np.zeros((0, system.geom_dim))
