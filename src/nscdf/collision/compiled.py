@@ -611,17 +611,16 @@ def _make_kernel(family_id: int):
                                     dx, dy, dz = lx - gx[n], ly - gy[n], lz - gz[n]
                                     rr = lr + gr[n]
                                     r = gr[n]
-                                    ok = (dx * dx + dy * dy + dz * dz <= rr * rr + _EPS_CULL and abs(ox - gx[n]) <= ex + r
-                                          and abs(oy - gy[n]) <= ey + r and abs(oz - gz[n]) <= ez + r)
+                                    ok = ((dx * dx + dy * dy + dz * dz <= rr * rr + _EPS_CULL) & (abs(ox - gx[n]) <= ex + r)
+                                          & (abs(oy - gy[n]) <= ey + r) & (abs(oz - gz[n]) <= ez + r))
                                 else:
                                     dx = max(abs(lx - gx[n]) - ghx[n], 0.0)
                                     dy = max(abs(ly - gy[n]) - ghy[n], 0.0)
                                     dz = max(abs(lz - gz[n]) - ghz[n], 0.0)
-                                    ok = (dx * dx + dy * dy + dz * dz <= lim and abs(ox - gx[n]) <= ex + ghx[n]
-                                          and abs(oy - gy[n]) <= ey + ghy[n] and abs(oz - gz[n]) <= ez + ghz[n])
-                                if ok:
-                                    cand[nc] = n
-                                    nc += 1
+                                    ok = ((dx * dx + dy * dy + dz * dz <= lim) & (abs(ox - gx[n]) <= ex + ghx[n])
+                                          & (abs(oy - gy[n]) <= ey + ghy[n]) & (abs(oz - gz[n]) <= ez + ghz[n]))
+                                cand[nc] = n
+                                nc += ok
                         if nc == 0:
                             continue
                     # pass 1, branch-free over contiguous columns (SIMD): how far each
