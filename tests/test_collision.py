@@ -304,8 +304,8 @@ def test_compiled_checker_rejects_unknown_joint_types():
 
 
 def test_interval_masks_give_every_overlapping_box(rng):
-    """The box family's broad phase for many boxes (``compiled._interval_masks``): the
-    boxes outside ``left | right`` of a query interval's bins include every box it overlaps
+    """The broad phase for many obstacles, on their boxes (``compiled._interval_masks``):
+    the boxes outside ``left | right`` of a query interval's bins include every box it overlaps
     (also for queries partly or wholly outside the grid, and across two mask words), and,
     for queries inside the grid, not many more: none further than two bins away on any axis."""
     from nscdf.collision.compiled import _MASK_BINS, _bin, _interval_masks
@@ -344,10 +344,11 @@ def test_interval_masks_give_every_overlapping_box(rng):
 def test_compiled_many_obstacles_broad_phase_keeps_every_verdict(sid):
     """Kernel calls with many obstacles take the interval-mask broad phase (at least
     ``_MASK_MIN_N`` obstacles and ``_MASK_MIN_CHECKS`` configuration x obstacle pairs),
-    smaller ones the pass over every obstacle: on 100 obstacles (two mask words) both give
-    python-fcl's verdicts, per obstacle and per configuration, on random configurations,
-    and each other's on both sides of contacts found by bisection (python-fcl's there too
-    where it decides every pair in closed form: boxes and spheres, wd and arm6)."""
+    smaller ones the pass over every obstacle: both give python-fcl's verdicts on random
+    configurations, per obstacle against 100 obstacles (two mask words) and per
+    configuration in a world of 16, and each other's on both sides of contacts found by
+    bisection (python-fcl's there too where it decides every pair in closed form: boxes and
+    spheres, wd and arm6)."""
     from nscdf.collision import compiled
 
     rng = np.random.default_rng(zlib.crc32(f"masks-{sid}".encode()))
@@ -400,4 +401,4 @@ def test_compiled_sincos_is_within_an_ulp_of_libm(rng):
     ulps = np.abs(got - want) / np.spacing(np.abs(want))
     assert ulps.max() <= 1.0, f"{ulps.max()} ulps at x = {x[np.argmax(ulps.max(axis=1))]}"
     assert ulps[-3:].max() == 0.0  # |x| >= 1e5: libm's values
-    assert (got[:, 0] ** 2 + got[:, 1] ** 2 - 1.0).__abs__().max() < 4e-16
+    assert np.abs(got[:, 0] ** 2 + got[:, 1] ** 2 - 1.0).max() < 4e-16
