@@ -191,17 +191,13 @@ def test_compiled_equals_batched_exactly(sid):
         assert comp.in_collision(q[:50], World(s.id, [Obstacle(s.family, g)])).all()
 
 
-@pytest.mark.parametrize("sid", ALL)
-def test_compiled_forward_kinematics_equals_the_urdf_model(sid, rng):
-    """The kernel's link frames (joints the system holds constant folded into fixed
-    origins) equal the URDF model's."""
+def _assert_kernel_fk_equals_urdf(s, q):
+    """The compiled kernel's link frames at ``q`` equal the URDF model's (to 1e-12)."""
     from nscdf.collision.compiled import _fk
 
-    s = systems.get(sid)
     M = CompiledChecker(s)._model
     jpar, jchild, jtype, jR, jT, jax, jq, root, lc = M[:9]
     Aq, cq = M[22:24]
-    q = s.sample_uniform(200, rng)
     Rs, ts = s.model.link_frames(s.to_urdf(q, 0.0))
     L = len(lc)
     for b in range(len(q)):
@@ -212,12 +208,18 @@ def test_compiled_forward_kinematics_equals_the_urdf_model(sid, rng):
         np.testing.assert_allclose(Lt, np.stack([t[b] for t in ts]), rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("sid", ALL)
+def test_compiled_forward_kinematics_equals_the_urdf_model(sid, rng):
+    """The kernel's link frames (joints the system holds constant folded into fixed
+    origins) equal the URDF model's."""
+    s = systems.get(sid)
+    _assert_kernel_fk_equals_urdf(s, s.sample_uniform(200, rng))
+
+
 def test_compiled_forward_kinematics_for_negative_and_general_axes(rng):
     """The kernel's unit-axis shortcut (x, y or z, either sign) and its general Rodrigues
     path give the URDF model's link frames: arm6 with one axis negated and one tilted."""
     import dataclasses
-
-    from nscdf.collision.compiled import _fk
 
     def edit_axes(model):
         names = [j.name for j in model.movable_joints]
@@ -227,20 +229,9 @@ def test_compiled_forward_kinematics_for_negative_and_general_axes(rng):
         return dataclasses.replace(model, joints=joints)
 
     s = _variant("arm6", edit_axes)
-    M = CompiledChecker(s)._model
-    jpar, jchild, jtype, jR, jT, jax, jq, root, lc = M[:9]
-    kinds = set(jtype.tolist())
+    kinds = set(CompiledChecker(s)._model[2].tolist())  # joint types
     assert kinds & {1, 4} and kinds & {7, 10, 13, 16, 19, 22}  # both paths are used
-    Aq, cq = M[22:24]
-    q = s.sample_uniform(100, rng)
-    Rs, ts = s.model.link_frames(s.to_urdf(q, 0.0))
-    L = len(lc)
-    for b in range(len(q)):
-        LR, Lt = np.zeros((L, 3, 3)), np.zeros((L, 3))
-        LR[root] = np.eye(3)
-        _fk(Aq @ q[b] + cq, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, np.zeros((3, 3)))
-        np.testing.assert_allclose(LR, np.stack([R[b] for R in Rs]), rtol=0, atol=1e-12)
-        np.testing.assert_allclose(Lt, np.stack([t[b] for t in ts]), rtol=0, atol=1e-12)
+    _assert_kernel_fk_equals_urdf(s, s.sample_uniform(100, rng))
 
 
 def _variant(system_id, edit):
