@@ -66,7 +66,7 @@ _IN_COLLISION, _PER_OBSTACLE, _SELF = 0, 1, 2
 _EPS_CULL = 1e-9  # bounding-sphere slack, as in the numpy checker
 #: configurations per kernel call when a batch is split over threads
 _CHUNK = 2048
-#: boxes: interval masks (:func:`_interval_masks`) in kernel calls with at least
+#: interval masks of the obstacles' boxes (:func:`_interval_masks`) in kernel calls with at least
 #: ``_MASK_MIN_N`` obstacles and ``_MASK_MIN_CHECKS`` configuration x obstacle pairs (below,
 #: building them cost more than they saved: wd, one thread, paired)
 _MASK_MIN_N, _MASK_MIN_CHECKS = 8, 4096
@@ -319,7 +319,7 @@ def _pair(
 # --------------------------------------------------------------------- kinematics
 # pi / 2 in three parts of 33, 33 and 53 bits (k * part exact for |k| < 2**20), and the
 # Taylor coefficients of sin and cos to degree 17 and 16: on |r| <= pi / 4 the truncation
-# is below 1e-19, so the error is the rounding of Horner's scheme
+# is below 3e-18 (cos; 1e-19 sin), so the error is the rounding of Horner's scheme
 _TWO_OVER_PI = 0.6366197723675814
 _PIO2_1, _PIO2_2, _PIO2_3 = 1.5707963267341256, 6.077100506303966e-11, 2.0222662487959506e-21
 
