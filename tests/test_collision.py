@@ -203,7 +203,7 @@ def _assert_kernel_fk_equals_urdf(s, q):
     for b in range(len(q)):
         LR, Lt = np.zeros((L, 3, 3)), np.zeros((L, 3))
         LR[root] = np.eye(3)
-        _fk(Aq @ q[b] + cq, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, np.zeros((3, 3)))
+        _fk(Aq @ q[b] + cq, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt)
         np.testing.assert_allclose(LR, np.stack([R[b] for R in Rs]), rtol=0, atol=1e-12)
         np.testing.assert_allclose(Lt, np.stack([t[b] for t in ts]), rtol=0, atol=1e-12)
 

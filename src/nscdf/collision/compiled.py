@@ -348,75 +348,79 @@ def _sincos(x):
 
 
 @njit(inline="always", **_JIT)
-def _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, tmp):
+def _spin(t0, t1, t2, unit, cs, s, A00, A01, A02, A10, A11, A12, A20, A21, A22):
+    """Row ``(t0, t1, t2)`` of a frame times a revolute joint's rotation: about the unit
+    axis ``unit`` (0 x, 1 y, 2 z; ``s`` the sine times the axis' sign), else the
+    Rodrigues matrix ``A``."""
+    if unit == 0:
+        return t0, t1 * cs + t2 * s, t1 * -s + t2 * cs
+    if unit == 1:
+        return t0 * cs + t2 * -s, t1, t0 * s + t2 * cs
+    if unit == 2:
+        return t0 * cs + t1 * s, t0 * -s + t1 * cs, t2
+    return (t0 * A00 + t1 * A10 + t2 * A20, t0 * A01 + t1 * A11 + t2 * A21,
+            t0 * A02 + t1 * A12 + t2 * A22)
+
+
+@njit(inline="always", **_JIT)
+def _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt):
     """Link frames for URDF joint values ``jv`` (J,) (root frame preset to the identity).
     ``jtype``: 0 fixed, 1 revolute, 2 prismatic; plus 3 where the joint's origin has no
     rotation (the parent's rotation is copied, not multiplied); plus 6 (x), 12 (y) or 18
     (z) for a revolute joint about a unit axis (``jax[k]`` is +-1 there: the rotation's
     zero entries are not multiplied, its entry 1 is exact where the general formula's
-    ``cos + (1 - cos)`` may round by an ulp; arm6 FK 3 % faster)."""
+    ``cos + (1 - cos)`` may round by an ulp; arm6 FK 3 % faster). Each joint reads its
+    parent's frame into scalars and writes its child's frame once: computed through the
+    arrays (which may alias), every product waited on the stores before it (FK alone, per
+    configuration: sc3 113 -> 58 ns, wd 172 -> 108 ns, arm6 187 -> 181 ns; the same floats,
+    bit for bit)."""
     for k in range(jpar.shape[0]):
         p, ch = jpar[k], jchild[k]
         ty = jtype[k]
         unit = ty // 6 - 1  # the unit axis of a revolute joint, -1: a general axis
         ty -= 6 * (unit + 1)
+        p00, p01, p02 = LR[p, 0, 0], LR[p, 0, 1], LR[p, 0, 2]
+        p10, p11, p12 = LR[p, 1, 0], LR[p, 1, 1], LR[p, 1, 2]
+        p20, p21, p22 = LR[p, 2, 0], LR[p, 2, 1], LR[p, 2, 2]
+        o0, o1, o2 = jT[k, 0], jT[k, 1], jT[k, 2]
+        x0 = Lt[p, 0] + p00 * o0 + p01 * o1 + p02 * o2
+        x1 = Lt[p, 1] + p10 * o0 + p11 * o1 + p12 * o2
+        x2 = Lt[p, 2] + p20 * o0 + p21 * o1 + p22 * o2
         if ty >= 3:  # the joint's origin has no rotation: the parent's frame, moved
             ty -= 3
-            for a in range(3):
-                Lt[ch, a] = Lt[p, a] + LR[p, a, 0] * jT[k, 0] + LR[p, a, 1] * jT[k, 1] + LR[p, a, 2] * jT[k, 2]
-                for c in range(3):
-                    tmp[a, c] = LR[p, a, c]
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = p00, p01, p02, p10, p11, p12, p20, p21, p22
         else:
-            for a in range(3):
-                Lt[ch, a] = Lt[p, a] + LR[p, a, 0] * jT[k, 0] + LR[p, a, 1] * jT[k, 1] + LR[p, a, 2] * jT[k, 2]
-                for c in range(3):
-                    tmp[a, c] = LR[p, a, 0] * jR[k, 0, c] + LR[p, a, 1] * jR[k, 1, c] + LR[p, a, 2] * jR[k, 2, c]
+            j00, j01, j02 = jR[k, 0, 0], jR[k, 0, 1], jR[k, 0, 2]
+            j10, j11, j12 = jR[k, 1, 0], jR[k, 1, 1], jR[k, 1, 2]
+            j20, j21, j22 = jR[k, 2, 0], jR[k, 2, 1], jR[k, 2, 2]
+            r00, r01, r02 = p00 * j00 + p01 * j10 + p02 * j20, p00 * j01 + p01 * j11 + p02 * j21, p00 * j02 + p01 * j12 + p02 * j22
+            r10, r11, r12 = p10 * j00 + p11 * j10 + p12 * j20, p10 * j01 + p11 * j11 + p12 * j21, p10 * j02 + p11 * j12 + p12 * j22
+            r20, r21, r22 = p20 * j00 + p21 * j10 + p22 * j20, p20 * j01 + p21 * j11 + p22 * j21, p20 * j02 + p21 * j12 + p22 * j22
         if ty == 2:  # prismatic: translate along the rotated axis
             x = jv[jq[k]]
-            for a in range(3):
-                Lt[ch, a] += x * (tmp[a, 0] * jax[k, 0] + tmp[a, 1] * jax[k, 1] + tmp[a, 2] * jax[k, 2])
-        if ty != 1:
-            for a in range(3):
-                for c in range(3):
-                    LR[ch, a, c] = tmp[a, c]
-            continue
-        # revolute: R_joint @ Rodrigues(axis, x)
-        x = jv[jq[k]]
-        ux, uy, uz = jax[k, 0], jax[k, 1], jax[k, 2]
-        cs, sn = _sincos(x)
-        if unit == 0:
-            s = ux * sn
-            for a in range(3):
-                t0, t1, t2 = tmp[a, 0], tmp[a, 1], tmp[a, 2]
-                LR[ch, a, 0] = t0
-                LR[ch, a, 1] = t1 * cs + t2 * s
-                LR[ch, a, 2] = t1 * -s + t2 * cs
-            continue
-        if unit == 1:
-            s = uy * sn
-            for a in range(3):
-                t0, t1, t2 = tmp[a, 0], tmp[a, 1], tmp[a, 2]
-                LR[ch, a, 0] = t0 * cs + t2 * -s
-                LR[ch, a, 1] = t1
-                LR[ch, a, 2] = t0 * s + t2 * cs
-            continue
-        if unit == 2:
-            s = uz * sn
-            for a in range(3):
-                t0, t1, t2 = tmp[a, 0], tmp[a, 1], tmp[a, 2]
-                LR[ch, a, 0] = t0 * cs + t1 * s
-                LR[ch, a, 1] = t0 * -s + t1 * cs
-                LR[ch, a, 2] = t2
-            continue
-        C = 1.0 - cs
-        A00, A01, A02 = cs + ux * ux * C, ux * uy * C - uz * sn, ux * uz * C + uy * sn
-        A10, A11, A12 = uy * ux * C + uz * sn, cs + uy * uy * C, uy * uz * C - ux * sn
-        A20, A21, A22 = uz * ux * C - uy * sn, uz * uy * C + ux * sn, cs + uz * uz * C
-        for a in range(3):
-            t0, t1, t2 = tmp[a, 0], tmp[a, 1], tmp[a, 2]
-            LR[ch, a, 0] = t0 * A00 + t1 * A10 + t2 * A20
-            LR[ch, a, 1] = t0 * A01 + t1 * A11 + t2 * A21
-            LR[ch, a, 2] = t0 * A02 + t1 * A12 + t2 * A22
+            ux, uy, uz = jax[k, 0], jax[k, 1], jax[k, 2]
+            x0 += x * (r00 * ux + r01 * uy + r02 * uz)
+            x1 += x * (r10 * ux + r11 * uy + r12 * uz)
+            x2 += x * (r20 * ux + r21 * uy + r22 * uz)
+        elif ty == 1:  # revolute: R_joint @ Rodrigues(axis, x)
+            ux, uy, uz = jax[k, 0], jax[k, 1], jax[k, 2]
+            cs, sn = _sincos(jv[jq[k]])
+            if unit >= 0:
+                s = (ux if unit == 0 else (uy if unit == 1 else uz)) * sn
+                A00 = A01 = A02 = A10 = A11 = A12 = A20 = A21 = A22 = 0.0
+            else:
+                s = sn
+                C = 1.0 - cs
+                A00, A01, A02 = cs + ux * ux * C, ux * uy * C - uz * sn, ux * uz * C + uy * sn
+                A10, A11, A12 = uy * ux * C + uz * sn, cs + uy * uy * C, uy * uz * C - ux * sn
+                A20, A21, A22 = uz * ux * C - uy * sn, uz * uy * C + ux * sn, cs + uz * uz * C
+            r00, r01, r02 = _spin(r00, r01, r02, unit, cs, s, A00, A01, A02, A10, A11, A12, A20, A21, A22)
+            r10, r11, r12 = _spin(r10, r11, r12, unit, cs, s, A00, A01, A02, A10, A11, A12, A20, A21, A22)
+            r20, r21, r22 = _spin(r20, r21, r22, unit, cs, s, A00, A01, A02, A10, A11, A12, A20, A21, A22)
+        LR[ch, 0, 0], LR[ch, 0, 1], LR[ch, 0, 2] = r00, r01, r02
+        LR[ch, 1, 0], LR[ch, 1, 1], LR[ch, 1, 2] = r10, r11, r12
+        LR[ch, 2, 0], LR[ch, 2, 1], LR[ch, 2, 2] = r20, r21, r22
+        Lt[ch, 0], Lt[ch, 1], Lt[ch, 2] = x0, x1, x2
 
 
 @njit(inline="always", **_JIT)
@@ -469,7 +473,6 @@ def _make_kernel(family_id: int):
         capw = np.zeros((L, 6))
         W = np.zeros((P, 12))
         have = np.zeros(P, dtype=np.bool_)
-        tmp = np.zeros((3, 3))
         # obstacle columns: centre, bounding radius, half extents (boxes)
         hits = np.zeros(N, dtype=np.bool_)
         near = np.zeros(N)
@@ -514,7 +517,7 @@ def _make_kernel(family_id: int):
                 for d in range(D):
                     v += Aq[j, d] * q[b, d]
                 jv[j] = v
-            _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt, tmp)
+            _fk(jv, jpar, jchild, jtype, jR, jT, jax, jq, LR, Lt)
             for lk in range(L):
                 if lpe[lk] == lps[lk]:
                     continue
@@ -553,6 +556,12 @@ def _make_kernel(family_id: int):
                             if not have[j]:
                                 _pose(j, pl, pR, pT, pid, LR, Lt, W)
                                 have[j] = True
+                            # the primitives' bounding spheres first, as for mr's robot
+                            # pairs (box-box and cylinder tests cost several times more)
+                            dx, dy, dz = W[i, 0] - W[j, 0], W[i, 1] - W[j, 1], W[i, 2] - W[j, 2]
+                            rr = pbound[i] + pbound[j]
+                            if dx * dx + dy * dy + dz * dz > rr * rr + _EPS_CULL:
+                                continue
                             s = _pair(
                                 K[i], W[i, 0], W[i, 1], W[i, 2], W[i, 3], W[i, 4], W[i, 5], W[i, 6], W[i, 7],
                                 W[i, 8], W[i, 9], W[i, 10], W[i, 11], S[i, 0], S[i, 1], S[i, 2],
