@@ -715,17 +715,21 @@ def test_corridor_straight_certificate_is_the_program_optimum():
     assert sol.ok and sol.status != "straight" and sol.length > np.sqrt(2) + 1e-3
 
 
-def test_corridor_pull_is_certified_optimal():
+@pytest.mark.parametrize("pull", [{}, {"pull_check": 10, "pull_relax": 1.0},
+                                  {"pull_check": 1, "pull_relax": 1.6}],
+                         ids=["default", "gauss-seidel", "relaxed-1.6"])
+def test_corridor_pull_is_certified_optimal(pull):
     """The string-pulled path (``pull``, the default) is returned only with a dual bound
     within ``pull_tol`` of its length: that bound never exceeds cvxpy's optimum, the length
     equals it, the points lie in their lenses and limits. Random corridors pruned as the
     planner prunes its own (non-consecutive balls overlap less): most certify, the others
     are solved by the conic program (the sweeps stall where the optimum passes a point
-    common to three balls)."""
+    common to three balls). The same with plain Gauss-Seidel sweeps and with strongly
+    over-relaxed ones (the certificate does not depend on how the points got there)."""
     from nscdf.plan.pbrm import _BALL, _prune_corridor
 
     rng = np.random.default_rng(21)
-    pulled, cvx = CorridorSolver(straight=False), CorridorSolver("cvxpy", straight=False)
+    pulled, cvx = CorridorSolver(straight=False, **pull), CorridorSolver("cvxpy", straight=False)
     statuses = []
     for start, goal, c, r, lower, upper in corridor_cases(rng, 40, 4, 25):
         c, r, _ = _prune_corridor(c, r, np.full(len(r) - 1, _BALL, dtype=np.int8))
@@ -747,6 +751,11 @@ def test_corridor_pull_is_certified_optimal():
     assert statuses.count("certified") >= 20 and "Solved" in statuses, statuses
     with pytest.raises(ValueError, match="pull_tol"):
         CorridorSolver(pull_tol=0.0)
+    for bad in (0.9, 2.0, float("nan")):
+        with pytest.raises(ValueError, match="pull_relax"):
+            CorridorSolver(pull_relax=bad)
+    with pytest.raises(ValueError, match="pull_check"):
+        CorridorSolver(pull_check=0)
 
 
 def test_lens_kernels_match_cvxpy():

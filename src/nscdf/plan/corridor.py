@@ -368,13 +368,20 @@ class CorridorSolver:
         pull: certified string pulling before any conic program (module docstring);
             default True for ``"clarabel"`` and False for ``"cvxpy"`` (the reference).
         pull_tol: relative optimality gap the pulled path must be certified within.
-        pull_sweeps: sweeps before the pull gives up (checked every 10).
+        pull_sweeps: sweeps before the pull gives up.
+        pull_check: sweeps between two evaluations of the dual bound (each costs about a
+            sweep; a corridor stops at the first evaluation that certifies it).
+        pull_relax: over-relaxation of the sweeps' moves, in [1, 2) (1: plain Gauss-Seidel;
+            :func:`~nscdf.plan._kernels._pull_sweeps`). The defaults (4, 1.25) against (10,
+            1.0): PBRM*'s optimize phase 1.4-1.5x faster in total on wd paper queries (fewer
+            corridors left to the conic program), 1.02-1.1x on sc3 and sc4, paths the same
+            to 3e-7 (paired, docs/design.md).
     """
 
     def __init__(self, backend: str = "clarabel", shrink: float = 1e-7, tol: float = 1e-12,
                  straight: bool = True, reduce: bool = True, bend_sweeps: int = 20,
                  max_rounds: int = 8, pull: bool | None = None, pull_tol: float = 1e-6,
-                 pull_sweeps: int = 80) -> None:
+                 pull_sweeps: int = 80, pull_check: int = 4, pull_relax: float = 1.25) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"unknown corridor backend {backend!r}; choose one of {BACKENDS}")
         if bend_sweeps < 0 or max_rounds < 1:
@@ -383,6 +390,12 @@ class CorridorSolver:
         if not (0.0 < pull_tol < 1.0) or pull_sweeps < 1:
             raise ValueError(f"pull_tol must be in (0, 1) and pull_sweeps >= 1, got {pull_tol}, "
                              f"{pull_sweeps}")
+        if not (isinstance(pull_check, int) and pull_check >= 1):
+            raise ValueError(f"pull_check must be a positive integer, got {pull_check!r}")
+        if not (1.0 <= pull_relax < 2.0):
+            raise ValueError(f"pull_relax must be in [1, 2), got {pull_relax}")
+        self.pull_check = int(pull_check)
+        self.pull_relax = float(pull_relax)
         self.pull = backend == "clarabel" if pull is None else bool(pull)
         self.pull_tol = float(pull_tol)
         self.pull_sweeps = int(pull_sweeps)
@@ -489,7 +502,8 @@ class CorridorSolver:
             X = np.empty((n - 1, dim))
             code, length, bound = straight_or_pulled(
                 start, goal, centres, radii, self.shrink, lower, upper,
-                self.tol, self.pull_tol, self.pull_sweeps if self.pull else 0, X)
+                self.tol, self.pull_tol, self.pull_sweeps if self.pull else 0, self.pull_check,
+                self.pull_relax, X)
             if code >= 0:
                 return CorridorSolution(np.vstack([start, X, goal]), length, True,
                                         ("straight", "certified")[code], self.backend,
@@ -529,7 +543,8 @@ class CorridorSolver:
         within ``pull_sweeps``, a point outside the limits, or the containment check)."""
         X = np.empty((len(radii) - 1, len(start)))
         status, length, bound, _ = pull_corridor(start, goal, centres, radii, self.shrink, lower,
-                                                 upper, self.pull_tol, 10, self.pull_sweeps, X)
+                                                 upper, self.pull_tol, self.pull_check,
+                                                 self.pull_sweeps, self.pull_relax, X)
         if status != 1:
             return None
         X, n_proj, ok = self._verify(X, centres, radii, lower, upper)

@@ -948,7 +948,7 @@ class PBRMPlanner:
         adj, chains = self._chains
         args = (self.cover_segments, *adj, self._edge_alive, *chains)
         tail = (_BALL, _SEGMENT, OVERLAP_TOL, co.shrink, self.lower, self.upper, co.tol,
-                co.pull_tol, co.pull_sweeps if co.pull else 0, need)
+                co.pull_tol, co.pull_sweeps if co.pull else 0, co.pull_check, co.pull_relax, need)
         status, path, c, r, n_need = optimise_corridor(
             centres, radii, joins, ids, *args, traced, extra_ptr, extra_c, extra_r, *tail)
         if status == 1:  # joins without a stored chain: traced now, in one call
