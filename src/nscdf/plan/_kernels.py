@@ -455,8 +455,8 @@ def _pull_sweeps(start, goal, centres, radii, shrink, sweeps, X, e, y, tmp, omeg
 
     ``omega`` > 1 over-relaxes each move (``x + omega (x_new - x)``, projected back into
     the lens): the points of a bent string travel along the corridor over many sweeps, and
-    overshooting each move carries them further per sweep (1.25: 20-28 % fewer sweeps to
-    certify on recorded sc3, sc4, mr and wd corridors). A move may then lengthen the path;
+    overshooting each move carries them further per sweep (1.25: 11-28 % fewer sweeps on
+    average to certify the pulled runs of benchmark corridors of sc3, sc4, mr and wd). A move may then lengthen the path;
     the caller's dual bound certifies the result whatever the steps were."""
     n, d = centres.shape
     L = n - 1

@@ -390,7 +390,8 @@ class CorridorSolver:
         if not (0.0 < pull_tol < 1.0) or pull_sweeps < 1:
             raise ValueError(f"pull_tol must be in (0, 1) and pull_sweeps >= 1, got {pull_tol}, "
                              f"{pull_sweeps}")
-        if not (isinstance(pull_check, int) and pull_check >= 1):
+        if isinstance(pull_check, bool) or not (isinstance(pull_check, (int, np.integer))
+                                                  and pull_check >= 1):
             raise ValueError(f"pull_check must be a positive integer, got {pull_check!r}")
         if not (1.0 <= pull_relax < 2.0):
             raise ValueError(f"pull_relax must be in [1, 2), got {pull_relax}")
