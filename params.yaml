@@ -112,6 +112,7 @@ benchmark:
     max_repairs: 10          # lazy repairs of a path python-fcl rejects (0: return it as is)
     lazy_links: true         # trace query links only as the search needs them (false: all first)
     hybrid_shortcut: true    # PBRM* shortens its checked (hybrid) path pieces (false: program only)
+    compiled_query: true     # a query in one compiled call (learned field, fastest checker; false: op by op)
 
 validate:
   n_obstacles: ${scales.${scale}.validate.n_obstacles}   # unseen geometry vectors (App. C: 10)

@@ -533,3 +533,65 @@ def test_hybrid_checker_is_set_up_offline_not_in_the_first_query(sc3, sc3_pbrm, 
     for a, b in sc3_queries:
         star.plan(a, b)
     assert not made
+
+
+def test_one_call_query_answers_as_the_op_by_op_query(sc3):
+    """PBRM and PBRM* with a learned field (numba small batches) and the compiled hybrid
+    checker answer a query in one compiled call (nscdf.plan._fused): path, length,
+    corridor, collision-check count and repairs are those of the op-by-op query, including
+    queries it leaves to that query (its fall-backs) and after repairs rebuilt the tables."""
+    import torch
+
+    from nscdf.learn.field import NeuralSCDF
+    from nscdf.learn.model import SCDFNet
+
+    torch.manual_seed(0)
+    obs = SCDFNet(3, 4, 128, mean=np.r_[0.0, 0.0, 0.9, 0.3, 0.2, 0.3, 0.08],
+                  std=np.r_[1.5, 1.5, 0.5, 0.3, 0.3, 0.3, 0.1])
+    slf = SCDFNet(3, 0, 32, mean=np.zeros(3), std=np.ones(3))
+    rng = np.random.default_rng(5)
+    pts = sc3.sample_uniform(4000, rng)
+    g = np.asarray(SC3_WORLD.obstacles[0].g, dtype=float)[None]
+    with torch.no_grad():  # lift the random networks: positive on about 70 % of the box
+        obs.net[-1].weight *= 10.0
+        obs.net[-1].bias -= float(np.quantile(NeuralSCDF(obs, g, None)(pts), 0.3))
+        slf.net[-1].bias += 10.0
+    field = NeuralSCDF(obs, g, slf, margin=0.05)
+    kw = {"n_balls": 60, "seed": 1, "hybrid_vertices": 20, "bridge_time": 0.0, "rrt_time": 0.02,
+          "max_repairs": 2}
+    rm = make_planner("pbrm", sc3, SC3_WORLD, field=field, **kw).roadmap
+    queries = make_queries(sc3, SC3_WORLD, 16, np.random.default_rng(9))
+    v = field(np.vstack([q for pair in queries for q in pair]))
+    assert (v < field.margin).any() and (v > field.margin).any()  # hybrid and traced ends
+    left = {}
+    for name in ("pbrm_star", "pbrm"):
+        fused, plain = (make_planner(name, sc3, SC3_WORLD, field=field, roadmap=rm,
+                                     compiled_query=c, **kw) for c in (True, False))
+        assert fused._backend.impl._fused is not None and plain._backend.impl._fused is None
+        impl = fused._backend.impl
+        answered = []
+        one_call = impl._plan_fused
+        impl._plan_fused = lambda *a, f=one_call, seen=answered: seen.append(f(*a)) or seen[-1]
+        for a, b in queries:
+            for checked in (False, True):
+                if checked:  # the planner's own query, both ends linked by checked segments
+                    r1, r2 = impl.plan(a, b, checked_ends=True), plain._backend.impl.plan(
+                        a, b, checked_ends=True)
+                else:  # the user's query: exact re-check and repairs
+                    r1, r2 = fused.plan(a, b), plain.plan(a, b)
+                assert (r1.success, r1.message, r1.n_collision_checks) == (
+                    r2.success, r2.message, r2.n_collision_checks)
+                assert r1.fcl_collision_free == r2.fcl_collision_free
+                assert set(r1.phases_ms) == set(r2.phases_ms)
+                if r1.success:
+                    np.testing.assert_array_equal(r1.path, r2.path)
+                    assert r1.length == r2.length
+                    np.testing.assert_array_equal(r1.corridor_centres, r2.corridor_centres)
+                    np.testing.assert_array_equal(r1.corridor_radii, r2.corridor_radii)
+                    assert r1.time_ms >= sum(v for k, v in r1.phases_ms.items() if k != "repair")
+        n_one = sum(r is not None for r in answered)
+        assert n_one >= 8, (name, n_one, len(answered))  # most queries in one call
+        left[name] = len(answered) - n_one
+        assert impl._alive.sum() == plain._backend.impl._alive.sum()
+        assert impl._alive.sum() < rm.n_balls  # repairs rebuilt the tables on the way
+    assert left["pbrm_star"] >= 1  # and some left to the op-by-op query (conic runs, ...)

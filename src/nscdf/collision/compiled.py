@@ -1229,6 +1229,20 @@ class CompiledChecker:
         return (G, err, self._fixed_hit(G, err), self._seg_feasibility, self.system._limits_tol,
                 float(resolution))
 
+    def kernel_bundle(self, world: World, resolution: float) -> tuple | None:
+        """The segment and shortcut kernels' arguments for one world and resolution, for a
+        planner calling them from its own compiled code (:mod:`nscdf.plan._fused`):
+        ``(resolution, fmask, flo, fhi, G, family, model, moving links, fixed hits, err,
+        lower, upper)`` (the last two the joint limits with the checker's tolerance: rows
+        outside them must go through :meth:`segments_valid`; ``err[0]`` set after a call:
+        :meth:`segments_valid` raises), or None without a compiled segment form."""
+        bound = self._bound_world(world, resolution)
+        if bound is None:
+            return None
+        G, err, fixed, (fmask, flo, fhi), (lo, hi), res = bound
+        return (res, fmask, flo, fhi, G, self._family, self._model, self._moving_links, fixed,
+                err, lo, hi)
+
     def segments_validator(self, world: World, resolution: float):
         """:meth:`segments_valid` for one world and resolution, with the kernel's world
         arguments bound: ``f(a, b, first_only=False) -> (S,) bool``. For callers checking a

@@ -1081,6 +1081,14 @@ class NeuralSCDF:
         )
         return free, int(n_evals)
 
+    def query_kernel_args(self) -> tuple[tuple, int] | None:
+        """The networks as flat arguments of the compiled kernels and the batch size from
+        which this field leaves numba, for a planner composing them in one compiled query
+        (:mod:`nscdf.plan._fused`); None when small batches do not run in numba."""
+        if self.small_batch != "numba":
+            return None
+        return self._kernel_nets, self.torch_threshold
+
     def connect_ends(
         self,
         ends: np.ndarray,

@@ -139,6 +139,10 @@ class PlannerSettings:
             (:meth:`~nscdf.plan.pbrm.PBRMPlanner._shortcut_hybrid`, phase ``shortcut``); the
             pieces inside balls stay the corridor program's. False: the corridor program
             only (the paper's PBRM*, which has no hybrid vertices).
+        compiled_query: PBRM/PBRM* answer a query in one compiled call when the field is
+            the learned one and ``hybrid_checker`` is ``"fastest"`` or ``"compiled"``:
+            the same results as the op-by-op query (:mod:`nscdf.plan._fused`), which False
+            forces (e.g. to compare the two: ``--pbrm compiled_query=false``).
     """
 
     n_balls: int = 250
@@ -159,6 +163,7 @@ class PlannerSettings:
     bridge_components: int = 8
     lazy_links: bool = True
     hybrid_shortcut: bool = True
+    compiled_query: bool = True
 
     def __post_init__(self) -> None:
         self.validate()
@@ -169,7 +174,7 @@ class PlannerSettings:
             if getattr(self, what) not in CHECKERS:
                 raise ValueError(f"unknown {what} {getattr(self, what)!r}; valid: "
                                  f"{', '.join(CHECKERS)}")
-        for what in ("hybrid", "lazy_links", "hybrid_shortcut"):
+        for what in ("hybrid", "lazy_links", "hybrid_shortcut", "compiled_query"):
             if not isinstance(getattr(self, what), (bool, np.bool_)):
                 raise ValueError(f"{what} must be true or false, got {getattr(self, what)!r}")
         for what, low in (("n_balls", 1), ("prm_vertices", 1), ("k_neighbors", 1),
@@ -283,6 +288,12 @@ class _PBRMBackend:
                     f"roadmap (dim {rm.dim}, limits {rm.lower}..{rm.upper}) does not match "
                     f"system {p.system.id}"
                 )
+        fused = None
+        if p.settings.hybrid and p.settings.compiled_query:  # the compiled checker's
+            # kernels, for the one-call query
+            self._checkers()
+            bundle = getattr(self._seg_checker, "kernel_bundle", None)
+            fused = bundle(p.world, p.settings.resolution) if bundle is not None else None
         self.impl = PBRMPlanner(
             p.field, p.system.lower, p.system.upper, p.roadmap,
             k_neighbors=p.settings.k_neighbors, star=self.star,
@@ -292,6 +303,7 @@ class _PBRMBackend:
             path_shortcut=(self._path_shortcut if p.settings.hybrid
                            and p.settings.hybrid_checker in _SEGMENT_CHECKERS else None),
             rrt_bridge_time=p.settings.rrt_bridge_time, lazy_links=p.settings.lazy_links,
+            fused_checker=fused, compiled_query=p.settings.compiled_query,
         )
         if p.settings.hybrid:  # the hybrid checker's set-up (feasibility map, world
             # binding, first-call dispatch) is offline work, not the first query's

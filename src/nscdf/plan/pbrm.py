@@ -135,6 +135,14 @@ class PBRMPlanner:
             compiled calls (:meth:`_optimise_compiled`); a corridor with a run that needs a
             conic program goes through the general code. The same paths as that code,
             which False forces.
+        fused_checker: the compiled checker's kernel arguments for this world
+            (:meth:`nscdf.collision.CompiledChecker.kernel_bundle`), when
+            ``segment_checker`` and ``path_shortcut`` are that checker's segment and
+            shortcut forms: with it and a learned field that runs small batches in numba,
+            a query is answered in one compiled call (:mod:`nscdf.plan._fused`; the same
+            result, a query it does not cover answered op by op).
+        compiled_query: use that call when it is available; False forces the op-by-op
+            query.
     """
 
     def __init__(
@@ -160,6 +168,8 @@ class PBRMPlanner:
         compiled_connect: bool = True,
         lazy_links: bool = True,
         compiled_optimise: bool = True,
+        fused_checker: tuple | None = None,
+        compiled_query: bool = True,
     ) -> None:
         if shortcut and segment_checker is None:
             raise ValueError("shortcut needs a segment_checker (the conventional checker)")
@@ -213,7 +223,56 @@ class PBRMPlanner:
             self._edge_index = {(int(e[k, 0]), int(e[k, 1])): int(k) for k in has}
         self.compiled_optimise = bool(compiled_optimise)
         self._chains = _chain_arrays(roadmap)
+        self._fused_checker = fused_checker if compiled_query else None
+        self._fused = self._fused_arguments()
         self._warm_up()
+
+    def _fused_arguments(self) -> tuple | None:
+        """The static arguments of :func:`~nscdf.plan._fused.fused_query` (after the
+        per-call ones), or None when this planner's query is not the one it composes."""
+        kernel_args = getattr(self.field, "query_kernel_args", None)
+        if (self._fused_checker is None or kernel_args is None or self.search != "apsp"
+                or not self.lazy_links or self._connect_ends is None
+                or self._lazy_compiled is None or self.segment_checker is None
+                or self.shortcut or (self.hybrid_shortcut and self.path_shortcut is None)
+                or not (self.compiled_optimise and self.corridor.straight)):
+            return None
+        nets = kernel_args()
+        from nscdf.plan._fused import monotonic_clock
+
+        clock = monotonic_clock()
+        if nets is None or clock is None:
+            return None
+        nets, torch_threshold = nets
+        adj, chains = self._chains
+        return (self.hybrid_shortcut, self.k_neighbors, OVERLAP_TOL, HYBRID_ENTRY, _BALL,
+                _SEGMENT, self.trace_eps, self.trace_max_steps, int(torch_threshold), 0.9,
+                1e-4, 64, self.lower, self.upper, self._centres, self._radii, self._alive,
+                self.graph.dist, self.graph.pred, self.cover_segments, *adj,
+                self._edge_alive, *chains, *self._fused_checker, *clock, *nets)
+
+    def _plan_fused(self, ends: np.ndarray, star: bool, checked: bool, t0: float
+                    ) -> PlanResult | None:
+        """The query in one compiled call (:mod:`nscdf.plan._fused`); None when the call
+        leaves it to the op-by-op query."""
+        from nscdf.plan._fused import fused_query
+
+        co = self.corridor
+        code, path, length, c, r, n_checks, t = fused_query(
+            ends, math.dist(ends[0].tolist(), ends[1].tolist()), checked, star,
+            float(self.field.margin), co.shrink, co.tol, co.pull_tol,
+            co.pull_sweeps if co.pull else 0, co.pull_check, co.pull_relax, *self._fused)
+        if code:
+            return None
+        t1, t2, t3, t4 = t[1:].tolist()
+        phases = {"connect": (t1 - t0) * 1e3, "search": (t2 - t1) * 1e3,
+                  "optimize": (t3 - t2) * 1e3 if star else 0.0,
+                  "shortcut": (t4 - t3) * 1e3 if star and self.hybrid_shortcut else 0.0}
+        return PlanResult(
+            success=True, path=path, length=float(length), time_ms=(t4 - t0) * 1e3,
+            phases_ms=phases, planner="pbrm_star" if star else "pbrm", corridor_centres=c,
+            corridor_radii=r, n_collision_checks=int(n_checks),
+        )
 
     def _warm_up(self) -> None:
         """Run the query's compiled pieces once on roadmap data, so that their numba
@@ -254,6 +313,9 @@ class PBRMPlanner:
                                     np.ones(2, dtype=np.int64), np.ones(2, dtype=np.bool_),
                                     np.zeros((2, 1)), math.inf, self._centres, self._radii,
                                     self.lower, self.upper, self.trace_eps, self.trace_max_steps)
+        if self._fused is not None and self._radii[i] > 0:  # the one-call query, both ends
+            # at the largest ball's centre
+            self._plan_fused(np.vstack([c, c]), self.star, False, time.perf_counter())
         if self.star:
             self.corridor.warm_up(self.dim)
             if self.compiled_optimise and self._radii[i] > 0:  # a ball join, a traced one
@@ -359,6 +421,7 @@ class PBRMPlanner:
                                           edge_kinds=rm.edge_kinds[self._edge_alive],
                                           chain_ptr=None, chain_centres=None, chain_radii=None))
         self.search = self.search if self.graph.has_apsp else "astar"
+        self._fused = self._fused_arguments()  # the new tables (or none: op by op)
         logger.info("PBRM roadmap repair: %d balls and %d edges invalidated", bad.size, int(drop.sum()))
         return int(bad.size + drop.sum())
 
@@ -519,6 +582,10 @@ class PBRMPlanner:
         goal = self._validate(goal, "goal")
         ends = np.empty((2, self.dim))
         ends[0], ends[1] = start, goal
+        if self._fused is not None:
+            done = self._plan_fused(ends, star, bool(checked_ends), t0)
+            if done is not None:
+                return done
         lazy = self.lazy_links and self.search == "apsp"
         fused = None
         if self._connect_ends is not None:

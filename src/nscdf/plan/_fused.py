@@ -1,0 +1,387 @@
+"""A PBRM / PBRM* query in one compiled call: the learned field's numba kernels, the
+compiled checker's segment and shortcut kernels and the planner's own kernels, composed
+in the order of :meth:`nscdf.plan.PBRMPlanner._plan`.
+
+The query's steps were already compiled one by one; between them the planner spent about a
+third of a warm query in Python (argument checks, array assembly, a dozen dispatches at
+1-3 us each; sc3, quick-scale field). :func:`fused_query` answers the common case, the
+lazy all-pairs search with every end linked by the field or by one checked segment,
+with the same arithmetic in the same order, so the result (path, corridor, collision-check
+count) is the planner's, bit for bit. Anything else (an end the field and the nearest
+checked segments cannot link, start and goal apart in the roadmap, a corridor run that
+needs the conic program, an unusual input) returns code 1 before anything is reported, and
+the planner answers the query op by op from the start.
+
+Phase times are read inside the call from the monotonic clock that ``time.perf_counter``
+reads on Linux (``clock_gettime``, passed in as a function pointer so that the compiled
+code can be cached): the phases of :class:`~nscdf.plan.PlanResult` keep their meaning.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import time
+
+import numpy as np
+from numba import njit, types
+
+from nscdf.collision.compiled import _rows_inside, _segments_kernel, _shortcut_kernel
+from nscdf.learn.field import _nb_chains, _nb_connect, _nb_lazy_links
+from nscdf.plan._kernels import (
+    best_pair,
+    checked_runs,
+    corridor_of,
+    optimise_corridor,
+    polyline_length,
+    predecessor_path,
+    surface_targets,
+)
+
+FALLBACK = 1  # the code of a query the planner answers op by op
+
+
+class _Clock(types.WrapperAddressProtocol):
+    """libc's ``clock_gettime`` as a first-class function of compiled code (int64 clock id,
+    address of an int64[2] timespec)."""
+
+    def __init__(self, address: int) -> None:
+        self._address = address
+
+    def __wrapper_address__(self) -> int:
+        return self._address
+
+    def signature(self):
+        return types.int32(types.int64, types.uint64)
+
+
+def monotonic_clock() -> tuple[_Clock, np.ndarray, int] | None:
+    """``(clock, timespec buffer, clock id)`` for :func:`fused_query`, or None where libc's
+    ``clock_gettime`` or ``time.perf_counter``'s clock id is not available (the planner then
+    answers op by op)."""
+    clock_id = getattr(time, "CLOCK_MONOTONIC", None)
+    if clock_id is None or time.get_clock_info("perf_counter").implementation != "clock_gettime(CLOCK_MONOTONIC)":
+        return None
+    try:
+        fn = ctypes.CDLL(None).clock_gettime
+    except (OSError, AttributeError):
+        return None
+    address = ctypes.cast(fn, ctypes.c_void_p).value
+    return (_Clock(address), np.zeros(2, dtype=np.int64), int(clock_id)) if address else None
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _now(clock, buf, clock_id):
+    """Seconds on the clock of ``time.perf_counter``."""
+    clock(clock_id, buf.ctypes.data)
+    return buf[0] + buf[1] * 1e-9
+
+
+@njit(cache=True, nogil=True)
+def fused_query(ends, d_sg, checked, star, margin, shrink, lens_tol, pull_tol, pull_sweeps,
+                pull_check, pull_relax,
+                hybrid_short, k, tol, entry, ball, segment, eps, max_steps, torch_threshold,
+                step_fraction, chain_eps, max_balls,
+                lower, upper, centres, radii, alive, table, pred,
+                cover, adj_ptr, adj_v, adj_e, edge_alive, chain_ptr, chain_c, chain_r,
+                res, fmask, flo, fhi, G, family, model, moving, fixed_hit, err, lo_tol, hi_tol,
+                clock, clock_buf, clock_id,
+                a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two):
+    """One PBRM (``star`` False) or PBRM* query, as ``PBRMPlanner._plan`` with lazy links,
+    the all-pairs search, the field's compiled connect step, checked hybrid links and
+    shortcuts by the compiled checker and the compiled corridor optimisation.
+
+    Args:
+        ends: (2, D) start and goal, validated; d_sg: their distance (``math.dist``).
+        checked: both ends hybrid (``checked_ends``).
+        margin: the field's margin.
+        shrink ... pull_relax: the corridor solver's settings (``pull_sweeps`` 0: no pull).
+        hybrid_short: PBRM* shortens its checked path pieces (``hybrid_shortcut``).
+        k, tol, entry, ball, segment: neighbours, overlap tolerance, ``HYBRID_ENTRY``, the
+            join codes.
+        eps, max_steps, torch_threshold: sphere tracing, and the batch size from which the
+            field's wrappers leave numba.
+        step_fraction, chain_eps, max_balls: ``trace_chains``' defaults.
+        lower, upper, centres, radii, alive, table, pred: limits, roadmap, all-pairs
+            distances and predecessors.
+        cover ... chain_r: stored chains (``optimise_corridor``).
+        res ... hi_tol: the compiled checker's bound world (its segment validator).
+        clock, clock_buf, clock_id: :func:`monotonic_clock`.
+        a1 ... two: the learned field's networks (``NeuralSCDF._kernel_nets``).
+
+    Returns:
+        ``(code, path, length, corridor centres, corridor radii, collision checks,
+        times (5,))``: code 0 answered (times: start, connect, search, optimize and shortcut
+        ends), 1 answer the query op by op.
+    """
+    d = ends.shape[1]
+    m = centres.shape[0]
+    times = np.zeros(5)
+    times[0] = _now(clock, clock_buf, clock_id)
+    empty_c = np.zeros((0, d))
+    empty_r = np.zeros(0)
+    if m == 0 or 2 * k >= torch_threshold:
+        return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+    fv, r_ends, dist, links, n_links, tried, n_tried, _, _ = _nb_connect(
+        ends, lower, upper, centres, radii, alive, k, tol, checked, False, margin, eps,
+        max_steps, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42,
+        two)
+    n_checks = 2
+    hybrid = np.empty(2, dtype=np.bool_)
+    r_se = np.zeros(2)
+    for i in range(2):
+        hybrid[i] = checked or r_ends[i] <= 0
+        r_se[i] = 0.0 if hybrid[i] else max(r_ends[i], 0.0)
+    direct = d_sg < r_se[0] + r_se[1] - tol
+    bound = d_sg if direct else np.inf
+    # ---- links: ball intersections, one checked segment of a hybrid end, lazy traced links
+    kmax = max(links.shape[1], tried.shape[1], 1)
+    nodes = np.zeros((2, kmax), dtype=np.int64)
+    n_nodes = np.zeros(2, dtype=np.int64)
+    kinds = np.full(2, ball, dtype=np.int64)
+    deferred = np.zeros(2, dtype=np.bool_)
+    has_wpt = np.zeros(2, dtype=np.bool_)
+    wpt = np.zeros((2, d))
+    for i in range(2):
+        if n_links[i]:
+            n_nodes[i] = n_links[i]
+            nodes[i, : n_links[i]] = links[i, : n_links[i]]
+            continue
+        kinds[i] = segment
+        t = tried[i, : n_tried[i]]
+        if not hybrid[i]:
+            deferred[i] = True
+            continue
+        if t.shape[0] == 0:
+            return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+        a, targets = surface_targets(ends[i], centres, radii, dist[i], t, entry)
+        if not _rows_inside(a, targets, lo_tol, hi_tol):
+            return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+        free = np.zeros(t.shape[0], dtype=np.bool_)
+        _segments_kernel(a, targets, res, True, fmask, flo, fhi, G, family, model, moving,
+                         fixed_hit, err, free)
+        if err[0]:
+            return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+        n_checks += t.shape[0]
+        for s in range(t.shape[0]):
+            if free[s]:
+                nodes[i, 0] = t[s]
+                n_nodes[i] = 1
+                has_wpt[i] = True
+                wpt[i] = targets[s]
+                break
+        if n_nodes[i] == 0:  # the planner's fall-backs (more surfaces, RRT)
+            return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+    if deferred[0] or deferred[1]:
+        kc = 0
+        for i in range(2):
+            kc = max(kc, n_tried[i] if deferred[i] else n_nodes[i])
+        if 2 * kc >= torch_threshold:
+            return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+        cand = np.zeros((2, kc), dtype=np.int64)
+        w = np.zeros((2, kc))
+        n_cand = np.zeros(2, dtype=np.int64)
+        for i in range(2):
+            nc = n_tried[i] if deferred[i] else n_nodes[i]
+            for j in range(nc):
+                c = tried[i, j] if deferred[i] else nodes[i, j]
+                cand[i, j] = c
+                w[i, j] = dist[i, c]
+            n_cand[i] = nc
+        st, n_evals = _nb_lazy_links(ends, fv, table, cand, n_cand, deferred, w, bound, centres,
+                                     radii, lower, upper, margin, eps, max_steps, a1, c1, w21,
+                                     b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42,
+                                     b42, two)
+        n_checks += n_evals
+        for i in range(2):
+            if not deferred[i]:
+                continue
+            n = 0
+            for j in range(n_tried[i]):
+                if st[i, j] == 1:
+                    nodes[i, n] = tried[i, j]
+                    n += 1
+            n_nodes[i] = n
+            if n == 0 and not direct:
+                return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+    if not direct and (n_nodes[0] == 0 or n_nodes[1] == 0):
+        return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+    times[1] = _now(clock, clock_buf, clock_id)
+    # ---- search over the all-pairs table
+    best_cost = bound
+    route = np.zeros(0, dtype=np.int64)
+    found = direct
+    if n_nodes[0] and n_nodes[1]:
+        s_nodes, g_nodes = nodes[0, : n_nodes[0]], nodes[1, : n_nodes[1]]
+        s_w = np.empty(n_nodes[0])
+        g_w = np.empty(n_nodes[1])
+        for j in range(n_nodes[0]):
+            s_w[j] = dist[0, s_nodes[j]]
+        for j in range(n_nodes[1]):
+            g_w[j] = dist[1, g_nodes[j]]
+        cost, bs, bg = best_pair(table, s_nodes, s_w, g_nodes, g_w)
+        if cost < best_cost:
+            s, g = s_nodes[bs], g_nodes[bg]
+            route = predecessor_path(pred[s], s, g)
+            found = True
+    if not found:  # apart in the roadmap: the planner's bridge or its failure
+        return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+    times[2] = _now(clock, clock_buf, clock_id)
+    cc, cr, joins, node_ids, length = corridor_of(ends[0], ends[1], r_se[0], r_se[1], route,
+                                                  centres, radii, kinds[0], kinds[1], ball,
+                                                  segment, tol)
+    # hybrid waypoints: a small ball inside the entered roadmap ball
+    e0 = route.shape[0] > 0 and has_wpt[0] and radii[route[0]] > 0
+    e1 = route.shape[0] > 0 and has_wpt[1] and radii[route[route.shape[0] - 1]] > 0
+    if e0 or e1:
+        n = cr.shape[0]
+        n2 = n + e0 + e1
+        c2_ = np.empty((n2, d))
+        r2_ = np.empty(n2)
+        j2 = np.empty(n2 - 1, dtype=joins.dtype)
+        id2 = np.empty(n2, dtype=np.int64)
+        if e0:
+            joins[0] = ball  # the entry ball lies inside the first roadmap ball
+        c2_[0] = cc[0]
+        r2_[0] = cr[0]
+        id2[0] = -1
+        p = 1
+        q = 0
+        if e0:
+            c2_[1] = wpt[0]
+            r2_[1] = (1.0 - entry) * radii[route[0]]
+            id2[1] = -1
+            j2[0] = segment
+            p = 2
+            q = 1
+        for i in range(1, n - 1):
+            c2_[p] = cc[i]
+            r2_[p] = cr[i]
+            id2[p] = node_ids[i]
+            p += 1
+        for i in range(n - 2 if e1 else n - 1):
+            j2[q] = joins[i]
+            q += 1
+        if e1:
+            c2_[p] = wpt[1]
+            r2_[p] = (1.0 - entry) * radii[route[route.shape[0] - 1]]
+            id2[p] = -1
+            p += 1
+            j2[q] = ball
+            j2[q + 1] = segment
+        c2_[p] = cc[n - 1]
+        r2_[p] = cr[n - 1]
+        id2[p] = -1
+        cc, cr, joins, node_ids = c2_, r2_, j2, id2
+        length = polyline_length(cc)
+    path = cc
+    if not star:
+        times[3] = times[4] = _now(clock, clock_buf, clock_id)
+        return 0, path, length, cc, cr, n_checks, times
+    # ---- optimize: stored or traced chains over segment joins, pruning, closed forms
+    nj = max(cr.shape[0] - 1, 0)
+    traced = np.zeros(nj, dtype=np.int8)
+    extra_ptr = np.zeros(cr.shape[0], dtype=np.int64)
+    extra_c = np.zeros((0, d))
+    extra_r = np.zeros(0)
+    need = np.empty(nj, dtype=np.int64)
+    status, opt, oc, orr, n_need = optimise_corridor(
+        cc, cr, joins, node_ids, cover, adj_ptr, adj_v, adj_e, edge_alive, chain_ptr, chain_c,
+        chain_r, traced, extra_ptr, extra_c, extra_r, ball, segment, tol, shrink, lower, upper,
+        lens_tol, pull_tol, pull_sweeps, pull_check, pull_relax, need)
+    if status == 1:  # joins without a stored chain: traced now (trace_chains, one batch)
+        if n_need >= torch_threshold:
+            return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+        a = np.empty((n_need, d))
+        u = np.empty((n_need, d))
+        goal_t = np.empty(n_need)
+        cap = np.empty(n_need)
+        for s in range(n_need):
+            i = need[s]
+            sq = 0.0
+            for j in range(d):
+                a[s, j] = cc[i, j]
+                u[s, j] = cc[i + 1, j] - cc[i, j]
+                sq += u[s, j] * u[s, j]
+            ln = math.sqrt(sq)
+            sc = ln if ln > 0 else 1.0
+            for j in range(d):
+                u[s, j] /= sc
+            # tracing.trace_chains' stop: the last ball overlaps the end ball by half its radius
+            goal_t[s] = ln - 0.5 * max(cr[i + 1], 0.0)
+            cap[s] = cr[i]
+        ok, tb, rb, nb = _nb_chains(a, u, goal_t, cap, margin, step_fraction, chain_eps,
+                                    max_balls, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2,
+                                    w22, b22, w32, b32, w42, b42, two)
+        sizes = np.zeros(nj, dtype=np.int64)
+        total = 0
+        for s in range(n_need):
+            if ok[s]:
+                total += nb[s] - 1
+        extra_c = np.empty((total, d))
+        extra_r = np.empty(total)
+        p = 0
+        for s in range(n_need):
+            i = need[s]
+            if not ok[s]:
+                traced[i] = 2  # cannot be covered: stays a segment
+                continue
+            traced[i] = 1
+            sizes[i] = nb[s] - 1  # ball 0 is ball i
+            for b in range(1, nb[s]):
+                for j in range(d):
+                    extra_c[p, j] = a[s, j] + tb[s, b] * u[s, j]
+                extra_r[p] = rb[s, b]
+                p += 1
+        for i in range(nj):
+            extra_ptr[i + 1] = extra_ptr[i] + sizes[i]
+        status, opt, oc, orr, _ = optimise_corridor(
+            cc, cr, joins, node_ids, cover, adj_ptr, adj_v, adj_e, edge_alive, chain_ptr,
+            chain_c, chain_r, traced, extra_ptr, extra_c, extra_r, ball, segment, tol, shrink,
+            lower, upper, lens_tol, pull_tol, pull_sweeps, pull_check, pull_relax, need)
+    if status != 0:  # a run needs the conic program
+        return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+    opt_len = polyline_length(opt) if opt.shape[0] >= 2 else 0.0
+    if not opt_len <= length + 1e-9:  # the planner logs it and keeps the centre path
+        return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+    path, length, cc, cr = opt, opt_len, oc, orr
+    times[3] = _now(clock, clock_buf, clock_id)
+    # ---- shortcut: greedy checked shortcuts of the hybrid runs
+    if hybrid_short and path.shape[0] >= 3:
+        runs = checked_runs(path, cc, cr)
+        out = np.empty_like(path)
+        n_out = 0
+        last = 0
+        n_short = 0
+        any_run = False
+        for r in range(runs.shape[0]):
+            s, e = runs[r, 0], runs[r, 1]
+            if e - s < 2:
+                continue
+            sub = path[s : e + 1]
+            if not _rows_inside(sub, sub, lo_tol, hi_tol):
+                return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+            keep = np.empty(sub.shape[0], dtype=np.int64)
+            nk, n_c = _shortcut_kernel(sub, res, fmask, flo, fhi, G, family, model, moving,
+                                       fixed_hit, err, keep)
+            if err[0]:
+                return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+            n_short += n_c
+            any_run = True
+            for v in range(last, s):
+                out[n_out] = path[v]
+                n_out += 1
+            for v in range(nk):
+                out[n_out] = sub[keep[v]]
+                n_out += 1
+            last = e + 1
+        if any_run:
+            for v in range(last, path.shape[0]):
+                out[n_out] = path[v]
+                n_out += 1
+            path = out[:n_out]
+            if n_short:
+                length = polyline_length(path)
+            n_checks += n_short
+    times[4] = _now(clock, clock_buf, clock_id)
+    return 0, path, length, cc, cr, n_checks, times
