@@ -13,8 +13,9 @@ needs the conic program, an unusual input) returns code 1 before anything is rep
 the planner answers the query op by op from the start.
 
 Phase times are read inside the call from the monotonic clock that ``time.perf_counter``
-reads on Linux (``clock_gettime``, passed in as a function pointer so that the compiled
-code can be cached): the phases of :class:`~nscdf.plan.PlanResult` keep their meaning.
+reads on Linux (libc's ``clock_gettime``, its address passed in as an integer so that the
+compiled code can be cached; a first-class function argument cost 16 us per call to type):
+the phases of :class:`~nscdf.plan.PlanResult` keep their meaning.
 """
 
 from __future__ import annotations
@@ -24,7 +25,10 @@ import math
 import time
 
 import numpy as np
+from llvmlite import ir
 from numba import njit, types
+from numba.experimental import structref
+from numba.extending import intrinsic, overload
 
 from nscdf.collision.compiled import _rows_inside, _segments_kernel, _shortcut_kernel
 from nscdf.learn.field import _nb_chains, _nb_connect, _nb_lazy_links
@@ -41,24 +45,26 @@ from nscdf.plan._kernels import (
 FALLBACK = 1  # the code of a query the planner answers op by op
 
 
-class _Clock(types.WrapperAddressProtocol):
-    """libc's ``clock_gettime`` as a first-class function of compiled code (int64 clock id,
-    address of an int64[2] timespec)."""
+@intrinsic
+def _clock_gettime(typingctx, address, clock_id, timespec):
+    """``clock_gettime(clock_id, timespec)`` through the function pointer ``address`` (an
+    int64: the compiled code stays cacheable, the address is the process's own)."""
+    sig = types.int32(types.int64, types.int64, types.uint64)
 
-    def __init__(self, address: int) -> None:
-        self._address = address
+    def codegen(context, builder, signature, args):
+        addr, cid, ptr = args
+        fnty = ir.FunctionType(ir.IntType(32), [ir.IntType(32), ir.IntType(8).as_pointer()])
+        fn = builder.inttoptr(addr, fnty.as_pointer())
+        return builder.call(fn, [builder.trunc(cid, ir.IntType(32)),
+                                 builder.inttoptr(ptr, ir.IntType(8).as_pointer())])
 
-    def __wrapper_address__(self) -> int:
-        return self._address
-
-    def signature(self):
-        return types.int32(types.int64, types.uint64)
+    return sig, codegen
 
 
-def monotonic_clock() -> tuple[_Clock, np.ndarray, int] | None:
-    """``(clock, timespec buffer, clock id)`` for :func:`fused_query`, or None where libc's
-    ``clock_gettime`` or ``time.perf_counter``'s clock id is not available (the planner then
-    answers op by op)."""
+def monotonic_clock() -> tuple[int, np.ndarray, int] | None:
+    """``(address of libc's clock_gettime, timespec buffer, clock id)`` for
+    :func:`fused_query`, or None where that function or ``time.perf_counter``'s clock is
+    not available (the planner then answers op by op)."""
     clock_id = getattr(time, "CLOCK_MONOTONIC", None)
     if clock_id is None or time.get_clock_info("perf_counter").implementation != "clock_gettime(CLOCK_MONOTONIC)":
         return None
@@ -67,26 +73,70 @@ def monotonic_clock() -> tuple[_Clock, np.ndarray, int] | None:
     except (OSError, AttributeError):
         return None
     address = ctypes.cast(fn, ctypes.c_void_p).value
-    return (_Clock(address), np.zeros(2, dtype=np.int64), int(clock_id)) if address else None
+    return (int(address), np.zeros(2, dtype=np.int64), int(clock_id)) if address else None
 
 
 @njit(cache=True, nogil=True, inline="always")
 def _now(clock, buf, clock_id):
     """Seconds on the clock of ``time.perf_counter``."""
-    clock(clock_id, buf.ctypes.data)
+    _clock_gettime(clock, clock_id, buf.ctypes.data)
     return buf[0] + buf[1] * 1e-9
+
+
+@structref.register
+class _StaticType(types.StructRef):
+    """The numba type of :class:`FusedStatic`."""
+
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class FusedStatic(structref.StructRefProxy):
+    """A planner's fixed arguments of :func:`fused_query` (one tuple, ``args``), held by
+    the compiled side: a call unboxes one object (about 0.6 us) instead of each of the 60
+    arrays and numbers (about 6 us as one tuple, 15 us as separate arguments). The arrays
+    are shared, not copied (the planner's in-place roadmap repairs stay visible). Made by
+    :func:`make_static`."""
+
+    @property
+    def args(self) -> tuple:
+        """The tuple of arguments (boxed anew on each access)."""
+        return _static_args(self)
+
+
+structref.define_boxing(_StaticType, FusedStatic)
+
+
+@njit(cache=True)
+def _static_args(static):
+    return static.args
+
+
+def _new_static(args):  # typed by the overload below; only called from compiled code
+    raise NotImplementedError
+
+
+@overload(_new_static)
+def _new_static_impl(args):
+    typ = _StaticType([("args", args)])
+
+    def impl(args):
+        st = structref.new(typ)
+        st.args = args
+        return st
+
+    return impl
+
+
+@njit(cache=True)
+def make_static(args):
+    """:class:`FusedStatic` of the tuple ``args`` (see :func:`fused_query`)."""
+    return _new_static(args)
 
 
 @njit(cache=True, nogil=True)
 def fused_query(ends, d_sg, checked, star, margin, shrink, lens_tol, pull_tol, pull_sweeps,
-                pull_check, pull_relax,
-                hybrid_short, k, tol, entry, ball, segment, eps, max_steps, torch_threshold,
-                step_fraction, chain_eps, max_balls,
-                lower, upper, centres, radii, alive, table, pred,
-                cover, adj_ptr, adj_v, adj_e, edge_alive, chain_ptr, chain_c, chain_r,
-                res, fmask, flo, fhi, G, family, model, moving, fixed_hit, err, lo_tol, hi_tol,
-                clock, clock_buf, clock_id,
-                a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two):
+                pull_check, pull_relax, static):
     """One PBRM (``star`` False) or PBRM* query, as ``PBRMPlanner._plan`` with lazy links,
     the all-pairs search, the field's compiled connect step, checked hybrid links and
     shortcuts by the compiled checker and the compiled corridor optimisation.
@@ -96,24 +146,31 @@ def fused_query(ends, d_sg, checked, star, margin, shrink, lens_tol, pull_tol, p
         checked: both ends hybrid (``checked_ends``).
         margin: the field's margin.
         shrink ... pull_relax: the corridor solver's settings (``pull_sweeps`` 0: no pull).
-        hybrid_short: PBRM* shortens its checked path pieces (``hybrid_shortcut``).
-        k, tol, entry, ball, segment: neighbours, overlap tolerance, ``HYBRID_ENTRY``, the
-            join codes.
-        eps, max_steps, torch_threshold: sphere tracing, and the batch size from which the
-            field's wrappers leave numba.
-        step_fraction, chain_eps, max_balls: ``trace_chains``' defaults.
-        lower, upper, centres, radii, alive, table, pred: limits, roadmap, all-pairs
-            distances and predecessors.
-        cover ... chain_r: stored chains (``optimise_corridor``).
-        res ... hi_tol: the compiled checker's bound world (its segment validator).
-        clock, clock_buf, clock_id: :func:`monotonic_clock`.
-        a1 ... two: the learned field's networks (``NeuralSCDF._kernel_nets``).
+        static: :class:`FusedStatic` of the planner's fixed arguments, the tuple
+            ``(hybrid_short, k, tol, entry, ball, segment, eps, max_steps,
+            torch_threshold, step_fraction, chain_eps, max_balls, lower, upper, centres,
+            radii, alive, table, pred, cover, adj_ptr, adj_v, adj_e, edge_alive, chain_ptr,
+            chain_c, chain_r, checker, clock, nets)``: PBRM* shortens its checked path
+            pieces (``hybrid_shortcut``); neighbours, overlap tolerance, ``HYBRID_ENTRY``
+            and the join codes; sphere tracing and the batch size from which the field's
+            wrappers leave numba; ``trace_chains``' defaults; limits, roadmap, all-pairs
+            distances and predecessors; the stored chains (``optimise_corridor``); the
+            compiled checker's bound world
+            (:meth:`nscdf.collision.CompiledChecker.kernel_bundle`); :func:`monotonic_clock`;
+            the learned field's networks (``NeuralSCDF.query_kernel_args``).
 
     Returns:
         ``(code, path, length, corridor centres, corridor radii, collision checks,
         times (5,))``: code 0 answered (times: start, connect, search, optimize and shortcut
         ends), 1 answer the query op by op.
     """
+    (hybrid_short, k, tol, entry, ball, segment, eps, max_steps, torch_threshold,
+     step_fraction, chain_eps, max_balls, lower, upper, centres, radii, alive, table, pred,
+     cover, adj_ptr, adj_v, adj_e, edge_alive, chain_ptr, chain_c, chain_r, checker, clock,
+     nets) = static.args
+    res, fmask, flo, fhi, G, family, model, moving, fixed_hit, err, lo_tol, hi_tol = checker
+    clock, clock_buf, clock_id = clock
+    a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two = nets
     d = ends.shape[1]
     m = centres.shape[0]
     times = np.zeros(5)

@@ -228,8 +228,9 @@ class PBRMPlanner:
         self._warm_up()
 
     def _fused_arguments(self) -> tuple | None:
-        """The static arguments of :func:`~nscdf.plan._fused.fused_query` (after the
-        per-call ones), or None when this planner's query is not the one it composes."""
+        """The fixed arguments of :func:`~nscdf.plan._fused.fused_query`
+        (:class:`~nscdf.plan._fused.FusedStatic`), or None when this planner's query is not
+        the one it composes."""
         kernel_args = getattr(self.field, "query_kernel_args", None)
         if (self._fused_checker is None or kernel_args is None or self.search != "apsp"
                 or not self.lazy_links or self._connect_ends is None
@@ -238,18 +239,18 @@ class PBRMPlanner:
                 or not (self.compiled_optimise and self.corridor.straight)):
             return None
         nets = kernel_args()
-        from nscdf.plan._fused import monotonic_clock
+        from nscdf.plan._fused import make_static, monotonic_clock
 
         clock = monotonic_clock()
         if nets is None or clock is None:
             return None
         nets, torch_threshold = nets
         adj, chains = self._chains
-        return (self.hybrid_shortcut, self.k_neighbors, OVERLAP_TOL, HYBRID_ENTRY, _BALL,
+        return make_static((self.hybrid_shortcut, self.k_neighbors, OVERLAP_TOL, HYBRID_ENTRY, _BALL,
                 _SEGMENT, self.trace_eps, self.trace_max_steps, int(torch_threshold), 0.9,
                 1e-4, 64, self.lower, self.upper, self._centres, self._radii, self._alive,
                 self.graph.dist, self.graph.pred, self.cover_segments, *adj,
-                self._edge_alive, *chains, *self._fused_checker, *clock, *nets)
+                self._edge_alive, *chains, tuple(self._fused_checker), clock, tuple(nets)))
 
     def _plan_fused(self, ends: np.ndarray, star: bool, checked: bool, t0: float
                     ) -> PlanResult | None:
@@ -261,7 +262,7 @@ class PBRMPlanner:
         code, path, length, c, r, n_checks, t = fused_query(
             ends, math.dist(ends[0].tolist(), ends[1].tolist()), checked, star,
             float(self.field.margin), co.shrink, co.tol, co.pull_tol,
-            co.pull_sweeps if co.pull else 0, co.pull_check, co.pull_relax, *self._fused)
+            co.pull_sweeps if co.pull else 0, co.pull_check, co.pull_relax, self._fused)
         if code:
             return None
         t1, t2, t3, t4 = t[1:].tolist()
