@@ -239,27 +239,28 @@ class PBRMPlanner:
                 or not (self.compiled_optimise and self.corridor.straight)):
             return None
         nets = kernel_args()
-        from nscdf.plan._fused import make_static, monotonic_clock
+        # (imported here: nscdf.learn.field imports this package)
+        from nscdf.plan._fused import fused_query, make_static, monotonic_clock
 
+        self._fused_query = fused_query
         clock = monotonic_clock()
         if nets is None or clock is None:
             return None
         nets, torch_threshold = nets
         adj, chains = self._chains
-        return make_static((self.hybrid_shortcut, self.k_neighbors, OVERLAP_TOL, HYBRID_ENTRY, _BALL,
-                _SEGMENT, self.trace_eps, self.trace_max_steps, int(torch_threshold), 0.9,
-                1e-4, 64, self.lower, self.upper, self._centres, self._radii, self._alive,
-                self.graph.dist, self.graph.pred, self.cover_segments, *adj,
-                self._edge_alive, *chains, tuple(self._fused_checker), clock, tuple(nets)))
+        return make_static((
+            self.hybrid_shortcut, self.k_neighbors, OVERLAP_TOL, HYBRID_ENTRY, _BALL, _SEGMENT,
+            self.trace_eps, self.trace_max_steps, int(torch_threshold), 0.9, 1e-4, 64,
+            self.lower, self.upper, self._centres, self._radii, self._alive, self.graph.dist,
+            self.graph.pred, self.cover_segments, *adj, self._edge_alive, *chains,
+            tuple(self._fused_checker), clock, tuple(nets)))
 
     def _plan_fused(self, ends: np.ndarray, star: bool, checked: bool, t0: float
                     ) -> PlanResult | None:
         """The query in one compiled call (:mod:`nscdf.plan._fused`); None when the call
         leaves it to the op-by-op query."""
-        from nscdf.plan._fused import fused_query
-
         co = self.corridor
-        code, path, length, c, r, n_checks, t = fused_query(
+        code, path, length, c, r, n_checks, t = self._fused_query(
             ends, math.dist(ends[0].tolist(), ends[1].tolist()), checked, star,
             float(self.field.margin), co.shrink, co.tol, co.pull_tol,
             co.pull_sweeps if co.pull else 0, co.pull_check, co.pull_relax, self._fused)
