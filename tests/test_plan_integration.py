@@ -540,10 +540,13 @@ def test_one_call_query_answers_as_the_op_by_op_query(sc3):
     checker answer a query in one compiled call (nscdf.plan._fused): path, length,
     corridor, collision-check count and repairs are those of the op-by-op query, including
     queries it leaves to that query (its fall-backs) and after repairs rebuilt the tables."""
+    from dataclasses import replace
+
     import torch
 
     from nscdf.learn.field import NeuralSCDF
     from nscdf.learn.model import SCDFNet
+    from nscdf.plan.query import RoadmapGraph
 
     torch.manual_seed(0)
     obs = SCDFNet(3, 4, 128, mean=np.r_[0.0, 0.0, 0.9, 0.3, 0.2, 0.3, 0.08],
@@ -594,4 +597,22 @@ def test_one_call_query_answers_as_the_op_by_op_query(sc3):
         left[name] = len(answered) - n_one
         assert impl._alive.sum() == plain._backend.impl._alive.sum()
         assert impl._alive.sum() < rm.n_balls  # repairs rebuilt the tables on the way
+        # a roadmap without edges: linked ends it keeps apart fail in the one call as
+        # they do op by op
+        e = rm.edges.reshape(-1, 2)
+        bare = replace(rm, edges=e[:0], edge_kinds=rm.edge_kinds[:0], chain_ptr=None,
+                       chain_centres=None, chain_radii=None)
+        for p in (impl, plain._backend.impl):
+            p.graph = RoadmapGraph(bare)
+            p._fused = p._fused_arguments()
+        answered.clear()
+        failed = 0
+        for a, b in queries:
+            r1, r2 = impl.plan(a, b), plain._backend.impl.plan(a, b)
+            assert (r1.success, r1.message, r1.n_collision_checks, set(r1.phases_ms)) == (
+                r2.success, r2.message, r2.n_collision_checks, set(r2.phases_ms))
+            if r1.success:
+                np.testing.assert_array_equal(r1.path, r2.path)
+            failed += r1.message == "no path between start and goal in the roadmap"
+        assert failed >= 3 and sum(r is not None for r in answered) >= failed
     assert left["pbrm_star"] >= 1  # and some left to the op-by-op query (conic runs, ...)

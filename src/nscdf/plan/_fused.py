@@ -43,6 +43,7 @@ from nscdf.plan._kernels import (
 )
 
 FALLBACK = 1  # the code of a query the planner answers op by op
+NO_PATH = 2  # linked ends that the roadmap keeps apart (times: start, connect, search)
 
 
 @intrinsic
@@ -162,7 +163,8 @@ def fused_query(ends, d_sg, checked, star, margin, shrink, lens_tol, pull_tol, p
     Returns:
         ``(code, path, length, corridor centres, corridor radii, collision checks,
         times (5,))``: code 0 answered (times: start, connect, search, optimize and shortcut
-        ends), 1 answer the query op by op.
+        ends), 1 answer the query op by op, 2 both ends linked and no roadmap path between
+        them (the planner's failure unless it bridges components online).
     """
     (hybrid_short, k, tol, entry, ball, segment, eps, max_steps, torch_threshold,
      step_fraction, chain_eps, max_balls, lower, upper, centres, radii, alive, table, pred,
@@ -281,8 +283,9 @@ def fused_query(ends, d_sg, checked, star, margin, shrink, lens_tol, pull_tol, p
             s, g = s_nodes[bs], g_nodes[bg]
             route = predecessor_path(pred[s], s, g)
             found = True
-    if not found:  # apart in the roadmap: the planner's bridge or its failure
-        return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+    if not found:  # apart in the roadmap: the planner's bridge, or this failure
+        times[2] = _now(clock, clock_buf, clock_id)
+        return NO_PATH, empty_c, np.inf, empty_c, empty_r, n_checks, times
     times[2] = _now(clock, clock_buf, clock_id)
     cc, cr, joins, node_ids, length = corridor_of(ends[0], ends[1], r_se[0], r_se[1], route,
                                                   centres, radii, kinds[0], kinds[1], ball,

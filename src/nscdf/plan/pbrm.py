@@ -264,6 +264,12 @@ class PBRMPlanner:
             ends, math.dist(ends[0].tolist(), ends[1].tolist()), checked, star,
             float(self.field.margin), co.shrink, co.tol, co.pull_tol,
             co.pull_sweeps if co.pull else 0, co.pull_check, co.pull_relax, self._fused)
+        if code == 2 and not self.rrt_bridge_time > 0:  # what the op-by-op query returns
+            t1, t2 = float(t[1]), float(t[2])
+            return failure("pbrm_star" if star else "pbrm", self.dim, (t2 - t0) * 1e3,
+                           "no path between start and goal in the roadmap",
+                           phases_ms={"connect": (t1 - t0) * 1e3, "search": (t2 - t1) * 1e3},
+                           n_collision_checks=int(n_checks))
         if code:
             return None
         t1, t2, t3, t4 = t[1:].tolist()
