@@ -7,10 +7,10 @@ third of a warm query in Python (argument checks, array assembly, a dozen dispat
 1-3 us each; sc3, quick-scale field). :func:`fused_query` answers the common case, the
 lazy all-pairs search with every end linked by the field or by one checked segment,
 with the same arithmetic in the same order, so the result (path, corridor, collision-check
-count) is the planner's, bit for bit. Anything else (an end the field and the nearest
-checked segments cannot link, start and goal apart in the roadmap, a corridor run that
-needs the conic program, an unusual input) returns code 1 before anything is reported, and
-the planner answers the query op by op from the start.
+count) is the planner's, bit for bit; so is the failure when the roadmap keeps the linked
+ends apart (code 2). Anything else (an end the field and the nearest checked segments
+cannot link, a corridor run that needs the conic program, an unusual input) returns code 1
+before anything is reported, and the planner answers the query op by op from the start.
 
 Phase times are read inside the call from the monotonic clock that ``time.perf_counter``
 reads on Linux (libc's ``clock_gettime``, its address passed in as an integer so that the
@@ -67,7 +67,8 @@ def monotonic_clock() -> tuple[int, np.ndarray, int] | None:
     :func:`fused_query`, or None where that function or ``time.perf_counter``'s clock is
     not available (the planner then answers op by op)."""
     clock_id = getattr(time, "CLOCK_MONOTONIC", None)
-    if clock_id is None or time.get_clock_info("perf_counter").implementation != "clock_gettime(CLOCK_MONOTONIC)":
+    if (clock_id is None or ctypes.sizeof(ctypes.c_long) != 8  # timespec: two int64
+            or time.get_clock_info("perf_counter").implementation != "clock_gettime(CLOCK_MONOTONIC)"):
         return None
     try:
         fn = ctypes.CDLL(None).clock_gettime

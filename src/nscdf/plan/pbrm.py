@@ -44,6 +44,7 @@ import math
 import time
 import zlib
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -69,6 +70,9 @@ from nscdf.plan.tracing import effective_radius, segments_free, trace_chains
 __all__ = ["PBRMPlanner"]
 
 logger = logging.getLogger(__name__)
+
+if TYPE_CHECKING:
+    from nscdf.plan._fused import FusedStatic
 
 _BALL, _SEGMENT = 0, 1  # how consecutive corridor balls are joined
 
@@ -227,7 +231,7 @@ class PBRMPlanner:
         self._fused = self._fused_arguments()
         self._warm_up()
 
-    def _fused_arguments(self) -> tuple | None:
+    def _fused_arguments(self) -> FusedStatic | None:
         """The fixed arguments of :func:`~nscdf.plan._fused.fused_query`
         (:class:`~nscdf.plan._fused.FusedStatic`), or None when this planner's query is not
         the one it composes."""
