@@ -32,7 +32,7 @@ def main(argv: list[str]) -> None:
         planner_options=OmegaConf.to_container(b.pbrm, resolve=True),
     )
     atomic_write_json(Path(f"results/{system}/bench_{setting}.json"),
-                      {"config": result["config"], "summary": result["summary"]})
+                      {k: result[k] for k in ("config", "summary", "ratios", "targets")})
     print(format_table(result))
 
 

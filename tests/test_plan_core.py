@@ -1095,3 +1095,67 @@ def test_corridor_warm_up_builds_every_length_once():
     before = {k: id(v) for k, v in cs._cache.items()}
     cs.warm_up(5, max_balls=6)
     assert {k: id(v) for k, v in cs._cache.items()} == before
+
+
+def _bench_rows(times: dict[str, list[float]], lengths: dict[str, list[float | None]],
+                rejected: dict[str, int] | None = None) -> list[dict]:
+    """Benchmark rows of one world: per label, query i took ``times[label][i]`` ms and
+    returned a path of ``lengths[label][i]`` (None: no path)."""
+    rows = []
+    for lab, ts in times.items():
+        for i, (t, ln) in enumerate(zip(ts, lengths[lab], strict=True)):
+            rows.append({"world_id": 0, "query_id": i, "label": lab, "success": ln is not None,
+                         "time_ms": t, "length": ln,
+                         "fcl_collision_free": None if ln is None else i >= (rejected or {}).get(lab, 0),
+                         "n_collision_checks": 0, "message": "", "phases_ms": {}})
+    return rows
+
+
+def test_bench_targets_and_paired_ratios_are_computed_from_the_run():
+    """``nscdf bench plan``'s ratios against the baselines (same queries) and its targets:
+    the values follow from the rows, a missing baseline leaves its target unmeasured, and a
+    target on the wrong side of its threshold is reported missed."""
+    from nscdf.bench.plan_bench import TARGETS, _summarise, format_table, paired_ratios, targets
+
+    times = {"pbrm": [0.1, 0.2, 0.1, 0.4], "pbrm_star": [0.2, 0.2, 0.3, 0.1],
+             "prm_fcl": [11.0, 9.0, 12.0, 10.0], "prm_fastest": [0.8, 0.9, 0.7, 1.2],
+             "prm_star_fcl": [1000.0] * 4}
+    lengths = {"pbrm": [3.0, 2.0, 4.0, None], "pbrm_star": [2.0, 1.0, 3.0, 2.0],
+               "prm_fcl": [2.5, 1.5, None, 2.5], "prm_fastest": [2.5, 1.5, None, 2.5],
+               "prm_star_fcl": [1.9, 1.0, 2.9, 2.1]}
+    rows = _bench_rows(times, lengths)
+    summary = _summarise(rows, {lab: [] for lab in times})
+    ratios = paired_ratios(rows, n_boot=500, seed=3)
+    r = ratios["pbrm_star_vs_prm_fcl"]
+    assert r["time_ratio"] == pytest.approx(np.median(times["prm_fcl"]) / np.median(times["pbrm_star"]))
+    assert r["time_ratio_ci95"][0] <= r["time_ratio"] <= r["time_ratio_ci95"][1]
+    assert r["n_solved"] == 3 and r["length_ratio"] == pytest.approx((2 + 1 + 2) / (2.5 + 1.5 + 2.5))
+    assert ratios == paired_ratios(rows, n_boot=500, seed=3)  # seeded
+    assert set(ratios) == {f"{a}_vs_{b}" for a in ("pbrm", "pbrm_star")
+                           for b in ("prm_fcl", "prm_fastest", "prm_star_fcl")}
+    t = targets(summary, ratios)
+    assert list(t) == [name for name, *_ in TARGETS]
+    assert t["pbrm_median_ms"]["value"] == pytest.approx(0.15) and t["pbrm_median_ms"]["met"]
+    assert t["pbrm_star_vs_prm_fcl"]["value"] == pytest.approx(52.5) and t["pbrm_star_vs_prm_fcl"]["met"]
+    assert t["pbrm_star_vs_prm_fastest"]["value"] == pytest.approx(4.25)
+    assert t["pbrm_star_vs_prm_fastest"]["met"] is False
+    length = (2 + 1 + 3 + 2) / (1.9 + 1.0 + 2.9 + 2.1)
+    assert t["pbrm_star_length_vs_prm_star_fcl"]["value"] == pytest.approx(length)
+    assert t["pbrm_star_length_vs_prm_star_fcl"]["met"] is (length <= 1.02)
+    assert t["success_vs_prm"]["value"] == pytest.approx(0.75 - 0.75) and t["success_vs_prm"]["met"]
+    assert t["exact_rejects"]["value"] == 0.0 and t["exact_rejects"]["met"]
+    text = format_table({"config": {"system": "sc3", "n_worlds": 1, "n_queries": 4, "setting": "paper",
+                                    "field": "x", "prm_star_time": 1.0, "n_balls": 1, "prm_vertices": 1},
+                         "summary": summary, "ratios": ratios, "targets": t})
+    assert "target pbrm_star_vs_prm_fastest: 4.25 >= 5: MISSED" in text
+
+    # without PRM* and the fastest checker those targets are not measured; a rejected path
+    # and a lower success rate are misses
+    sub = {k: v for k, v in times.items() if k in ("pbrm", "pbrm_star", "prm_fcl")}
+    lens = dict(lengths, pbrm_star=[2.0, None, None, 2.0])
+    rows = _bench_rows(sub, lens, rejected={"pbrm": 1})
+    t = targets(_summarise(rows, {lab: [] for lab in sub}), paired_ratios(rows, n_boot=50))
+    for name in ("pbrm_star_vs_prm_fastest", "pbrm_star_length_vs_prm_star_fcl"):
+        assert t[name]["value"] is None and t[name]["met"] is None
+    assert t["success_vs_prm"]["value"] == pytest.approx(0.5 - 0.75) and t["success_vs_prm"]["met"] is False
+    assert t["exact_rejects"]["value"] == pytest.approx(1 / 3) and t["exact_rejects"]["met"] is False

@@ -509,6 +509,14 @@ def test_bench_plan_warm_repeats_report_cached_latency_without_changing_answers(
         assert 0 < s["median_warm_ms"] < float("inf"), lab
         assert "median_warm_ms" not in cold["summary"][lab]
     assert "warm ms" in format_table(warm) and "warm ms" not in format_table(cold)
+    # the run's own ratios and targets: the same queries, so the summary's medians
+    s = cold["summary"]
+    ratio = s["prm_fastest"]["median_ms"] / s["pbrm_star"]["median_ms"]
+    assert cold["ratios"]["pbrm_star_vs_prm_fastest"]["time_ratio"] == pytest.approx(ratio)
+    t = cold["targets"]["pbrm_star_vs_prm_fastest"]
+    assert t["value"] == pytest.approx(ratio) and t["met"] is (ratio >= 5.0)
+    assert cold["targets"]["pbrm_star_vs_prm_fcl"]["met"] is None  # no python-fcl PRM in this run
+    assert "target pbrm_star_vs_prm_fastest" in format_table(cold)
     with pytest.raises(ValueError, match="warm_repeats"):
         run_plan_benchmark("sc3", **kw, warm_repeats=-1)
 

@@ -13,6 +13,9 @@ Per configuration: median and p95 query time, success rate, mean length over the
 EVERY configuration solved (``mean_length_common``) and over its own successes
 (``mean_length_own``), the rate of returned paths the exact checker rejects, and the
 offline build time (mean over worlds). PRM* spends its whole budget on every query.
+Against each OMPL baseline of the run, on the same queries (:func:`paired_ratios`): the
+ratio of median times with a bootstrap interval and the ratio of mean lengths; and the
+benchmark's targets (:data:`TARGETS`, :func:`targets`) with the measured value of each.
 
 With ``mcap_dir`` one MCAP file per configuration, ``<mcap_dir>/<label>.mcap``
 (the DVC stage passes ``results/<system>/runs``): ``/world`` once per world, ``/query``
@@ -36,9 +39,23 @@ from nscdf.plan.ompl_adapters import DEFAULT_RESOLUTION
 from nscdf.plan.roadmap import Roadmap
 from nscdf.systems import get
 
-__all__ = ["format_table", "run_plan_benchmark"]
+__all__ = ["TARGETS", "format_table", "paired_ratios", "run_plan_benchmark", "targets"]
 
 _OMPL = ("prm", "prm_star")
+
+#: the planning benchmark's targets (issue 4, 2-core machine): name, value compared, and
+#: threshold; evaluated on every run by :func:`targets`
+TARGETS = (
+    ("pbrm_median_ms", "median query time of PBRM [ms]", "<=", 0.3),
+    ("pbrm_star_median_ms", "median query time of PBRM* [ms]", "<=", 1.5),
+    ("pbrm_star_vs_prm_fcl", "median PRM (fcl) / median PBRM*", ">=", 50.0),
+    ("pbrm_star_vs_prm_fastest", "median PRM (fastest) / median PBRM*", ">=", 5.0),
+    ("pbrm_star_length_vs_prm_star_fcl", "mean length PBRM* / PRM* (fcl), queries both solved",
+     "<=", 1.02),
+    ("success_vs_prm", "lowest success rate of PBRM and PBRM* minus PRM's (fcl, else any)",
+     ">=", 0.0),
+    ("exact_rejects", "rate of PBRM and PBRM* paths python-fcl rejects", "<=", 0.0),
+)
 
 
 def _configs(planners, checkers) -> list[tuple[str, str | None]]:
@@ -200,11 +217,14 @@ def run_plan_benchmark(
     for w in writers.values():
         w.close()
     summary = _summarise(rows, builds)
+    ratios = paired_ratios(rows, seed=seed)
     return {
         "config": {**params, "field": field_name or field,
                    "labels": [_label(p, c) for p, c in configs],
                    "mcap_files": {k: str(w.path) for k, w in writers.items()}},
         "summary": summary,
+        "ratios": ratios,
+        "targets": targets(summary, ratios),
         "queries": rows,
     }
 
@@ -305,6 +325,77 @@ def _summarise(rows: list[dict], builds: dict[str, list[float]]) -> dict:
     return out
 
 
+def paired_ratios(rows: list[dict], n_boot: int = 2000, seed: int = 0) -> dict[str, dict]:
+    """Each PBRM planner against each OMPL baseline of the same run, on the same queries.
+
+    Keyed ``"<planner>_vs_<baseline>"`` (e.g. ``pbrm_star_vs_prm_fcl``), per pair: ``time_ratio`` = median baseline time / median planner
+    time over the queries both answered (solved or not: a failure's time counts, as in
+    ``median_ms``), with a 95 % percentile-bootstrap interval (``time_ratio_ci95``; the
+    queries resampled with replacement, both planners' times of a query kept together,
+    ``n_boot`` resamples from ``seed``), and ``length_ratio`` = mean planner length / mean
+    baseline length over the ``n_solved`` queries both solved (None if none).
+    """
+    by: dict[str, dict[tuple, dict]] = {}
+    for r in rows:
+        by.setdefault(r["label"], {})[(r["world_id"], r["query_id"])] = r
+    mine = [lab for lab in by if lab.startswith("pbrm")]
+    base = [lab for lab in by if lab.split("_")[0] == "prm"]
+    rng = np.random.default_rng(seed)
+    out = {}
+    for a in mine:
+        for b in base:
+            keys = sorted(set(by[a]) & set(by[b]))
+            if not keys:
+                continue
+            ta = np.array([by[a][k]["time_ms"] for k in keys])
+            tb = np.array([by[b][k]["time_ms"] for k in keys])
+            idx = rng.integers(0, len(keys), size=(n_boot, len(keys)))
+            boot = np.median(tb[idx], axis=1) / np.median(ta[idx], axis=1)
+            lo, hi = np.percentile(boot, [2.5, 97.5])
+            both = [k for k in keys if by[a][k]["success"] and by[b][k]["success"]]
+            la = [by[a][k]["length"] for k in both]
+            lb = [by[b][k]["length"] for k in both]
+            out[f"{a}_vs_{b}"] = {
+                "planner": a, "baseline": b, "n_queries": len(keys),
+                "time_ratio": float(np.median(tb) / np.median(ta)),
+                "time_ratio_ci95": [float(lo), float(hi)],
+                "n_solved": len(both),
+                "length_ratio": float(np.mean(la) / np.mean(lb)) if both else None,
+            }
+    return out
+
+
+def targets(summary: dict, ratios: dict[str, dict]) -> dict[str, dict]:
+    """The :data:`TARGETS` of one run, keyed by name: ``what``, ``op``, ``threshold``, the
+    measured ``value`` and ``met`` (None, both, when the run lacks the planners it needs:
+    PBRM, PBRM*, PRM with the ``fcl`` or ``fastest`` checker, PRM* with ``fcl``)."""
+    pair = {(r["planner"], r["baseline"]): r for r in ratios.values()}
+
+    def get(lab, key):
+        return summary[lab][key] if lab in summary else None
+
+    prm = "prm_fcl" if "prm_fcl" in summary else next(
+        (lab for lab in summary if lab.split("_")[0] == "prm" and not lab.startswith("prm_star")), None)
+    mine = [lab for lab in ("pbrm", "pbrm_star") if lab in summary]
+    values = {
+        "pbrm_median_ms": get("pbrm", "median_ms"),
+        "pbrm_star_median_ms": get("pbrm_star", "median_ms"),
+        "pbrm_star_vs_prm_fcl": pair.get(("pbrm_star", "prm_fcl"), {}).get("time_ratio"),
+        "pbrm_star_vs_prm_fastest": pair.get(("pbrm_star", "prm_fastest"), {}).get("time_ratio"),
+        "pbrm_star_length_vs_prm_star_fcl": pair.get(("pbrm_star", "prm_star_fcl"), {}).get("length_ratio"),
+        "success_vs_prm": (min(summary[lab]["success_rate"] for lab in mine) - summary[prm]["success_rate"]
+                           if mine and prm else None),
+        "exact_rejects": max(summary[lab]["exact_reject_rate"] for lab in mine) if mine else None,
+    }
+    out = {}
+    for name, what, op, threshold in TARGETS:
+        v = values[name]
+        met = None if v is None else bool(v <= threshold if op == "<=" else v >= threshold)
+        out[name] = {"what": what, "op": op, "threshold": threshold,
+                     "value": None if v is None else float(v), "met": met}
+    return out
+
+
 def format_table(result: dict) -> str:
     """Plain-text summary table (times in ms, lengths in planned units)."""
     cols = ["planner", "success", "median ms", "p95 ms", "len common", "len own", "exact reject", "build s"]
@@ -329,7 +420,18 @@ def format_table(result: dict) -> str:
             f"({cfg['setting']}), field {cfg['field']}, PRM* {cfg['prm_star_time']} s, "
             f"{cfg['n_balls']} balls, PRM {cfg['prm_vertices']} vertices; "
             f"common solved queries: {next(iter(result['summary'].values()))['n_common']}")
-    return "\n".join([head, fmt(cols), fmt(["-" * w for w in widths]), *map(fmt, lines)])
+    text = [head, fmt(cols), fmt(["-" * w for w in widths]), *map(fmt, lines)]
+    for r in result.get("ratios", {}).values():
+        lo, hi = r["time_ratio_ci95"]
+        ln = "-" if r["length_ratio"] is None else f"{r['length_ratio']:.3f}"
+        text.append(f"{r['baseline']} / {r['planner']}: time {r['time_ratio']:.1f}x "
+                    f"(95% CI {lo:.1f}-{hi:.1f}, {r['n_queries']} queries); length "
+                    f"{r['planner']} / {r['baseline']} {ln} ({r['n_solved']} solved by both)")
+    for name, t in result.get("targets", {}).items():
+        v = "-" if t["value"] is None else f"{t['value']:.3g}"
+        verdict = {True: "met", False: "MISSED", None: "not measured"}[t["met"]]
+        text.append(f"target {name}: {v} {t['op']} {t['threshold']:g}: {verdict}")
+    return "\n".join(text)
 
 
 def _csv(text: str) -> list[str]:
