@@ -104,7 +104,7 @@ benchmark:
   pbrm:                      # PBRM / PBRM* beyond the paper (nscdf.plan.api.PlannerSettings)
     hybrid: true             # ends inside the margin linked by exact-equivalent checked segments
     hybrid_checker: fastest  # checker of those segments, hybrid edges, RRTs and shortcuts
-    hybrid_vertices: 200     # checked radius-0 vertices where the field leaves no ball (0: none)
+    hybrid_vertices: 500     # checked radius-0 vertices where the field leaves no ball (0: none)
     bridge_time: 0.1         # offline RRT per roadmap component left apart (s; 0: off)
     bridge_components: 8     # at most this many components bridged, largest first
     rrt_time: 0.1            # online RRT from a query end nothing else links (s; 0: off)

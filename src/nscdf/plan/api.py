@@ -111,7 +111,9 @@ class PlannerSettings:
             ball (free for the hybrid checker) join the roadmap as radius-0 vertices with
             checked edges to their ``k_neighbors`` nearest vertices
             (:func:`~nscdf.plan.roadmap.add_hybrid_vertices`): they cover the free space
-            next to obstacles that the conservative field leaves without balls. 0: none.
+            next to obstacles that the conservative field leaves without balls; 500
+            (default; 200 before 2026-12-21) lets PBRM* take the narrow passages PRM*
+            takes in cluttered worlds (docs/design.md). 0: none.
         max_repairs: when python-fcl rejects a PBRM/PBRM* path (the learned field was wrong
             somewhere), the balls and edges containing the colliding states are removed
             from the planner's roadmap and the query is answered again, up to this many
@@ -155,7 +157,7 @@ class PlannerSettings:
     roadmap_kwargs: dict = dc_field(default_factory=dict)
     hybrid: bool = True
     hybrid_checker: str = "fastest"
-    hybrid_vertices: int = 200
+    hybrid_vertices: int = 500
     max_repairs: int = 10
     rrt_time: float = 0.1
     rrt_bridge_time: float = 0.0
