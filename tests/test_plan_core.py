@@ -1142,6 +1142,7 @@ def test_bench_targets_and_paired_ratios_are_computed_from_the_run():
     length = (2 + 1 + 3 + 2) / (1.9 + 1.0 + 2.9 + 2.1)
     assert t["pbrm_star_length_vs_prm_star_fcl"]["value"] == pytest.approx(length)
     assert t["pbrm_star_length_vs_prm_star_fcl"]["met"] is (length <= 1.02)
+    assert t["pbrm_star_length_vs_prm_star_fastest"]["value"] is None  # no PRM* (fastest) here
     assert t["success_vs_prm"]["value"] == pytest.approx(0.75 - 0.75) and t["success_vs_prm"]["met"]
     assert t["exact_rejects"]["value"] == 0.0 and t["exact_rejects"]["met"]
     text = format_table({"config": {"system": "sc3", "n_worlds": 1, "n_queries": 4, "setting": "paper",
@@ -1155,7 +1156,8 @@ def test_bench_targets_and_paired_ratios_are_computed_from_the_run():
     lens = dict(lengths, pbrm_star=[2.0, None, None, 2.0])
     rows = _bench_rows(sub, lens, rejected={"pbrm": 1})
     t = targets(_summarise(rows, {lab: [] for lab in sub}), paired_ratios(rows, n_boot=50))
-    for name in ("pbrm_star_vs_prm_fastest", "pbrm_star_length_vs_prm_star_fcl"):
+    for name in ("pbrm_star_vs_prm_fastest", "pbrm_star_length_vs_prm_star_fcl",
+                 "pbrm_star_length_vs_prm_star_fastest"):
         assert t[name]["value"] is None and t[name]["met"] is None
     assert t["success_vs_prm"]["value"] == pytest.approx(0.5 - 0.75) and t["success_vs_prm"]["met"] is False
     assert t["exact_rejects"]["value"] == pytest.approx(1 / 3) and t["exact_rejects"]["met"] is False

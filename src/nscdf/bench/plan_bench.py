@@ -52,6 +52,8 @@ TARGETS = (
     ("pbrm_star_vs_prm_fastest", "median PRM (fastest) / median PBRM*", ">=", 5.0),
     ("pbrm_star_length_vs_prm_star_fcl", "mean length PBRM* / PRM* (fcl), queries both solved",
      "<=", 1.02),
+    ("pbrm_star_length_vs_prm_star_fastest",
+     "mean length PBRM* / PRM* (fastest: more samples in its 1 s), queries both solved", "<=", 1.02),
     ("success_vs_prm", "lowest success rate of PBRM and PBRM* minus PRM's (fcl, else any)",
      ">=", 0.0),
     ("exact_rejects", "rate of PBRM and PBRM* paths python-fcl rejects", "<=", 0.0),
@@ -368,7 +370,7 @@ def paired_ratios(rows: list[dict], n_boot: int = 2000, seed: int = 0) -> dict[s
 def targets(summary: dict, ratios: dict[str, dict]) -> dict[str, dict]:
     """The :data:`TARGETS` of one run, keyed by name: ``what``, ``op``, ``threshold``, the
     measured ``value`` and ``met`` (None, both, when the run lacks the planners it needs:
-    PBRM, PBRM*, PRM with the ``fcl`` or ``fastest`` checker, PRM* with ``fcl``)."""
+    PBRM, PBRM*, PRM and PRM* with the ``fcl`` or ``fastest`` checker)."""
     pair = {(r["planner"], r["baseline"]): r for r in ratios.values()}
 
     def get(lab, key):
@@ -383,6 +385,8 @@ def targets(summary: dict, ratios: dict[str, dict]) -> dict[str, dict]:
         "pbrm_star_vs_prm_fcl": pair.get(("pbrm_star", "prm_fcl"), {}).get("time_ratio"),
         "pbrm_star_vs_prm_fastest": pair.get(("pbrm_star", "prm_fastest"), {}).get("time_ratio"),
         "pbrm_star_length_vs_prm_star_fcl": pair.get(("pbrm_star", "prm_star_fcl"), {}).get("length_ratio"),
+        "pbrm_star_length_vs_prm_star_fastest": pair.get(("pbrm_star", "prm_star_fastest"), {}).get(
+            "length_ratio"),
         "success_vs_prm": (min(summary[lab]["success_rate"] for lab in mine) - summary[prm]["success_rate"]
                            if mine and prm else None),
         "exact_rejects": max(summary[lab]["exact_reject_rate"] for lab in mine) if mine else None,
