@@ -330,12 +330,13 @@ def _summarise(rows: list[dict], builds: dict[str, list[float]]) -> dict:
 def paired_ratios(rows: list[dict], n_boot: int = 2000, seed: int = 0) -> dict[str, dict]:
     """Each PBRM planner against each OMPL baseline of the same run, on the same queries.
 
-    Keyed ``"<planner>_vs_<baseline>"`` (e.g. ``pbrm_star_vs_prm_fcl``), per pair: ``time_ratio`` = median baseline time / median planner
-    time over the queries both answered (solved or not: a failure's time counts, as in
-    ``median_ms``), with a 95 % percentile-bootstrap interval (``time_ratio_ci95``; the
-    queries resampled with replacement, both planners' times of a query kept together,
-    ``n_boot`` resamples from ``seed``), and ``length_ratio`` = mean planner length / mean
-    baseline length over the ``n_solved`` queries both solved (None if none).
+    Keyed ``"<planner>_vs_<baseline>"`` (e.g. ``pbrm_star_vs_prm_fcl``), per pair:
+    ``time_ratio`` = median baseline time / median planner time over the queries both
+    answered (solved or not: a failure's time counts, as in ``median_ms``), with a 95 %
+    percentile-bootstrap interval (``time_ratio_ci95``; the queries resampled with
+    replacement, both planners' times of a query kept together, ``n_boot`` resamples from
+    ``seed``), and ``length_ratio`` = mean planner length / mean baseline length over the
+    ``n_solved`` queries both solved (None if none).
     """
     by: dict[str, dict[tuple, dict]] = {}
     for r in rows:
