@@ -105,6 +105,7 @@ benchmark:
     hybrid: true             # ends inside the margin linked by exact-equivalent checked segments
     hybrid_checker: fastest  # checker of those segments, hybrid edges, RRTs and shortcuts
     hybrid_vertices: 500     # checked radius-0 vertices where the field leaves no ball (0: none)
+    hybrid_k: 0              # edges tried per hybrid vertex (0: PRM*'s ceil(e (1 + 1/D) ln N))
     bridge_time: 0.1         # offline RRT per roadmap component left apart (s; 0: off)
     bridge_components: 8     # at most this many components bridged, largest first
     rrt_time: 0.1            # online RRT from a query end nothing else links (s; 0: off)

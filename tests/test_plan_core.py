@@ -981,6 +981,53 @@ def test_shortcut_pbrm_star_is_checked_free_and_never_longer():
         PBRMPlanner(field, lower, upper, rm, star=True, shortcut=True)
 
 
+def test_hybrid_vertices_take_prm_star_neighbours_by_default():
+    """``add_hybrid_vertices`` with ``k=None`` tries PRM*'s ``ceil(e (1 + 1/D) ln N)``
+    nearest vertices per hybrid vertex: on the same samples it keeps every edge that 6
+    neighbours found and more, so no roadmap distance grows; a bad ``hybrid_k`` setting is
+    named."""
+    from nscdf.plan.api import PlannerSettings
+    from nscdf.plan.query import RoadmapGraph
+    from nscdf.plan.roadmap import prm_star_neighbours
+
+    assert [prm_star_neighbours(750, d) for d in (3, 4, 6)] == [24, 23, 21]
+    assert prm_star_neighbours(1, 3) == 1
+    dim = 2
+    field = sphere_world(dim, 6, seed=4)
+    lower, upper = -np.ones(dim), np.ones(dim)
+
+    def checker_all(a, b):
+        return np.array([field(densify(np.stack([x, y]), 1e-3)).min() > 0 for x, y in zip(a, b)])
+
+    def hybrid_roadmap(k):
+        rng = np.random.default_rng(1)
+
+        def sample_free(count):
+            q = rng.uniform(lower, upper, (4 * count, dim))
+            return q[field(q) > 0][:count]
+
+        rm = build_roadmap(field, lower, upper, n_balls=25, rng=3)
+        n0 = len(rm.radii)
+        add_hybrid_vertices(rm, sample_free, checker_all, n=80, k=k)
+        e = rm.edges.reshape(-1, 2)
+        hyb = e[(e >= n0).any(axis=1)]
+        pairs = {tuple(sorted((tuple(rm.centres[a]), tuple(rm.centres[b])))) for a, b in hyb}
+        return rm, pairs
+
+    few, few_pairs = hybrid_roadmap(6)
+    auto, auto_pairs = hybrid_roadmap(None)
+    assert few_pairs < auto_pairs  # a strict superset: same candidates, more neighbours each
+    assert len(auto.radii) >= len(few.radii)
+    # every pair of the smaller roadmap's vertices is no further apart in the larger one
+    index = {tuple(c): i for i, c in enumerate(auto.centres)}
+    ids = np.array([index[tuple(c)] for c in few.centres])
+    d_few, d_auto = RoadmapGraph(few).dist, RoadmapGraph(auto).dist[np.ix_(ids, ids)]
+    assert np.all(d_auto <= d_few + 1e-9)
+    assert np.any(d_auto < d_few - 1e-6)
+    with pytest.raises(ValueError, match="hybrid_k"):
+        PlannerSettings(hybrid_k=-1)
+
+
 def test_hybrid_shortcut_shortens_only_the_checked_pieces():
     """PBRM* with hybrid_shortcut on a roadmap with radius-0 hybrid vertices: same ends and
     success, never longer, free for the (exact) checker, strictly shorter on some queries,

@@ -109,11 +109,16 @@ class PlannerSettings:
             with python-fcl (tested) and every returned path is re-checked by python-fcl.
         hybrid_vertices: with ``hybrid``, up to this many free configurations outside every
             ball (free for the hybrid checker) join the roadmap as radius-0 vertices with
-            checked edges to their ``k_neighbors`` nearest vertices
+            checked edges to their ``hybrid_k`` nearest vertices
             (:func:`~nscdf.plan.roadmap.add_hybrid_vertices`): they cover the free space
             next to obstacles that the conservative field leaves without balls; 500
             (default; 200 before 2026-12-21) lets PBRM* take the narrow passages PRM*
             takes in cluttered worlds (docs/design.md). 0: none.
+        hybrid_k: edges tried per hybrid vertex (its nearest vertices); 0 (default): PRM*'s
+            ``ceil(e (1 + 1/D) ln N)`` for the ``N`` vertices
+            (:func:`~nscdf.plan.roadmap.prm_star_neighbours`, 21-24 for 750), which makes
+            the roadmap's paths through hybrid vertices 3-5 % shorter than 10 did
+            (docs/design.md).
         max_repairs: when python-fcl rejects a PBRM/PBRM* path (the learned field was wrong
             somewhere), the balls and edges containing the colliding states are removed
             from the planner's roadmap and the query is answered again, up to this many
@@ -158,6 +163,7 @@ class PlannerSettings:
     hybrid: bool = True
     hybrid_checker: str = "fastest"
     hybrid_vertices: int = 500
+    hybrid_k: int = 0
     max_repairs: int = 10
     rrt_time: float = 0.1
     rrt_bridge_time: float = 0.0
@@ -180,7 +186,7 @@ class PlannerSettings:
             if not isinstance(getattr(self, what), (bool, np.bool_)):
                 raise ValueError(f"{what} must be true or false, got {getattr(self, what)!r}")
         for what, low in (("n_balls", 1), ("prm_vertices", 1), ("k_neighbors", 1),
-                          ("hybrid_vertices", 0), ("max_repairs", 0), ("bridge_components", 0)):
+                          ("hybrid_vertices", 0), ("hybrid_k", 0), ("max_repairs", 0), ("bridge_components", 0)):
             v = getattr(self, what)
             if isinstance(v, bool) or not (isinstance(v, (int, np.integer)) and v >= low):
                 raise ValueError(f"{what} must be an integer >= {low}, got {v!r}")
@@ -268,7 +274,8 @@ class _PBRMBackend:
                     rng = np.random.default_rng(p.settings.seed)
                     nv = add_hybrid_vertices(
                         p.roadmap, lambda count: p.system.sample_free(count, p.world, rng),
-                        self._segments_free_all, n=p.settings.hybrid_vertices, k=p.settings.k_neighbors,
+                        self._segments_free_all, n=p.settings.hybrid_vertices,
+                        k=p.settings.hybrid_k or None,
                     )
                     logger.info("PBRM roadmap: %d hybrid vertices", nv)
                 n = connect_components(p.roadmap, self._segments_free_all)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,7 +45,7 @@ from nscdf.plan.tracing import (
 )
 
 __all__ = ["EDGE_BALL", "EDGE_HYBRID", "EDGE_POLYTOPE", "Roadmap", "add_hybrid_vertices", "balls_overlap",
-           "bridge_components", "build_roadmap", "connect_components"]
+           "bridge_components", "build_roadmap", "connect_components", "prm_star_neighbours"]
 
 logger = logging.getLogger(__name__)
 
@@ -561,12 +562,22 @@ def connect_components(roadmap: Roadmap, segments_free, k: int = 20) -> int:
     return added
 
 
+def prm_star_neighbours(n: int, dim: int) -> int:
+    """PRM*'s number of nearest neighbours for a roadmap of ``n`` vertices in ``dim``
+    dimensions, ``ceil(e (1 + 1 / dim) ln n)`` (Karaman and Frazzoli's ``k_PRM*``, the
+    constant of OMPL's ``KStarStrategy``): enough neighbours for asymptotically optimal
+    paths; 21 (D = 6) to 24 (D = 3) for 250 balls and 500 hybrid vertices."""
+    if n < 2 or dim < 1:
+        return 1
+    return max(1, math.ceil(math.e * (1.0 + 1.0 / dim) * math.log(n)))
+
+
 def add_hybrid_vertices(
     roadmap: Roadmap,
     sample_free,
     segments_free,
     n: int = 200,
-    k: int = 10,
+    k: int | None = None,
     max_batches: int = 20,
 ) -> int:
     """Cover the free space the field cannot certify with checked vertices (hybrid
@@ -578,8 +589,9 @@ def add_hybrid_vertices(
     ``sample_free(count) -> (count, D)`` (free for a conventional checker) that lie in no
     ball, each joined by :data:`EDGE_HYBRID` edges to its ``k`` nearest vertices (balls and
     other hybrid vertices) whose whole centre segment ``segments_free(a, b) -> (S,) bool``
-    proves free (all candidate segments in one call). Vertices without any free edge are
-    dropped. A query then links to a hybrid vertex like to a ball surface (a checked
+    proves free (all candidate segments in one call). ``k`` None (default): PRM*'s number of
+    neighbours for the ``N`` vertices (balls and candidates), :func:`prm_star_neighbours`.
+    Vertices without any free edge are dropped. A query then links to a hybrid vertex like to a ball surface (a checked
     segment), and PBRM paths run through it along checked segments.
 
     Returns:
@@ -604,7 +616,9 @@ def add_hybrid_vertices(
         return 0
     allc = np.concatenate([c0, h])
     tree = cKDTree(allc)
-    kk = min(k + 1, len(allc))
+    if k is None:
+        k = prm_star_neighbours(len(allc), roadmap.dim)
+    kk = min(int(k) + 1, len(allc))
     _, nb = tree.query(h, k=kk)
     nb = nb.reshape(len(h), -1)
     hid = len(c0) + np.arange(len(h))
