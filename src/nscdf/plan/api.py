@@ -116,9 +116,9 @@ class PlannerSettings:
             takes in cluttered worlds (docs/design.md). 0: none.
         hybrid_k: edges tried per hybrid vertex (its nearest vertices); 0 (default): PRM*'s
             ``ceil(e (1 + 1/D) ln N)`` for the ``N`` vertices
-            (:func:`~nscdf.plan.roadmap.prm_star_neighbours`, 21-24 for 750), which makes
-            the roadmap's paths through hybrid vertices 3-5 % shorter than 10 did
-            (docs/design.md).
+            (:func:`~nscdf.plan.roadmap.prm_star_neighbours`, 21-24 for 750): against 10,
+            PBRM* paths 0-4.6 % shorter (seven system-settings) and PBRM's 1.7-6.6 % (three
+            measured), at the same query time (docs/design.md).
         max_repairs: when python-fcl rejects a PBRM/PBRM* path (the learned field was wrong
             somewhere), the balls and edges containing the colliding states are removed
             from the planner's roadmap and the query is answered again, up to this many
@@ -186,7 +186,8 @@ class PlannerSettings:
             if not isinstance(getattr(self, what), (bool, np.bool_)):
                 raise ValueError(f"{what} must be true or false, got {getattr(self, what)!r}")
         for what, low in (("n_balls", 1), ("prm_vertices", 1), ("k_neighbors", 1),
-                          ("hybrid_vertices", 0), ("hybrid_k", 0), ("max_repairs", 0), ("bridge_components", 0)):
+                          ("hybrid_vertices", 0), ("hybrid_k", 0), ("max_repairs", 0),
+                          ("bridge_components", 0)):
             v = getattr(self, what)
             if isinstance(v, bool) or not (isinstance(v, (int, np.integer)) and v >= low):
                 raise ValueError(f"{what} must be an integer >= {low}, got {v!r}")

@@ -591,8 +591,9 @@ def add_hybrid_vertices(
     other hybrid vertices) whose whole centre segment ``segments_free(a, b) -> (S,) bool``
     proves free (all candidate segments in one call). ``k`` None (default): PRM*'s number of
     neighbours for the ``N`` vertices (balls and candidates), :func:`prm_star_neighbours`.
-    Vertices without any free edge are dropped. A query then links to a hybrid vertex like to a ball surface (a checked
-    segment), and PBRM paths run through it along checked segments.
+    Vertices without any free edge are dropped. A query then links to a hybrid vertex like
+    to a ball surface (a checked segment), and PBRM paths run through it along checked
+    segments.
 
     Returns:
         Number of vertices added (``roadmap`` is updated in place; ``stats`` records the
