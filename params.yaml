@@ -113,6 +113,9 @@ benchmark:
     max_repairs: 10          # lazy repairs of a path python-fcl rejects (0: return it as is)
     lazy_links: true         # trace query links only as the search needs them (false: all first)
     hybrid_shortcut: true    # PBRM* shortens its checked (hybrid) path pieces (false: program only)
+    corner_cuts: 2           # PBRM* passes of checked corner cuts over its whole path (0: off)
+    corner_fraction: 0.5     # a cut leaves the corner by this fraction of its longer segment
+    corner_min_excess: 0.05  # corners straighter than this (excess / chord) are not tried
     compiled_query: true     # a query in one compiled call (learned field, fastest checker; false: op by op)
 
 validate:

@@ -328,3 +328,66 @@ def test_compiled_shortcut_equals_the_greedy_loop(sid):
         bound(np.vstack([path[:1], s.upper + 1.0, path[-1:]]))
     with pytest.raises(ValueError, match="resolution"):
         chk.shortcut_validator(world, 0.0)
+
+
+@pytest.mark.parametrize("sid", ["sc3", "mr", "wd"])
+def test_compiled_corner_cut_equals_the_loop(sid):
+    """``CompiledChecker.corner_cut`` (one kernel call) returns exactly the path of
+    ``nscdf.plan.result.corner_cut`` over ``segments_valid`` and counts the same segments;
+    the result keeps the ends, is never longer, and every segment it adds is free for
+    python-fcl; the bound form and the per-segment fallback agree; bad input is refused."""
+    from nscdf.plan.ompl_adapters import densify
+    from nscdf.plan.result import corner_cut, path_length
+
+    rng = np.random.default_rng(_seed(sid, "corner"))
+    s = systems.get(sid)
+    world = _world(s, rng, n=5)
+    chk, exact = CompiledChecker(s), ExactChecker(s)
+    bound = chk.corner_cut_validator(world, 0.02)
+    n_cut = 0
+    for trial in range(10):
+        # a free path: greedy shortcuts of a random walk's free prefix
+        q = s.sample_free(1, world, rng)[0]
+        path = [q]
+        while len(path) < 8:
+            nxt = np.clip(path[-1] + 0.3 * (s.sample_uniform(1, rng)[0] - path[-1]), s.lower,
+                          s.upper)
+            if chk.segments_valid(path[-1][None], nxt[None], world, 0.02)[0]:
+                path.append(nxt)
+        path = np.array(path)
+        for passes, frac, excess in ((3, 0.5, 0.03), (1, 0.25, 0.0), (0, 0.5, 0.0)):
+            got, checked = chk.corner_cut(path, world, 0.02, passes, frac, excess)
+            g1, c1 = bound(path, passes, frac, excess)
+            np.testing.assert_array_equal(g1, got)
+            assert c1 == checked
+            want, want_checked = corner_cut(
+                path, lambda a, b: chk.segments_valid(a, b, world, 0.02, first_only=True),
+                passes, frac, excess)
+            np.testing.assert_array_equal(got, want)
+            assert checked == want_checked
+            np.testing.assert_array_equal(got[[0, -1]], path[[0, -1]])
+            assert path_length(got) <= path_length(path) + 1e-12
+            if passes == 0:
+                np.testing.assert_array_equal(got, path)
+            assert not exact.in_collision(densify(got, 0.02), world).any()
+            n_cut += len(got) > len(path)
+        slow = CompiledChecker(s)
+        slow._seg_feasibility = None
+        g2, c2 = slow.corner_cut(path, world, 0.02, 3, 0.5, 0.03)
+        g3, c3 = chk.corner_cut(path, world, 0.02, 3, 0.5, 0.03)
+        np.testing.assert_array_equal(g2, g3)
+        assert c2 == c3
+    assert n_cut > 0
+    with pytest.raises(ValueError, match="corner_fraction"):
+        chk.corner_cut(path, world, 0.02, 1, 1.0, 0.0)
+    with pytest.raises(ValueError, match="corner_cuts"):
+        chk.corner_cut(path, world, 0.02, -1, 0.5, 0.0)
+    with pytest.raises(ValueError, match="corner_min_excess"):
+        chk.corner_cut(path, world, 0.02, 1, 0.5, float("nan"))
+    bad = path.copy()
+    bad[1, 0] = np.nan
+    with pytest.raises(ValueError, match="path"):
+        bound(bad, 1, 0.5, 0.0)
+    with pytest.raises(ValueError, match="outside its limits"):
+        bound(np.vstack([path[:1], s.upper + 1.0, path[-1:]]), 1, 0.5, 0.0)
+

@@ -1092,6 +1092,102 @@ def test_hybrid_shortcut_shortens_only_the_checked_pieces():
         PBRMPlanner(field, lower, upper, rm, star=True, hybrid_shortcut=True)
 
 
+def test_corner_cut_pulls_a_path_taut_around_an_obstacle():
+    """``corner_cut`` on a path around a disc: every pass keeps the ends, never lengthens
+    the path and keeps it free; it converges to the taut path (tangent, arc, tangent),
+    which it cannot beat; a large ``min_excess`` or 0 passes checks nothing; next to a
+    short segment the cut takes that whole segment (the same step on both sides), so the
+    corner does not stall."""
+    from nscdf.plan.result import check_corner_cut, corner_cut, path_length
+
+    field = SphereWorldField(np.array([[0.0, 0.0]]), np.array([0.4]))
+    calls = []
+
+    def free(a, b):
+        calls.append(len(a))
+        return np.array([field(densify(np.stack([x, y]), 1e-3)).min() > 0 for x, y in zip(a, b)])
+
+    P = np.array([[-0.8, 0.0], [-0.8, 0.8], [0.8, 0.8], [0.8, 0.0]])
+    taut = 2 * np.sqrt(0.8**2 - 0.4**2) + 0.4 * np.pi / 3
+    prev = path_length(P)
+    for passes in range(1, 17):
+        out, n = corner_cut(P, free, passes, 0.9, 0.0)
+        np.testing.assert_array_equal(out[[0, -1]], P[[0, -1]])
+        assert field(densify(out, 1e-3)).min() > 0
+        length = path_length(out)
+        assert taut - 1e-9 < length <= prev + 1e-12
+        prev = length
+    assert prev < 1.01 * taut, prev / taut
+    calls.clear()
+    assert corner_cut(P, free, 16, 0.9, 0.0)[1] == len(calls) == n  # one segment per call
+    calls.clear()
+    for passes, excess in ((0, 0.0), (3, 10.0)):
+        out, n = corner_cut(P, free, passes, 0.5, excess)
+        np.testing.assert_array_equal(out, P)
+        assert n == 0 and not calls
+    # a corner with one short segment: that segment is cut whole (its far end is kept)
+    Q = np.array([[-0.8, 0.0], [-0.8, 0.6], [-0.79, 0.6], [0.8, 0.6]])
+    out, _ = corner_cut(Q, free, 1, 0.5, 0.0)
+    assert path_length(out) < path_length(Q) - 0.1
+    for bad, what in (((-1, 0.5, 0.0), "corner_cuts"), ((1.5, 0.5, 0.0), "corner_cuts"),
+                      ((1, 0.0, 0.0), "corner_fraction"), ((1, 1.0, 0.0), "corner_fraction"),
+                      ((1, 0.5, -0.1), "corner_min_excess"),
+                      ((1, 0.5, float("inf")), "corner_min_excess"),
+                      ((1, "x", 0.0), "must be numbers")):
+        with pytest.raises(ValueError, match=what):
+            check_corner_cut(*bad)
+
+
+def test_pbrm_star_corner_cuts_are_checked_free_and_never_longer():
+    """PBRM* with corner cuts on a roadmap with hybrid vertices: the same ends and success as
+    without, never longer, free for the (exact) checker, strictly shorter on some queries,
+    and the segments it checked are counted; PBRM is unchanged; without a checker corner
+    cuts are refused."""
+    dim = 2
+    field = sphere_world(dim, 6, seed=4)
+    lower, upper = -np.ones(dim), np.ones(dim)
+
+    def checker(a, b):  # first free segment only, in order (the hybrid checker's contract)
+        out = np.zeros(len(a), dtype=bool)
+        for k in range(len(a)):
+            if field(densify(np.stack([a[k], b[k]]), 1e-3)).min() > 0:
+                out[k] = True
+                break
+        return out
+
+    rng = np.random.default_rng(1)
+
+    def sample_free(count):
+        q = rng.uniform(lower, upper, (4 * count, dim))
+        return q[field(q) > 0][:count]
+
+    rm = build_roadmap(field, lower, upper, n_balls=25, rng=3)
+    assert add_hybrid_vertices(rm, sample_free, lambda a, b: np.array(
+        [field(densify(np.stack([x, y]), 1e-3)).min() > 0 for x, y in zip(a, b)]), n=80, k=6) > 20
+    kw = {"star": True, "segment_checker": checker, "hybrid_shortcut": True}
+    plain = PBRMPlanner(field, lower, upper, rm, **kw)
+    cut = PBRMPlanner(field, lower, upper, rm, corner_cuts=2, **kw)
+    pbrm = PBRMPlanner(field, lower, upper, rm, segment_checker=checker, corner_cuts=2)
+    pbrm0 = PBRMPlanner(field, lower, upper, rm, segment_checker=checker)
+    n_shorter = n_ok = 0
+    for s, g in free_queries(field, lower, upper, 30, np.random.default_rng(7)):
+        a, b = plain.plan(s, g), cut.plan(s, g)
+        assert a.success == b.success
+        if not a.success:
+            continue
+        n_ok += 1
+        _assert_shortened(field, a, b, s, g)
+        assert b.n_collision_checks >= a.n_collision_checks
+        n_shorter += b.length < a.length - 1e-6
+        np.testing.assert_array_equal(pbrm.plan(s, g).path, pbrm0.plan(s, g).path)
+    assert n_ok >= 20 and n_shorter >= 5, (n_ok, n_shorter)
+    with pytest.raises(ValueError, match="corner_cuts needs a segment_checker"):
+        PBRMPlanner(field, lower, upper, rm, star=True, corner_cuts=1)
+    with pytest.raises(ValueError, match="corner_fraction"):
+        PBRMPlanner(field, lower, upper, rm, star=True, segment_checker=checker, corner_cuts=1,
+                    corner_fraction=2.0)
+
+
 _FRESH_PROCESS_SOLVE = """
 import numba, numpy as np
 import nscdf.plan._kernels as K

@@ -165,6 +165,10 @@ def test_invalid_inputs(sc3, sc3_pbrm, sc3_queries):
     ({"resolution": 0.5}, r"resolution must be in \(0, 0.02\]"),
     ({"lazy_links": "yes"}, "lazy_links must be true or false, got 'yes'"),
     ({"hybrid_shortcut": 1}, "hybrid_shortcut must be true or false, got 1"),
+    ({"corner_cuts": -1}, r"corner_cuts must be an integer >= 0 \(passes\), got -1"),
+    ({"corner_cuts": True}, "corner_cuts must be an integer"),
+    ({"corner_fraction": 1.0}, r"corner_fraction must lie in \(0, 1\), got 1.0"),
+    ({"corner_min_excess": float("nan")}, "corner_min_excess must be a finite number >= 0"),
 ])
 def test_planner_settings_reject_bad_options(options, match):
     """Every planner setting is validated where it is made (params.yaml's benchmark.pbrm
@@ -474,12 +478,13 @@ def test_pbrm_star_hybrid_shortcut_in_one_checker_call_matches_the_loop():
     queries = make_queries(sc3, world, 12, np.random.default_rng(5))
     rm = make_planner("pbrm_star", sc3, world, n_balls=120, seed=2).roadmap
     n_shorter = 0
-    for name in ("pbrm_star", "pbrm_star_shortcut"):
-        p = make_planner(name, sc3, world, roadmap=rm)
-        loop = make_planner(name, sc3, world, roadmap=rm)
+    for name in ("pbrm_star", "pbrm_star_shortcut"):  # (corner cuts would follow either)
+        p = make_planner(name, sc3, world, roadmap=rm, corner_cuts=0)
+        loop = make_planner(name, sc3, world, roadmap=rm, corner_cuts=0)
         loop._backend.impl.path_shortcut = None  # the loop over segment checks
         assert p._backend.impl.path_shortcut is not None
-        plain = make_planner("pbrm_star", sc3, world, roadmap=rm, hybrid_shortcut=False)
+        plain = make_planner("pbrm_star", sc3, world, roadmap=rm, hybrid_shortcut=False,
+                             corner_cuts=0)
         for a, b in queries:
             r, r_loop, r0 = p.plan(a, b), loop.plan(a, b), plain.plan(a, b)
             assert r.success == r_loop.success == r0.success
@@ -490,6 +495,38 @@ def test_pbrm_star_hybrid_shortcut_in_one_checker_call_matches_the_loop():
             assert r.length <= r0.length + 1e-9
             n_shorter += name == "pbrm_star" and r.length < r0.length - 1e-6
     assert n_shorter > 0
+
+
+def test_pbrm_star_corner_cuts_in_one_checker_call_match_the_loop():
+    """pbrm_star's corner cuts (PlannerSettings.corner_cuts, default 2) run as one compiled
+    checker call (``CompiledChecker.corner_cut_validator``): the paths equal those of the
+    loop over the hybrid checker's segments, are fcl-free, and are never longer than with
+    ``corner_cuts=0``, strictly shorter on most queries of a cluttered sc3 world."""
+    sc3 = systems.get("sc3")
+    world = make_worlds(sc3, 1, "cluttered", np.random.default_rng(4))[0]
+    queries = make_queries(sc3, world, 12, np.random.default_rng(5))
+    rm = make_planner("pbrm_star", sc3, world, n_balls=120, seed=2).roadmap
+    p = make_planner("pbrm_star", sc3, world, roadmap=rm)
+    assert p._backend.impl.corner_cuts == PlannerSettings().corner_cuts > 0
+    assert p._backend.impl.path_corner_cut is not None
+    loop = make_planner("pbrm_star", sc3, world, roadmap=rm)
+    loop._backend.impl.path_corner_cut = None  # the loop over segment checks
+    plain = make_planner("pbrm_star", sc3, world, roadmap=rm, corner_cuts=0)
+    n_ok = n_shorter = 0
+    for a, b in queries:
+        r, r_loop, r0 = p.plan(a, b), loop.plan(a, b), plain.plan(a, b)
+        assert r.success == r_loop.success == r0.success
+        if not r.success:
+            continue
+        n_ok += 1
+        np.testing.assert_array_equal(r.path, r_loop.path)
+        assert r.n_collision_checks == r_loop.n_collision_checks >= r0.n_collision_checks
+        assert r.fcl_collision_free is True
+        assert r.length <= r0.length + 1e-9
+        n_shorter += r.length < r0.length - 1e-6
+    assert n_ok >= 8 and n_shorter >= n_ok // 2, (n_ok, n_shorter)
+    with pytest.raises(ValueError, match="corner_fraction"):
+        make_planner("pbrm_star", sc3, world, roadmap=rm, corner_fraction=0.0)
 
 
 def test_bench_plan_warm_repeats_report_cached_latency_without_changing_answers():

@@ -1,5 +1,14 @@
 """nscdf: learned signed configuration distance functions and the PBRM planner."""
 
+from pathlib import Path as _Path
+
+from nscdf import _numba_cache
+
+try:  # before any cached numba function of the package is compiled or loaded
+    _numba_cache.invalidate_stale_caches(_Path(__file__).parent)
+except OSError:  # housekeeping only: numba recompiles what it cannot load
+    pass
+
 from nscdf.world import Obstacle, World
 
 __version__ = "0.1.0"

@@ -30,7 +30,12 @@ from numba import njit, types
 from numba.experimental import structref
 from numba.extending import intrinsic, overload
 
-from nscdf.collision.compiled import _rows_inside, _segments_kernel, _shortcut_kernel
+from nscdf.collision.compiled import (
+    _corner_cut_kernel,
+    _rows_inside,
+    _segments_kernel,
+    _shortcut_kernel,
+)
 from nscdf.learn.field import _nb_chains, _nb_connect, _nb_lazy_links
 from nscdf.plan._kernels import (
     best_pair,
@@ -149,12 +154,13 @@ def fused_query(ends, d_sg, checked, star, margin, shrink, lens_tol, pull_tol, p
         margin: the field's margin.
         shrink ... pull_relax: the corridor solver's settings (``pull_sweeps`` 0: no pull).
         static: :class:`FusedStatic` of the planner's fixed arguments, the tuple
-            ``(hybrid_short, k, tol, entry, ball, segment, eps, max_steps,
-            torch_threshold, step_fraction, chain_eps, max_balls, lower, upper, centres,
-            radii, alive, table, pred, cover, adj_ptr, adj_v, adj_e, edge_alive, chain_ptr,
-            chain_c, chain_r, checker, clock, nets)``: PBRM* shortens its checked path
-            pieces (``hybrid_shortcut``); neighbours, overlap tolerance, ``HYBRID_ENTRY``
-            and the join codes; sphere tracing and the batch size from which the field's
+            ``(hybrid_short, corner_passes, corner_fraction, corner_min_excess, k, tol,
+            entry, ball, segment, eps, max_steps, torch_threshold, step_fraction, chain_eps,
+            max_balls, lower, upper, centres, radii, alive, table, pred, cover, adj_ptr,
+            adj_v, adj_e, edge_alive, chain_ptr, chain_c, chain_r, checker, clock, nets)``:
+            PBRM* shortens its checked path pieces (``hybrid_shortcut``) and cuts its
+            corners (``corner_cuts`` passes, 0: none); neighbours, overlap tolerance,
+            ``HYBRID_ENTRY`` and the join codes; sphere tracing and the batch size from which the field's
             wrappers leave numba; ``trace_chains``' defaults; limits, roadmap, all-pairs
             distances and predecessors; the stored chains (``optimise_corridor``); the
             compiled checker's bound world
@@ -167,10 +173,10 @@ def fused_query(ends, d_sg, checked, star, margin, shrink, lens_tol, pull_tol, p
         ends), 1 answer the query op by op, 2 both ends linked and no roadmap path between
         them (the planner's failure unless it bridges components online).
     """
-    (hybrid_short, k, tol, entry, ball, segment, eps, max_steps, torch_threshold,
-     step_fraction, chain_eps, max_balls, lower, upper, centres, radii, alive, table, pred,
-     cover, adj_ptr, adj_v, adj_e, edge_alive, chain_ptr, chain_c, chain_r, checker, clock,
-     nets) = static.args
+    (hybrid_short, corner_passes, corner_frac, corner_min, k, tol, entry, ball, segment, eps,
+     max_steps, torch_threshold, step_fraction, chain_eps, max_balls, lower, upper, centres,
+     radii, alive, table, pred, cover, adj_ptr, adj_v, adj_e, edge_alive, chain_ptr, chain_c,
+     chain_r, checker, clock, nets) = static.args
     res, fmask, flo, fhi, G, family, model, moving, fixed_hit, err, lo_tol, hi_tol = checker
     clock, clock_buf, clock_id = clock
     a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two = nets
@@ -444,5 +450,14 @@ def fused_query(ends, d_sg, checked, star, margin, shrink, lens_tol, pull_tol, p
             if n_short:
                 length = polyline_length(path)
             n_checks += n_short
+    if corner_passes > 0 and path.shape[0] >= 3:  # corner cuts of the whole path
+        if not _rows_inside(path, path, lo_tol, hi_tol):
+            return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+        path, n_c = _corner_cut_kernel(path, corner_passes, corner_frac, corner_min, res, fmask,
+                                       flo, fhi, G, family, model, moving, fixed_hit, err)
+        if err[0]:
+            return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+        length = polyline_length(path)
+        n_checks += n_c
     times[4] = _now(clock, clock_buf, clock_id)
     return 0, path, length, cc, cr, n_checks, times

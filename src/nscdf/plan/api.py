@@ -72,7 +72,7 @@ from nscdf.collision import BatchedChecker, CompiledChecker, ExactChecker, Faste
 from nscdf.plan.field import DistanceField
 from nscdf.plan.ompl_adapters import DEFAULT_RESOLUTION, PRMBaseline, PRMStarBaseline, densify
 from nscdf.plan.pbrm import PBRMPlanner
-from nscdf.plan.result import PlanResult, failure
+from nscdf.plan.result import PlanResult, check_corner_cut, failure
 from nscdf.plan.roadmap import (
     Roadmap,
     add_hybrid_vertices,
@@ -146,6 +146,16 @@ class PlannerSettings:
             (:meth:`~nscdf.plan.pbrm.PBRMPlanner._shortcut_hybrid`, phase ``shortcut``); the
             pieces inside balls stay the corridor program's. False: the corridor program
             only (the paper's PBRM*, which has no hybrid vertices).
+        corner_cuts: with ``hybrid``, passes of corner cutting over PBRM*'s whole path after
+            the shortcuts (:func:`~nscdf.plan.result.corner_cut`, phase ``shortcut``): at a
+            corner, a segment checked by the hybrid checker between points on its two
+            segments replaces it, so the path leaves the corridor's conservative balls and
+            the roadmap's vertices and is pulled towards the taut path around the
+            obstacles. CORNER_CUTS_NOTE 0: off (the corridor program and shortcuts only).
+        corner_fraction: how far from the corner the cut segment starts and ends, as a
+            fraction of the longer of its two segments (0 < f < 1; default 0.5).
+        corner_min_excess: a corner is tried only if its two segments exceed the straight
+            line between their far ends by more than this fraction of it (default 0.05).
         compiled_query: PBRM/PBRM* answer a query in one compiled call when the field is
             the learned one and ``hybrid_checker`` is ``"fastest"`` or ``"compiled"``:
             the same results as the op-by-op query (:mod:`nscdf.plan._fused`), which False
@@ -171,6 +181,9 @@ class PlannerSettings:
     bridge_components: int = 8
     lazy_links: bool = True
     hybrid_shortcut: bool = True
+    corner_cuts: int = 2
+    corner_fraction: float = 0.5
+    corner_min_excess: float = 0.05
     compiled_query: bool = True
 
     def __post_init__(self) -> None:
@@ -196,6 +209,7 @@ class PlannerSettings:
             if isinstance(v, bool) or not (isinstance(v, (int, float, np.integer, np.floating))
                                            and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{what} must be a number of seconds >= 0, got {v!r}")
+        check_corner_cut(self.corner_cuts, self.corner_fraction, self.corner_min_excess)
         r = self.resolution
         if isinstance(r, bool) or not (isinstance(r, (int, float, np.integer, np.floating))
                                        and 0 < r <= DEFAULT_RESOLUTION):
@@ -259,6 +273,7 @@ class _PBRMBackend:
         self._seg_checker = None  # its whole-segment form, if it has one
         self._seg_valid = None  # that form's segments_valid, bound to the world
         self._seg_short = None  # and its shortcut
+        self._seg_corner = None  # and its corner cuts
 
     def build(self) -> dict:
         p = self.p
@@ -312,6 +327,11 @@ class _PBRMBackend:
             hybrid_shortcut=self.star and p.settings.hybrid and p.settings.hybrid_shortcut,
             path_shortcut=(self._path_shortcut if p.settings.hybrid
                            and p.settings.hybrid_checker in _SEGMENT_CHECKERS else None),
+            corner_cuts=p.settings.corner_cuts if self.star and p.settings.hybrid else 0,
+            corner_fraction=p.settings.corner_fraction,
+            corner_min_excess=p.settings.corner_min_excess,
+            path_corner_cut=(self._path_corner_cut if p.settings.hybrid
+                             and p.settings.hybrid_checker in _SEGMENT_CHECKERS else None),
             rrt_bridge_time=p.settings.rrt_bridge_time, lazy_links=p.settings.lazy_links,
             fused_checker=fused, compiled_query=p.settings.compiled_query,
         )
@@ -322,6 +342,7 @@ class _PBRMBackend:
                 q = np.ascontiguousarray(((p.system.lower + p.system.upper) / 2)[None], dtype=float)
                 self._seg_valid(q, q)
                 self._seg_short(np.vstack([q, q, q]))
+                self._seg_corner(np.vstack([q, q, q]), 1, 0.5, 0.0)
         return {"build_s": time.perf_counter() - t0, **{
             k: v for k, v in p.roadmap.stats.items() if isinstance(v, (int, float, bool))
         }}
@@ -339,12 +360,21 @@ class _PBRMBackend:
                 self._seg_checker = self._seg_checker(p.system, n_threads=1)
                 self._seg_valid = self._seg_checker.segments_validator(p.world, p.settings.resolution)
                 self._seg_short = self._seg_checker.shortcut_validator(p.world, p.settings.resolution)
+                self._seg_corner = self._seg_checker.corner_cut_validator(p.world,
+                                                                          p.settings.resolution)
 
     def _path_shortcut(self, path: np.ndarray) -> tuple[np.ndarray, int]:
         """Greedy checked shortcuts of a path (:meth:`PBRMPlanner._shortcut`) in one call
         of the hybrid checker's whole-segment form (only given to the planner if it has one)."""
         self._checkers()
         return self._seg_short(path)
+
+    def _path_corner_cut(self, path: np.ndarray, passes: int, fraction: float,
+                         min_excess: float) -> tuple[np.ndarray, int]:
+        """Corner cutting of a path (:meth:`PBRMPlanner._corner_cut`) in one call of the
+        hybrid checker's whole-segment form (only given to the planner if it has one)."""
+        self._checkers()
+        return self._seg_corner(path, passes, fraction, min_excess)
 
     def _segments_valid(self, a: np.ndarray, b: np.ndarray, first_only: bool) -> np.ndarray:
         """(S,) True where the straight segment ``a[k] -> b[k]``, densified at the

@@ -16,7 +16,9 @@ A query (paper "Query phase"):
    fraction of the tracing: one or two segments instead of up to ``2 k_neighbors``;
 3. PBRM returns the centre path ``start -> c_1 .. c_k -> goal``; PBRM* additionally solves
    the corridor program (Appendix E) and returns the shorter, verified path (the centre
-   path is kept if the program fails or is not shorter).
+   path is kept if the program fails or is not shorter); with a segment checker it then
+   shortens its checked pieces (``hybrid_shortcut``) and cuts its corners by checked
+   segments (``corner_cuts``), which leaves the corridor where they apply.
 
 Every consecutive pair of corridor balls is joined either by intersection (the centre
 segment is covered by the two balls) or by a traced straight segment between their centres
@@ -63,7 +65,14 @@ from nscdf.plan._kernels import (
 from nscdf.plan.corridor import CorridorSolver
 from nscdf.plan.field import DistanceField
 from nscdf.plan.query import RoadmapGraph
-from nscdf.plan.result import PlanResult, failure, greedy_shortcut, path_length
+from nscdf.plan.result import (
+    PlanResult,
+    check_corner_cut,
+    corner_cut,
+    failure,
+    greedy_shortcut,
+    path_length,
+)
 from nscdf.plan.roadmap import OVERLAP_TOL, Roadmap
 from nscdf.plan.tracing import effective_radius, segments_free, trace_chains
 
@@ -129,6 +138,19 @@ class PBRMPlanner:
             greedy shortcut of :meth:`_shortcut` by the same checker in one call (e.g.
             :meth:`nscdf.collision.CompiledChecker.shortcut`); the same result as the loop
             over ``segment_checker``, which is used without it.
+        corner_cuts: PBRM* only, needs ``segment_checker``: passes of corner cutting
+            (:func:`~nscdf.plan.result.corner_cut`) over the whole path after the corridor
+            program and the shortcuts: at each corner a checked segment between points on
+            its two segments (``corner_fraction`` of the longer one from the corner)
+            replaces it, and the result leaves the corridor there; corners whose excess over
+            the straight line is at most ``corner_min_excess`` of it are not tried. 0
+            (default here; the paper's PBRM*) disables it;
+            :class:`~nscdf.plan.api.PlannerSettings` sets 2.
+        corner_fraction, corner_min_excess: see ``corner_cuts``.
+        path_corner_cut: optional ``(path, passes, fraction, min_excess) -> (path, segments
+            checked)``, the same corner cutting by the same checker in one call (e.g.
+            :meth:`nscdf.collision.CompiledChecker.corner_cut_validator`); the loop over
+            ``segment_checker`` is used without it.
         compiled_connect: use the field's ``connect_ends`` (the learned field's compiled
             connect step: end values, ball scans and traced links in one call) when it has
             one; the same results as the op-by-op path, which False forces.
@@ -141,9 +163,9 @@ class PBRMPlanner:
             which False forces.
         fused_checker: the compiled checker's kernel arguments for this world
             (:meth:`nscdf.collision.CompiledChecker.kernel_bundle`), when
-            ``segment_checker`` and ``path_shortcut`` are that checker's segment and
-            shortcut forms: with it and a learned field that runs small batches in numba,
-            a query is answered in one compiled call (:mod:`nscdf.plan._fused`; the same
+            ``segment_checker``, ``path_shortcut`` and ``path_corner_cut`` are that
+            checker's segment, shortcut and corner-cut forms: with it and a learned field
+            that runs small batches in numba, a query is answered in one compiled call (:mod:`nscdf.plan._fused`; the same
             result, a query it does not cover answered op by op).
         compiled_query: use that call when it is available; False forces the op-by-op
             query.
@@ -167,6 +189,10 @@ class PBRMPlanner:
         shortcut: bool = False,
         hybrid_shortcut: bool = False,
         path_shortcut=None,
+        corner_cuts: int = 0,
+        corner_fraction: float = 0.5,
+        corner_min_excess: float = 0.05,
+        path_corner_cut=None,
         rrt_time: float = 0.1,
         rrt_bridge_time: float = 0.0,
         compiled_connect: bool = True,
@@ -182,6 +208,11 @@ class PBRMPlanner:
         self.shortcut = bool(shortcut)
         self.path_shortcut = path_shortcut
         self.hybrid_shortcut = bool(hybrid_shortcut) and not self.shortcut
+        self.corner_cuts, self.corner_fraction, self.corner_min_excess = check_corner_cut(
+            corner_cuts, corner_fraction, corner_min_excess)
+        if self.corner_cuts and segment_checker is None:
+            raise ValueError("corner_cuts needs a segment_checker (the conventional checker)")
+        self.path_corner_cut = path_corner_cut
         self.lazy_links = bool(lazy_links)
         self.field = field
         self._connect_ends = getattr(field, "connect_ends", None) if compiled_connect else None
@@ -240,6 +271,7 @@ class PBRMPlanner:
                 or not self.lazy_links or self._connect_ends is None
                 or self._lazy_compiled is None or self.segment_checker is None
                 or self.shortcut or (self.hybrid_shortcut and self.path_shortcut is None)
+                or (self.corner_cuts and self.path_corner_cut is None)
                 or not (self.compiled_optimise and self.corridor.straight)):
             return None
         nets = kernel_args()
@@ -253,7 +285,8 @@ class PBRMPlanner:
         nets, torch_threshold = nets
         adj, chains = self._chains
         return make_static((
-            self.hybrid_shortcut, self.k_neighbors, OVERLAP_TOL, HYBRID_ENTRY, _BALL, _SEGMENT,
+            self.hybrid_shortcut, self.corner_cuts, self.corner_fraction, self.corner_min_excess,
+            self.k_neighbors, OVERLAP_TOL, HYBRID_ENTRY, _BALL, _SEGMENT,
             self.trace_eps, self.trace_max_steps, int(torch_threshold), 0.9, 1e-4, 64,
             self.lower, self.upper, self._centres, self._radii, self._alive, self.graph.dist,
             self.graph.pred, self.cover_segments, *adj, self._edge_alive, *chains,
@@ -279,7 +312,8 @@ class PBRMPlanner:
         t1, t2, t3, t4 = t[1:].tolist()
         phases = {"connect": (t1 - t0) * 1e3, "search": (t2 - t1) * 1e3,
                   "optimize": (t3 - t2) * 1e3 if star else 0.0,
-                  "shortcut": (t4 - t3) * 1e3 if star and self.hybrid_shortcut else 0.0}
+                  "shortcut": (t4 - t3) * 1e3 if star and (self.hybrid_shortcut or self.corner_cuts)
+                  else 0.0}
         return PlanResult(
             success=True, path=path, length=float(length), time_ms=(t4 - t0) * 1e3,
             phases_ms=phases, planner="pbrm_star" if star else "pbrm", corridor_centres=c,
@@ -861,8 +895,13 @@ class PBRMPlanner:
             if n:
                 length = path_length(path)
             n_checks += n
+        if star and self.corner_cuts and len(path) >= 3:
+            path, n = self._corner_cut(path)
+            length = path_length(path)
+            n_checks += n
         t4 = time.perf_counter()
-        phases["shortcut"] = (t4 - t3) * 1e3 if star and (self.shortcut or self.hybrid_shortcut) else 0.0
+        phases["shortcut"] = ((t4 - t3) * 1e3 if star and (self.shortcut or self.hybrid_shortcut
+                                                            or self.corner_cuts) else 0.0)
         return PlanResult(
             success=True,
             path=path,
@@ -910,6 +949,18 @@ class PBRMPlanner:
             return path[keep], int(checked)
         keep, checked = greedy_shortcut(path, self.segment_checker)
         return path[keep], checked
+
+    def _corner_cut(self, path: np.ndarray) -> tuple[np.ndarray, int]:
+        """``corner_cuts`` passes of corner cutting (:func:`~nscdf.plan.result.corner_cut`)
+        by the segment checker (``path_corner_cut`` in one call when given).
+
+        Returns:
+            ``(path, segments checked)``.
+        """
+        args = (self.corner_cuts, self.corner_fraction, self.corner_min_excess)
+        if self.path_corner_cut is not None:
+            return self.path_corner_cut(np.ascontiguousarray(path, dtype=float), *args)
+        return corner_cut(path, self.segment_checker, *args)
 
     def _shortcut_hybrid(self, path: np.ndarray, centres: np.ndarray,
                          radii: np.ndarray) -> tuple[np.ndarray, int]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -108,3 +109,86 @@ def greedy_shortcut(path: np.ndarray, free_first) -> tuple[np.ndarray, int]:
     if n and keep[-1] != n - 1:
         keep.append(n - 1)
     return np.asarray(keep[:n], dtype=np.int64), checked
+
+
+def check_corner_cut(passes, fraction, min_excess) -> tuple[int, float, float]:
+    """The settings of :func:`corner_cut`, validated: ``(passes, fraction, min_excess)``."""
+    if isinstance(passes, bool) or not isinstance(passes, (int, np.integer)) or passes < 0:
+        raise ValueError(f"corner_cuts must be an integer >= 0 (passes), got {passes!r}")
+    try:
+        fraction, min_excess = float(fraction), float(min_excess)
+    except (TypeError, ValueError):
+        raise ValueError(f"corner_fraction and corner_min_excess must be numbers, got "
+                         f"{fraction!r} and {min_excess!r}") from None
+    if not 0.0 < fraction < 1.0:
+        raise ValueError(f"corner_fraction must lie in (0, 1), got {fraction!r}")
+    if not 0.0 <= min_excess < float("inf"):
+        raise ValueError(f"corner_min_excess must be a finite number >= 0, got {min_excess!r}")
+    return int(passes), fraction, min_excess
+
+
+def corner_cut(path: np.ndarray, free_first, passes: int, fraction: float,
+               min_excess: float) -> tuple[np.ndarray, int]:
+    """Corner cutting (deterministic partial shortcuts) of a polyline whose segments are
+    free. Each pass walks the interior vertices in order; at vertex ``v`` between ``u`` (the
+    last vertex kept or added) and ``w`` (the next one) it goes back from ``v`` towards
+    ``u`` and on towards ``w`` by ``fraction * max(|u - v|, |w - v|)`` (the whole of a
+    shorter segment: that end is ``u`` or ``w`` itself) to points ``a`` and ``b``, and if
+    ``free_first(a[None], b[None])[0]`` reports the segment ``a -> b`` free it replaces
+    ``v`` by ``a, b``; if not, the same with half that step, and ``v`` stays if that is
+    blocked too. ``u -> a`` and ``b -> w`` are pieces of free segments, so the result
+    is free where its input was, and never longer (triangle inequality). A corner is tried
+    only if ``|u - v| + |v - w| - |u - w| > min_excess |u - w|`` (nearly straight corners
+    cost a checked segment for little). Stops after ``passes`` passes or the first pass
+    that cuts nothing. Where a shortcut between vertices (:func:`greedy_shortcut`) is
+    blocked this still pulls the path towards the taut one around the obstacle: the same
+    step on both sides (not the same fraction of each) keeps a short segment from stalling
+    the cuts next to it.
+
+    :meth:`nscdf.collision.CompiledChecker.corner_cut` computes the same result in compiled
+    code (the same arithmetic in the same order).
+
+    Returns:
+        ``(path (m, D), segments checked)``; the input (as an array) if nothing was cut.
+    """
+    cur = np.array(path, dtype=float)
+    checked = 0
+    for _ in range(passes):
+        n = len(cur)
+        if n < 3:
+            break
+        out, cut = [cur[0]], False
+        for i in range(1, n - 1):
+            u, v, w = out[-1], cur[i], cur[i + 1]
+            luv, lvw, luw = _norm(u - v), _norm(w - v), _norm(w - u)
+            if luv <= 0.0 or lvw <= 0.0 or luw <= 0.0 or luv + lvw - luw <= min_excess * luw:
+                out.append(v)
+                continue
+            for f in (fraction, 0.5 * fraction):  # a blocked cut is tried once more, half as far
+                step = f * max(luv, lvw)
+                fa, fb = min(1.0, step / luv), min(1.0, step / lvw)
+                a = u if fa >= 1.0 else v + fa * (u - v)
+                b = w if fb >= 1.0 else v + fb * (w - v)
+                checked += 1
+                if bool(free_first(a[None], b[None])[0]):
+                    if fa < 1.0:
+                        out.append(a)
+                    if fb < 1.0:
+                        out.append(b)
+                    cut = True
+                    break
+            else:
+                out.append(v)
+        out.append(cur[-1])
+        cur = np.array(out)
+        if not cut:
+            break
+    return cur, checked
+
+
+def _norm(x: np.ndarray) -> float:
+    """Euclidean norm summed in index order (as the compiled kernels do)."""
+    s = 0.0
+    for e in x.tolist():
+        s += e * e
+    return math.sqrt(s)
