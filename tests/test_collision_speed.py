@@ -332,10 +332,11 @@ def test_compiled_shortcut_equals_the_greedy_loop(sid):
 
 @pytest.mark.parametrize("sid", ["sc3", "mr", "wd"])
 def test_compiled_corner_cut_equals_the_loop(sid):
-    """``CompiledChecker.corner_cut`` (one kernel call) returns exactly the path of
-    ``nscdf.plan.result.corner_cut`` over ``segments_valid`` and counts the same segments;
-    the result keeps the ends, is never longer, and every segment it adds is free for
-    python-fcl; the bound form and the per-segment fallback agree; bad input is refused."""
+    """``nscdf.plan.corner`` (one kernel call over the compiled checker's segment kernel)
+    returns exactly the path of ``nscdf.plan.result.corner_cut`` over ``segments_valid`` and
+    counts the same segments; the result keeps the ends, is never longer, and every segment
+    it adds is free for python-fcl; the per-segment fallback agrees; bad input is refused."""
+    from nscdf.plan.corner import compiled_corner_cut, corner_cut_validator
     from nscdf.plan.ompl_adapters import densify
     from nscdf.plan.result import corner_cut, path_length
 
@@ -343,7 +344,7 @@ def test_compiled_corner_cut_equals_the_loop(sid):
     s = systems.get(sid)
     world = _world(s, rng, n=5)
     chk, exact = CompiledChecker(s), ExactChecker(s)
-    bound = chk.corner_cut_validator(world, 0.02)
+    bound = corner_cut_validator(chk, world, 0.02)
     n_cut = 0
     for trial in range(10):
         # a free path: greedy shortcuts of a random walk's free prefix
@@ -356,7 +357,7 @@ def test_compiled_corner_cut_equals_the_loop(sid):
                 path.append(nxt)
         path = np.array(path)
         for passes, frac, excess in ((3, 0.5, 0.03), (1, 0.25, 0.0), (0, 0.5, 0.0)):
-            got, checked = chk.corner_cut(path, world, 0.02, passes, frac, excess)
+            got, checked = compiled_corner_cut(chk, path, world, 0.02, passes, frac, excess)
             g1, c1 = bound(path, passes, frac, excess)
             np.testing.assert_array_equal(g1, got)
             assert c1 == checked
@@ -373,17 +374,17 @@ def test_compiled_corner_cut_equals_the_loop(sid):
             n_cut += len(got) > len(path)
         slow = CompiledChecker(s)
         slow._seg_feasibility = None
-        g2, c2 = slow.corner_cut(path, world, 0.02, 3, 0.5, 0.03)
-        g3, c3 = chk.corner_cut(path, world, 0.02, 3, 0.5, 0.03)
+        g2, c2 = compiled_corner_cut(slow, path, world, 0.02, 3, 0.5, 0.03)
+        g3, c3 = compiled_corner_cut(chk, path, world, 0.02, 3, 0.5, 0.03)
         np.testing.assert_array_equal(g2, g3)
         assert c2 == c3
     assert n_cut > 0
     with pytest.raises(ValueError, match="corner_fraction"):
-        chk.corner_cut(path, world, 0.02, 1, 1.0, 0.0)
+        compiled_corner_cut(chk, path, world, 0.02, 1, 1.0, 0.0)
     with pytest.raises(ValueError, match="corner_cuts"):
-        chk.corner_cut(path, world, 0.02, -1, 0.5, 0.0)
+        compiled_corner_cut(chk, path, world, 0.02, -1, 0.5, 0.0)
     with pytest.raises(ValueError, match="corner_min_excess"):
-        chk.corner_cut(path, world, 0.02, 1, 0.5, float("nan"))
+        compiled_corner_cut(chk, path, world, 0.02, 1, 0.5, float("nan"))
     bad = path.copy()
     bad[1, 0] = np.nan
     with pytest.raises(ValueError, match="path"):

@@ -928,69 +928,6 @@ def _shortcut_kernel(P, res, fmask, flo, fhi, G, family, M, robot, fixed_hit, er
     return nk, checked
 
 
-@njit(**_JIT)
-def _corner_cut_kernel(P, passes, frac, min_excess, res, fmask, flo, fhi, G, family, M, robot,
-                       fixed_hit, err):
-    """:func:`nscdf.plan.result.corner_cut` of the polyline ``P`` (n, D) in the kernel, each
-    cut segment checked by :func:`_segments_kernel`. Returns ``(path, segments checked)``;
-    stops early if ``err`` is set."""
-    n, D = P.shape
-    cur = P.copy()
-    checked = 0
-    A = np.empty((1, D))
-    B = np.empty((1, D))
-    free = np.zeros(1, dtype=np.bool_)
-    for _ in range(passes):
-        if n < 3:
-            break
-        out = np.empty((2 * n - 2, D))
-        out[0] = cur[0]
-        no, cut = 1, False
-        for i in range(1, n - 1):
-            luv = lvw = luw = 0.0
-            for d in range(D):
-                luv += (out[no - 1, d] - cur[i, d]) ** 2
-                lvw += (cur[i + 1, d] - cur[i, d]) ** 2
-                luw += (cur[i + 1, d] - out[no - 1, d]) ** 2
-            luv, lvw, luw = math.sqrt(luv), math.sqrt(lvw), math.sqrt(luw)
-            if luv <= 0.0 or lvw <= 0.0 or luw <= 0.0 or luv + lvw - luw <= min_excess * luw:
-                out[no] = cur[i]
-                no += 1
-                continue
-            done = False
-            for half in range(2):  # a blocked cut is tried once more, half as far
-                step = (frac if half == 0 else 0.5 * frac) * max(luv, lvw)
-                fa, fb = min(1.0, step / luv), min(1.0, step / lvw)
-                for d in range(D):
-                    u_d, v_d, w_d = out[no - 1, d], cur[i, d], cur[i + 1, d]
-                    A[0, d] = u_d if fa >= 1.0 else v_d + fa * (u_d - v_d)
-                    B[0, d] = w_d if fb >= 1.0 else v_d + fb * (w_d - v_d)
-                free[0] = False
-                _segments_kernel(A, B, res, True, fmask, flo, fhi, G, family, M, robot,
-                                 fixed_hit, err, free)
-                checked += 1
-                if err[0]:
-                    return cur[:n], checked
-                if free[0]:
-                    if fa < 1.0:
-                        out[no] = A[0]
-                        no += 1
-                    if fb < 1.0:
-                        out[no] = B[0]
-                        no += 1
-                    cut = done = True
-                    break
-            if not done:
-                out[no] = cur[i]
-                no += 1
-        out[no] = cur[n - 1]
-        no += 1
-        cur, n = out[:no], no
-        if not cut:
-            break
-    return cur[:n], checked
-
-
 # -------------------------------------------------------------------------- class
 class CompiledChecker:
     """Fused, compiled verdicts of one system (same geometry and pairs as the other checkers).
@@ -1393,64 +1330,6 @@ class CompiledChecker:
             return keep[:nk], int(checked)
 
         return short
-
-    def corner_cut(self, path, world: World, resolution: float, passes: int, fraction: float,
-                   min_excess: float) -> tuple[np.ndarray, int]:
-        """:func:`nscdf.plan.result.corner_cut` of a polyline in one call, every cut segment
-        checked at the states of :meth:`segments_valid`; the same result as that function
-        over :meth:`segments_valid`.
-
-        Args:
-            path: (n, D) vertices inside the joint limits.
-            world: the world.
-            resolution: largest distance between checked states (planned units).
-            passes, fraction, min_excess: see :func:`nscdf.plan.result.corner_cut`.
-
-        Returns:
-            ``(path, segments checked)``.
-        """
-        from nscdf.plan.result import check_corner_cut, corner_cut
-
-        P = np.ascontiguousarray(self.system.check_q(path, "path"), dtype=float)
-        if not (resolution > 0 and math.isfinite(resolution)):
-            raise ValueError(f"resolution must be a positive finite number, got {resolution}")
-        passes, fraction, min_excess = check_corner_cut(passes, fraction, min_excess)
-        if self._seg_feasibility is None:  # states go through system.to_urdf: Python loop
-            return corner_cut(P, lambda a, b: self.segments_valid(a, b, world, resolution, True),
-                              passes, fraction, min_excess)
-        G = self._world_G(world)
-        err = np.zeros(1, dtype=np.int64)
-        fixed = self._fixed_hit(G, err)
-        fmask, flo, fhi = self._seg_feasibility
-        out, checked = _corner_cut_kernel(P, passes, fraction, min_excess, float(resolution),
-                                          fmask, flo, fhi, G, self._family, self._model,
-                                          self._moving_links, fixed, err)
-        self._raise_on(err)
-        return out, int(checked)
-
-    def corner_cut_validator(self, world: World, resolution: float):
-        """:meth:`corner_cut` for one world and resolution with the kernel's world arguments
-        bound: ``f(path, passes, fraction, min_excess) -> (path, segments checked)``, for a
-        planner refining one path per query. Inputs are still checked (one compiled pass for
-        the path; anything unusual goes through :meth:`corner_cut`, which names the problem);
-        the settings are the caller's to validate once
-        (:func:`nscdf.plan.result.check_corner_cut`)."""
-        bound = self._bound_world(world, resolution)
-        if bound is None:
-            return lambda path, p, f, e: self.corner_cut(path, world, resolution, p, f, e)
-        G, err, fixed, (fmask, flo, fhi), (lo, hi), res = bound
-        dof, family, model, moving = self.system.dof, self._family, self._model, self._moving_links
-
-        def cut(path, passes, fraction, min_excess) -> tuple[np.ndarray, int]:
-            if (type(path) is not np.ndarray or path.dtype != np.float64 or path.ndim != 2
-                    or path.shape[1] != dof or not _rows_inside(path, path, lo, hi)):
-                return self.corner_cut(path, world, resolution, passes, fraction, min_excess)
-            out, checked = _corner_cut_kernel(path, passes, fraction, min_excess, res, fmask,
-                                              flo, fhi, G, family, model, moving, fixed, err)
-            self._raise_on(err)
-            return out, int(checked)
-
-        return cut
 
     def collide_self(self, q) -> np.ndarray:
         """(B, D) -> (B,) self-collision or kinematic infeasibility."""

@@ -30,12 +30,7 @@ from numba import njit, types
 from numba.experimental import structref
 from numba.extending import intrinsic, overload
 
-from nscdf.collision.compiled import (
-    _corner_cut_kernel,
-    _rows_inside,
-    _segments_kernel,
-    _shortcut_kernel,
-)
+from nscdf.collision.compiled import _rows_inside, _segments_kernel, _shortcut_kernel
 from nscdf.learn.field import _nb_chains, _nb_connect, _nb_lazy_links
 from nscdf.plan._kernels import (
     best_pair,
@@ -46,6 +41,7 @@ from nscdf.plan._kernels import (
     predecessor_path,
     surface_targets,
 )
+from nscdf.plan.corner import _corner_cut_kernel
 
 FALLBACK = 1  # the code of a query the planner answers op by op
 NO_PATH = 2  # linked ends that the roadmap keeps apart (times: start, connect, search)

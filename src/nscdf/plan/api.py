@@ -69,6 +69,7 @@ from pathlib import Path
 import numpy as np
 
 from nscdf.collision import BatchedChecker, CompiledChecker, ExactChecker, FastestChecker
+from nscdf.plan.corner import corner_cut_validator
 from nscdf.plan.field import DistanceField
 from nscdf.plan.ompl_adapters import DEFAULT_RESOLUTION, PRMBaseline, PRMStarBaseline, densify
 from nscdf.plan.pbrm import PBRMPlanner
@@ -360,8 +361,8 @@ class _PBRMBackend:
                 self._seg_checker = self._seg_checker(p.system, n_threads=1)
                 self._seg_valid = self._seg_checker.segments_validator(p.world, p.settings.resolution)
                 self._seg_short = self._seg_checker.shortcut_validator(p.world, p.settings.resolution)
-                self._seg_corner = self._seg_checker.corner_cut_validator(p.world,
-                                                                          p.settings.resolution)
+                self._seg_corner = corner_cut_validator(self._seg_checker, p.world,
+                                                        p.settings.resolution)
 
     def _path_shortcut(self, path: np.ndarray) -> tuple[np.ndarray, int]:
         """Greedy checked shortcuts of a path (:meth:`PBRMPlanner._shortcut`) in one call

@@ -149,7 +149,7 @@ class PBRMPlanner:
         corner_fraction, corner_min_excess: see ``corner_cuts``.
         path_corner_cut: optional ``(path, passes, fraction, min_excess) -> (path, segments
             checked)``, the same corner cutting by the same checker in one call (e.g.
-            :meth:`nscdf.collision.CompiledChecker.corner_cut_validator`); the loop over
+            :func:`nscdf.plan.corner.corner_cut_validator`); the loop over
             ``segment_checker`` is used without it.
         compiled_connect: use the field's ``connect_ends`` (the learned field's compiled
             connect step: end values, ball scans and traced links in one call) when it has

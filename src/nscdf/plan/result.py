@@ -145,7 +145,7 @@ def corner_cut(path: np.ndarray, free_first, passes: int, fraction: float,
     step on both sides (not the same fraction of each) keeps a short segment from stalling
     the cuts next to it.
 
-    :meth:`nscdf.collision.CompiledChecker.corner_cut` computes the same result in compiled
+    :func:`nscdf.plan.corner.corner_cut_validator` computes the same result in compiled
     code (the same arithmetic in the same order).
 
     Returns:
