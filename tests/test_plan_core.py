@@ -936,6 +936,30 @@ def test_query_kernels_match_numpy():
         assert pj.tolist() == out_j
 
 
+def _analytic_checkers(field, lower, upper, seed: int):
+    """``(checker_all, checker, sample_free)`` for an analytic field: every segment's verdict
+    (densified finely), the first free segment only, in order (the hybrid checker's
+    contract), and free samples from a seeded generator."""
+    rng = np.random.default_rng(seed)
+
+    def checker_all(a, b):
+        return np.array([field(densify(np.stack([x, y]), 1e-3)).min() > 0 for x, y in zip(a, b)])
+
+    def checker(a, b):
+        out = np.zeros(len(a), dtype=bool)
+        for k in range(len(a)):
+            if checker_all(a[k : k + 1], b[k : k + 1])[0]:
+                out[k] = True
+                break
+        return out
+
+    def sample_free(count):
+        q = rng.uniform(lower, upper, (4 * count, len(lower)))
+        return q[field(q) > 0][:count]
+
+    return checker_all, checker, sample_free
+
+
 def _assert_shortened(field, a, b, s, g) -> None:
     """``b`` answers ``a``'s query (s, g) with a shortened path: the same ends, never longer,
     free in the analytic world (densified finely)."""
@@ -1038,23 +1062,7 @@ def test_hybrid_shortcut_shortens_only_the_checked_pieces():
     field = sphere_world(dim, 6, seed=4)
     lower, upper = -np.ones(dim), np.ones(dim)
 
-    def checker_all(a, b):
-        return np.array([field(densify(np.stack([x, y]), 1e-3)).min() > 0 for x, y in zip(a, b)])
-
-    def checker(a, b):  # first free segment only, in order (the hybrid checker's contract)
-        out = np.zeros(len(a), dtype=bool)
-        for k in range(len(a)):
-            if checker_all(a[k : k + 1], b[k : k + 1])[0]:
-                out[k] = True
-                break
-        return out
-
-    rng = np.random.default_rng(1)
-
-    def sample_free(count):
-        q = rng.uniform(lower, upper, (4 * count, dim))
-        return q[field(q) > 0][:count]
-
+    checker_all, checker, sample_free = _analytic_checkers(field, lower, upper, seed=1)
     rm = build_roadmap(field, lower, upper, n_balls=25, rng=3)
     plain = PBRMPlanner(field, lower, upper, rm, star=True, segment_checker=checker)
     plain_h = PBRMPlanner(field, lower, upper, rm, star=True, segment_checker=checker,
@@ -1147,23 +1155,9 @@ def test_pbrm_star_corner_cuts_are_checked_free_and_never_longer():
     field = sphere_world(dim, 6, seed=4)
     lower, upper = -np.ones(dim), np.ones(dim)
 
-    def checker(a, b):  # first free segment only, in order (the hybrid checker's contract)
-        out = np.zeros(len(a), dtype=bool)
-        for k in range(len(a)):
-            if field(densify(np.stack([a[k], b[k]]), 1e-3)).min() > 0:
-                out[k] = True
-                break
-        return out
-
-    rng = np.random.default_rng(1)
-
-    def sample_free(count):
-        q = rng.uniform(lower, upper, (4 * count, dim))
-        return q[field(q) > 0][:count]
-
+    checker_all, checker, sample_free = _analytic_checkers(field, lower, upper, seed=1)
     rm = build_roadmap(field, lower, upper, n_balls=25, rng=3)
-    assert add_hybrid_vertices(rm, sample_free, lambda a, b: np.array(
-        [field(densify(np.stack([x, y]), 1e-3)).min() > 0 for x, y in zip(a, b)]), n=80, k=6) > 20
+    assert add_hybrid_vertices(rm, sample_free, checker_all, n=80, k=6) > 20
     kw = {"star": True, "segment_checker": checker, "hybrid_shortcut": True}
     plain = PBRMPlanner(field, lower, upper, rm, **kw)
     cut = PBRMPlanner(field, lower, upper, rm, corner_cuts=2, **kw)

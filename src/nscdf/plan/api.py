@@ -152,7 +152,10 @@ class PlannerSettings:
             corner, a segment checked by the hybrid checker between points on its two
             segments replaces it, so the path leaves the corridor's conservative balls and
             the roadmap's vertices and is pulled towards the taut path around the
-            obstacles. CORNER_CUTS_NOTE 0: off (the corridor program and shortcuts only).
+            obstacles. Default 2 (since 2026-12-23): on the benchmark's worlds (quick
+            fields) PBRM*'s mean length 1.8-7.1 % shorter, within 1.02 of PRM*'s with the
+            compiled checker and 1 s in every row (1.00-1.10 before), for 5-90 us more per
+            query (docs/design.md, "Corner cuts"). 0: off.
         corner_fraction: how far from the corner the cut segment starts and ends, as a
             fraction of the longer of its two segments (0 < f < 1; default 0.5).
         corner_min_excess: a corner is tried only if its two segments exceed the straight
