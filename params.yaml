@@ -116,6 +116,7 @@ benchmark:
     corner_cuts: 2           # PBRM* passes of checked corner cuts over its whole path (0: off)
     corner_fraction: 0.5     # a cut leaves the corner by this fraction of its longer segment
     corner_min_excess: 0.05  # corners straighter than this (excess / chord) are not tried
+    corner_full: false       # try dropping each corner (its neighbours joined) before cutting it
     compiled_query: true     # a query in one compiled call (learned field, fastest checker; false: op by op)
 
 validate:

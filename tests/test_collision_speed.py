@@ -345,7 +345,7 @@ def test_compiled_corner_cut_equals_the_loop(sid):
     world = _world(s, rng, n=5)
     chk, exact = CompiledChecker(s), ExactChecker(s)
     bound = corner_cut_validator(chk, world, 0.02)
-    n_cut = 0
+    n_cut = n_drop = 0
     for trial in range(10):
         # a free path: greedy shortcuts of a random walk's free prefix
         q = s.sample_free(1, world, rng)[0]
@@ -356,14 +356,15 @@ def test_compiled_corner_cut_equals_the_loop(sid):
             if chk.segments_valid(path[-1][None], nxt[None], world, 0.02)[0]:
                 path.append(nxt)
         path = np.array(path)
-        for passes, frac, excess in ((3, 0.5, 0.03), (1, 0.25, 0.0), (0, 0.5, 0.0)):
-            got, checked = compiled_corner_cut(chk, path, world, 0.02, passes, frac, excess)
-            g1, c1 = bound(path, passes, frac, excess)
+        for passes, frac, excess, full in ((3, 0.5, 0.03, False), (1, 0.25, 0.0, False),
+                                           (0, 0.5, 0.0, False), (2, 0.5, 0.05, True)):
+            got, checked = compiled_corner_cut(chk, path, world, 0.02, passes, frac, excess, full)
+            g1, c1 = bound(path, passes, frac, excess, full)
             np.testing.assert_array_equal(g1, got)
             assert c1 == checked
             want, want_checked = corner_cut(
                 path, lambda a, b: chk.segments_valid(a, b, world, 0.02, first_only=True),
-                passes, frac, excess)
+                passes, frac, excess, full)
             np.testing.assert_array_equal(got, want)
             assert checked == want_checked
             np.testing.assert_array_equal(got[[0, -1]], path[[0, -1]])
@@ -372,13 +373,15 @@ def test_compiled_corner_cut_equals_the_loop(sid):
                 np.testing.assert_array_equal(got, path)
             assert not exact.in_collision(densify(got, 0.02), world).any()
             n_cut += len(got) > len(path)
+            n_drop += full and len(got) < len(path)
         slow = CompiledChecker(s)
         slow._seg_feasibility = None
-        g2, c2 = compiled_corner_cut(slow, path, world, 0.02, 3, 0.5, 0.03)
-        g3, c3 = compiled_corner_cut(chk, path, world, 0.02, 3, 0.5, 0.03)
-        np.testing.assert_array_equal(g2, g3)
-        assert c2 == c3
-    assert n_cut > 0
+        for full in (False, True):
+            g2, c2 = compiled_corner_cut(slow, path, world, 0.02, 3, 0.5, 0.03, full)
+            g3, c3 = compiled_corner_cut(chk, path, world, 0.02, 3, 0.5, 0.03, full)
+            np.testing.assert_array_equal(g2, g3)
+            assert c2 == c3
+    assert n_cut > 0 and n_drop > 0, (n_cut, n_drop)
     with pytest.raises(ValueError, match="corner_fraction"):
         compiled_corner_cut(chk, path, world, 0.02, 1, 1.0, 0.0)
     with pytest.raises(ValueError, match="corner_cuts"):

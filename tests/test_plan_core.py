@@ -1137,11 +1137,28 @@ def test_corner_cut_pulls_a_path_taut_around_an_obstacle():
     Q = np.array([[-0.8, 0.0], [-0.8, 0.6], [-0.79, 0.6], [0.8, 0.6]])
     out, _ = corner_cut(Q, free, 1, 0.5, 0.0)
     assert path_length(out) < path_length(Q) - 0.1
+    # full: a corner whose neighbours see each other is dropped in one check; one that
+    # they do not see (around the disc) is cut as without full, and the passes converge
+    R = np.array([[-0.8, 0.8], [0.0, 0.95], [0.8, 0.8]])
+    calls.clear()
+    out, n = corner_cut(R, free, 2, 0.5, 0.0, full=True)
+    np.testing.assert_array_equal(out, R[[0, 2]])
+    assert n == len(calls) == 1
+    assert len(corner_cut(R, free, 1, 0.5, 0.0)[0]) == 4  # without full: a cut
+    prev = path_length(P)
+    for passes in (1, 2, 4, 16):
+        out, _ = corner_cut(P, free, passes, 0.9, 0.0, full=True)
+        np.testing.assert_array_equal(out[[0, -1]], P[[0, -1]])
+        assert field(densify(out, 1e-3)).min() > 0
+        assert taut - 1e-9 < path_length(out) <= prev + 1e-12
+        prev = path_length(out)
+    assert prev < 1.01 * taut, prev / taut
     for bad, what in (((-1, 0.5, 0.0), "corner_cuts"), ((1.5, 0.5, 0.0), "corner_cuts"),
                       ((1, 0.0, 0.0), "corner_fraction"), ((1, 1.0, 0.0), "corner_fraction"),
                       ((1, 0.5, -0.1), "corner_min_excess"),
                       ((1, 0.5, float("inf")), "corner_min_excess"),
-                      ((1, "x", 0.0), "must be numbers")):
+                      ((1, "x", 0.0), "must be numbers"),
+                      ((1, 0.5, 0.0, "yes"), "corner_full must be a boolean")):
         with pytest.raises(ValueError, match=what):
             check_corner_cut(*bad)
 

@@ -169,6 +169,7 @@ def test_invalid_inputs(sc3, sc3_pbrm, sc3_queries):
     ({"corner_cuts": True}, "corner_cuts must be an integer"),
     ({"corner_fraction": 1.0}, r"corner_fraction must lie in \(0, 1\), got 1.0"),
     ({"corner_min_excess": float("nan")}, "corner_min_excess must be a finite number >= 0"),
+    ({"corner_full": 1}, "corner_full must be a boolean, got 1"),
 ])
 def test_planner_settings_reject_bad_options(options, match):
     """Every planner setting is validated where it is made (params.yaml's benchmark.pbrm
@@ -525,6 +526,21 @@ def test_pbrm_star_corner_cuts_in_one_checker_call_match_the_loop():
         assert r.length <= r0.length + 1e-9
         n_shorter += r.length < r0.length - 1e-6
     assert n_ok >= 8 and n_shorter >= n_ok // 2, (n_ok, n_shorter)
+    # corner_full without the hybrid shortcuts: the one-call cuts equal the loop's, free,
+    # never longer than the corridor program's path, dropping corners on some queries
+    kw = {"roadmap": rm, "hybrid_shortcut": False}
+    full, loop = (make_planner("pbrm_star", sc3, world, corner_full=True, **kw) for _ in range(2))
+    loop._backend.impl.path_corner_cut = None
+    bare = make_planner("pbrm_star", sc3, world, corner_cuts=0, **kw)
+    n_drop = 0
+    for a, b in queries:
+        r, r_loop, r0 = full.plan(a, b), loop.plan(a, b), bare.plan(a, b)
+        assert r.success == r_loop.success == r0.success
+        if r.success:
+            np.testing.assert_array_equal(r.path, r_loop.path)
+            assert r.fcl_collision_free is True and r.length <= r0.length + 1e-9
+            n_drop += len(r.path) < len(r0.path)
+    assert n_drop > 0
     with pytest.raises(ValueError, match="corner_fraction"):
         make_planner("pbrm_star", sc3, world, roadmap=rm, corner_fraction=0.0)
 

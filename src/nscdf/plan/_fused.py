@@ -150,12 +150,13 @@ def fused_query(ends, d_sg, checked, star, margin, shrink, lens_tol, pull_tol, p
         margin: the field's margin.
         shrink ... pull_relax: the corridor solver's settings (``pull_sweeps`` 0: no pull).
         static: :class:`FusedStatic` of the planner's fixed arguments, the tuple
-            ``(hybrid_short, corner_passes, corner_fraction, corner_min_excess, k, tol,
-            entry, ball, segment, eps, max_steps, torch_threshold, step_fraction, chain_eps,
+            ``(hybrid_short, corner_passes, corner_fraction, corner_min_excess, corner_full,
+            k, tol, entry, ball, segment, eps, max_steps, torch_threshold, step_fraction, chain_eps,
             max_balls, lower, upper, centres, radii, alive, table, pred, cover, adj_ptr,
             adj_v, adj_e, edge_alive, chain_ptr, chain_c, chain_r, checker, clock, nets)``:
             PBRM* shortens its checked path pieces (``hybrid_shortcut``) and cuts its
-            corners (``corner_cuts`` passes, 0: none); neighbours, overlap tolerance,
+            corners (``corner_cuts`` passes, 0: none; ``corner_full``: a corner is dropped
+            first where it can be); neighbours, overlap tolerance,
             ``HYBRID_ENTRY`` and the join codes; sphere tracing and the batch size from which the field's
             wrappers leave numba; ``trace_chains``' defaults; limits, roadmap, all-pairs
             distances and predecessors; the stored chains (``optimise_corridor``); the
@@ -169,8 +170,8 @@ def fused_query(ends, d_sg, checked, star, margin, shrink, lens_tol, pull_tol, p
         ends), 1 answer the query op by op, 2 both ends linked and no roadmap path between
         them (the planner's failure unless it bridges components online).
     """
-    (hybrid_short, corner_passes, corner_frac, corner_min, k, tol, entry, ball, segment, eps,
-     max_steps, torch_threshold, step_fraction, chain_eps, max_balls, lower, upper, centres,
+    (hybrid_short, corner_passes, corner_frac, corner_min, corner_full, k, tol, entry, ball,
+     segment, eps, max_steps, torch_threshold, step_fraction, chain_eps, max_balls, lower, upper, centres,
      radii, alive, table, pred, cover, adj_ptr, adj_v, adj_e, edge_alive, chain_ptr, chain_c,
      chain_r, checker, clock, nets) = static.args
     res, fmask, flo, fhi, G, family, model, moving, fixed_hit, err, lo_tol, hi_tol = checker
@@ -449,8 +450,9 @@ def fused_query(ends, d_sg, checked, star, margin, shrink, lens_tol, pull_tol, p
     if corner_passes > 0 and path.shape[0] >= 3:  # corner cuts of the whole path
         if not _rows_inside(path, path, lo_tol, hi_tol):
             return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
-        path, n_c = _corner_cut_kernel(path, corner_passes, corner_frac, corner_min, res, fmask,
-                                       flo, fhi, G, family, model, moving, fixed_hit, err)
+        path, n_c = _corner_cut_kernel(path, corner_passes, corner_frac, corner_min, corner_full,
+                                       res, fmask, flo, fhi, G, family, model, moving, fixed_hit,
+                                       err)
         if err[0]:
             return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
         length = polyline_length(path)

@@ -160,6 +160,8 @@ class PlannerSettings:
             fraction of the longer of its two segments (0 < f < 1; default 0.5).
         corner_min_excess: a corner is tried only if its two segments exceed the straight
             line between their far ends by more than this fraction of it (default 0.05).
+        corner_full: first try the segment between the corner's two neighbours (the corner
+            dropped, as a shortcut would), then the two cuts.
         compiled_query: PBRM/PBRM* answer a query in one compiled call when the field is
             the learned one and ``hybrid_checker`` is ``"fastest"`` or ``"compiled"``:
             the same results as the op-by-op query (:mod:`nscdf.plan._fused`), which False
@@ -188,6 +190,7 @@ class PlannerSettings:
     corner_cuts: int = 2
     corner_fraction: float = 0.5
     corner_min_excess: float = 0.05
+    corner_full: bool = False
     compiled_query: bool = True
 
     def __post_init__(self) -> None:
@@ -213,7 +216,8 @@ class PlannerSettings:
             if isinstance(v, bool) or not (isinstance(v, (int, float, np.integer, np.floating))
                                            and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{what} must be a number of seconds >= 0, got {v!r}")
-        check_corner_cut(self.corner_cuts, self.corner_fraction, self.corner_min_excess)
+        check_corner_cut(self.corner_cuts, self.corner_fraction, self.corner_min_excess,
+                         self.corner_full)
         r = self.resolution
         if isinstance(r, bool) or not (isinstance(r, (int, float, np.integer, np.floating))
                                        and 0 < r <= DEFAULT_RESOLUTION):
@@ -334,6 +338,7 @@ class _PBRMBackend:
             corner_cuts=p.settings.corner_cuts if self.star and p.settings.hybrid else 0,
             corner_fraction=p.settings.corner_fraction,
             corner_min_excess=p.settings.corner_min_excess,
+            corner_full=p.settings.corner_full,
             path_corner_cut=(self._path_corner_cut if p.settings.hybrid
                              and p.settings.hybrid_checker in _SEGMENT_CHECKERS else None),
             rrt_bridge_time=p.settings.rrt_bridge_time, lazy_links=p.settings.lazy_links,
@@ -346,7 +351,7 @@ class _PBRMBackend:
                 q = np.ascontiguousarray(((p.system.lower + p.system.upper) / 2)[None], dtype=float)
                 self._seg_valid(q, q)
                 self._seg_short(np.vstack([q, q, q]))
-                self._seg_corner(np.vstack([q, q, q]), 1, 0.5, 0.0)
+                self._seg_corner(np.vstack([q, q, q]), 1, 0.5, 0.0, p.settings.corner_full)
         return {"build_s": time.perf_counter() - t0, **{
             k: v for k, v in p.roadmap.stats.items() if isinstance(v, (int, float, bool))
         }}
@@ -374,11 +379,11 @@ class _PBRMBackend:
         return self._seg_short(path)
 
     def _path_corner_cut(self, path: np.ndarray, passes: int, fraction: float,
-                         min_excess: float) -> tuple[np.ndarray, int]:
+                         min_excess: float, full: bool = False) -> tuple[np.ndarray, int]:
         """Corner cutting of a path (:meth:`PBRMPlanner._corner_cut`) in one call of the
         hybrid checker's whole-segment form (only given to the planner if it has one)."""
         self._checkers()
-        return self._seg_corner(path, passes, fraction, min_excess)
+        return self._seg_corner(path, passes, fraction, min_excess, full)
 
     def _segments_valid(self, a: np.ndarray, b: np.ndarray, first_only: bool) -> np.ndarray:
         """(S,) True where the straight segment ``a[k] -> b[k]``, densified at the

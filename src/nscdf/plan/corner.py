@@ -21,8 +21,8 @@ __all__ = ["compiled_corner_cut", "corner_cut_validator"]
 
 
 @njit(cache=True, nogil=True)
-def _corner_cut_kernel(P, passes, frac, min_excess, res, fmask, flo, fhi, G, family, M, robot,
-                       fixed_hit, err):
+def _corner_cut_kernel(P, passes, frac, min_excess, full, res, fmask, flo, fhi, G, family, M,
+                       robot, fixed_hit, err):
     """:func:`nscdf.plan.result.corner_cut` of the polyline ``P`` (n, D) in compiled code,
     each cut segment checked by the compiled checker's segment kernel (its world arguments
     from :meth:`~nscdf.collision.CompiledChecker.kernel_bundle`). Returns ``(path, segments
@@ -51,8 +51,8 @@ def _corner_cut_kernel(P, passes, frac, min_excess, res, fmask, flo, fhi, G, fam
                 no += 1
                 continue
             done = False
-            for half in range(2):  # a blocked cut is tried once more, half as far
-                step = (frac if half == 0 else 0.5 * frac) * max(luv, lvw)
+            for k in range(0 if full else 1, 3):  # the whole corner (full), a cut, half of it
+                step = (1.0 if k == 0 else (frac if k == 1 else 0.5 * frac)) * max(luv, lvw)
                 fa, fb = min(1.0, step / luv), min(1.0, step / lvw)
                 for d in range(D):
                     u_d, v_d, w_d = out[no - 1, d], cur[i, d], cur[i + 1, d]
@@ -87,7 +87,7 @@ def _corner_cut_kernel(P, passes, frac, min_excess, res, fmask, flo, fhi, G, fam
 def corner_cut_validator(checker, world, resolution: float):
     """:func:`~nscdf.plan.result.corner_cut` by ``checker`` (a
     :class:`~nscdf.collision.CompiledChecker`) for one world and resolution, in one compiled
-    call: ``f(path, passes, fraction, min_excess) -> (path, segments checked)``, for a
+    call: ``f(path, passes, fraction, min_excess, full=False) -> (path, segments checked)``, for a
     planner refining one path per query. The settings are the caller's to validate once
     (:func:`~nscdf.plan.result.check_corner_cut`). A path the kernel does not take (not a
     C-ordered float64 (n, D) array inside the joint limits, or a system without a compiled
@@ -98,34 +98,34 @@ def corner_cut_validator(checker, world, resolution: float):
     system = checker.system
     bundle = checker.kernel_bundle(world, resolution)
 
-    def slow(path, passes, fraction, min_excess):
+    def slow(path, passes, fraction, min_excess, full=False):
         P = np.ascontiguousarray(system.check_q(path, "path"), dtype=float)
         return corner_cut(P, lambda a, b: checker.segments_valid(a, b, world, resolution, True),
-                          passes, fraction, min_excess)
+                          passes, fraction, min_excess, full)
 
     if bundle is None:
         return slow
     res, fmask, flo, fhi, G, family, model, moving, fixed, err, lo, hi = bundle
     dof = system.dof
 
-    def cut(path, passes, fraction, min_excess) -> tuple[np.ndarray, int]:
+    def cut(path, passes, fraction, min_excess, full=False) -> tuple[np.ndarray, int]:
         if (type(path) is not np.ndarray or path.dtype != np.float64 or path.ndim != 2
                 or path.shape[1] != dof or not path.flags.c_contiguous
                 or not _rows_inside(path, path, lo, hi)):
-            return slow(path, passes, fraction, min_excess)
-        out, checked = _corner_cut_kernel(path, passes, fraction, min_excess, res, fmask, flo,
-                                          fhi, G, family, model, moving, fixed, err)
+            return slow(path, passes, fraction, min_excess, full)
+        out, checked = _corner_cut_kernel(path, passes, fraction, min_excess, bool(full), res,
+                                          fmask, flo, fhi, G, family, model, moving, fixed, err)
         if err[0]:  # a pair the kernel does not handle: the checker's own call names it
             err[0] = 0
-            return slow(path, passes, fraction, min_excess)
+            return slow(path, passes, fraction, min_excess, full)
         return out, int(checked)
 
     return cut
 
 
 def compiled_corner_cut(checker, path, world, resolution: float, passes: int, fraction: float,
-                        min_excess: float) -> tuple[np.ndarray, int]:
+                        min_excess: float, full: bool = False) -> tuple[np.ndarray, int]:
     """One call of :func:`corner_cut_validator` with its settings validated
     (:func:`~nscdf.plan.result.check_corner_cut`)."""
-    passes, fraction, min_excess = check_corner_cut(passes, fraction, min_excess)
-    return corner_cut_validator(checker, world, resolution)(path, passes, fraction, min_excess)
+    args = check_corner_cut(passes, fraction, min_excess, full)
+    return corner_cut_validator(checker, world, resolution)(path, *args)

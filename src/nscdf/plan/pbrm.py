@@ -143,12 +143,13 @@ class PBRMPlanner:
             program and the shortcuts: at each corner a checked segment between points on
             its two segments (``corner_fraction`` of the longer one from the corner)
             replaces it, and the result leaves the corridor there; corners whose excess over
-            the straight line is at most ``corner_min_excess`` of it are not tried. 0
-            (default here; the paper's PBRM*) disables it;
+            the straight line is at most ``corner_min_excess`` of it are not tried; with
+            ``corner_full`` the segment between the corner's neighbours is tried first (the
+            corner dropped). 0 (default here; the paper's PBRM*) disables it;
             :class:`~nscdf.plan.api.PlannerSettings` sets 2.
-        corner_fraction, corner_min_excess: see ``corner_cuts``.
-        path_corner_cut: optional ``(path, passes, fraction, min_excess) -> (path, segments
-            checked)``, the same corner cutting by the same checker in one call (e.g.
+        corner_fraction, corner_min_excess, corner_full: see ``corner_cuts``.
+        path_corner_cut: optional ``(path, passes, fraction, min_excess, full) -> (path,
+            segments checked)``, the same corner cutting by the same checker in one call (e.g.
             :func:`nscdf.plan.corner.corner_cut_validator`); the loop over
             ``segment_checker`` is used without it.
         compiled_connect: use the field's ``connect_ends`` (the learned field's compiled
@@ -192,6 +193,7 @@ class PBRMPlanner:
         corner_cuts: int = 0,
         corner_fraction: float = 0.5,
         corner_min_excess: float = 0.05,
+        corner_full: bool = False,
         path_corner_cut=None,
         rrt_time: float = 0.1,
         rrt_bridge_time: float = 0.0,
@@ -208,8 +210,9 @@ class PBRMPlanner:
         self.shortcut = bool(shortcut)
         self.path_shortcut = path_shortcut
         self.hybrid_shortcut = bool(hybrid_shortcut) and not self.shortcut
-        self.corner_cuts, self.corner_fraction, self.corner_min_excess = check_corner_cut(
-            corner_cuts, corner_fraction, corner_min_excess)
+        (self.corner_cuts, self.corner_fraction, self.corner_min_excess,
+         self.corner_full) = check_corner_cut(corner_cuts, corner_fraction, corner_min_excess,
+                                              corner_full)
         if self.corner_cuts and segment_checker is None:
             raise ValueError("corner_cuts needs a segment_checker (the conventional checker)")
         self.path_corner_cut = path_corner_cut
@@ -286,6 +289,7 @@ class PBRMPlanner:
         adj, chains = self._chains
         return make_static((
             self.hybrid_shortcut, self.corner_cuts, self.corner_fraction, self.corner_min_excess,
+            self.corner_full,
             self.k_neighbors, OVERLAP_TOL, HYBRID_ENTRY, _BALL, _SEGMENT,
             self.trace_eps, self.trace_max_steps, int(torch_threshold), 0.9, 1e-4, 64,
             self.lower, self.upper, self._centres, self._radii, self._alive, self.graph.dist,
@@ -957,7 +961,7 @@ class PBRMPlanner:
         Returns:
             ``(path, segments checked)``.
         """
-        args = (self.corner_cuts, self.corner_fraction, self.corner_min_excess)
+        args = (self.corner_cuts, self.corner_fraction, self.corner_min_excess, self.corner_full)
         if self.path_corner_cut is not None:
             return self.path_corner_cut(np.ascontiguousarray(path, dtype=float), *args)
         return corner_cut(path, self.segment_checker, *args)

@@ -111,8 +111,8 @@ def greedy_shortcut(path: np.ndarray, free_first) -> tuple[np.ndarray, int]:
     return np.asarray(keep[:n], dtype=np.int64), checked
 
 
-def check_corner_cut(passes, fraction, min_excess) -> tuple[int, float, float]:
-    """The settings of :func:`corner_cut`, validated: ``(passes, fraction, min_excess)``."""
+def check_corner_cut(passes, fraction, min_excess, full=False) -> tuple[int, float, float, bool]:
+    """The settings of :func:`corner_cut`, validated: ``(passes, fraction, min_excess, full)``."""
     if isinstance(passes, bool) or not isinstance(passes, (int, np.integer)) or passes < 0:
         raise ValueError(f"corner_cuts must be an integer >= 0 (passes), got {passes!r}")
     try:
@@ -124,11 +124,13 @@ def check_corner_cut(passes, fraction, min_excess) -> tuple[int, float, float]:
         raise ValueError(f"corner_fraction must lie in (0, 1), got {fraction!r}")
     if not 0.0 <= min_excess < float("inf"):
         raise ValueError(f"corner_min_excess must be a finite number >= 0, got {min_excess!r}")
-    return int(passes), fraction, min_excess
+    if not isinstance(full, (bool, np.bool_)):
+        raise ValueError(f"corner_full must be a boolean, got {full!r}")
+    return int(passes), fraction, min_excess, bool(full)
 
 
 def corner_cut(path: np.ndarray, free_first, passes: int, fraction: float,
-               min_excess: float) -> tuple[np.ndarray, int]:
+               min_excess: float, full: bool = False) -> tuple[np.ndarray, int]:
     """Corner cutting (deterministic partial shortcuts) of a polyline whose segments are
     free. Each pass walks the interior vertices in order; at vertex ``v`` between ``u`` (the
     last vertex kept or added) and ``w`` (the next one) it goes back from ``v`` towards
@@ -136,8 +138,11 @@ def corner_cut(path: np.ndarray, free_first, passes: int, fraction: float,
     shorter segment: that end is ``u`` or ``w`` itself) to points ``a`` and ``b``, and if
     ``free_first(a[None], b[None])[0]`` reports the segment ``a -> b`` free it replaces
     ``v`` by ``a, b``; if not, the same with half that step, and ``v`` stays if that is
-    blocked too. ``u -> a`` and ``b -> w`` are pieces of free segments, so the result
-    is free where its input was, and never longer (triangle inequality). A corner is tried
+    blocked too. With ``full`` the segment ``u -> w`` is tried first (a step of the whole
+    longer segment: ``v`` is dropped if it is free), then the two partial cuts. ``u -> a`` and ``b -> w`` are pieces of free segments, so the result
+    is free where its input was (for a segment proven by its states at a resolution, the
+    piece's own states at that resolution lie between the proven ones; docs/design.md,
+    "Corner cuts"), and never longer (triangle inequality). A corner is tried
     only if ``|u - v| + |v - w| - |u - w| > min_excess |u - w|`` (nearly straight corners
     cost a checked segment for little). Stops after ``passes`` passes or the first pass
     that cuts nothing. Where a shortcut between vertices (:func:`greedy_shortcut`) is
@@ -164,7 +169,8 @@ def corner_cut(path: np.ndarray, free_first, passes: int, fraction: float,
             if luv <= 0.0 or lvw <= 0.0 or luw <= 0.0 or luv + lvw - luw <= min_excess * luw:
                 out.append(v)
                 continue
-            for f in (fraction, 0.5 * fraction):  # a blocked cut is tried once more, half as far
+            # the whole corner first (with full), then a cut, tried once more half as far
+            for f in ((1.0,) if full else ()) + (fraction, 0.5 * fraction):
                 step = f * max(luv, lvw)
                 fa, fb = min(1.0, step / luv), min(1.0, step / lvw)
                 a = u if fa >= 1.0 else v + fa * (u - v)
