@@ -112,11 +112,11 @@ benchmark:
     rrt_bridge_time: 0.0     # online RRT from the start into the goal's component (s; 0: off)
     max_repairs: 10          # lazy repairs of a path python-fcl rejects (0: return it as is)
     lazy_links: true         # trace query links only as the search needs them (false: all first)
-    hybrid_shortcut: true    # PBRM* shortens its checked (hybrid) path pieces (false: program only)
+    hybrid_shortcut: false   # PBRM* shortcuts of its checked (hybrid) path pieces (the corner cuts cover them)
     corner_cuts: 2           # PBRM* passes of checked corner cuts over its whole path (0: off)
     corner_fraction: 0.5     # a cut leaves the corner by this fraction of its longer segment
     corner_min_excess: 0.05  # corners straighter than this (excess / chord) are not tried
-    corner_full: false       # try dropping each corner (its neighbours joined) before cutting it
+    corner_full: true        # try dropping each corner (its neighbours joined) before cutting it
     compiled_query: true     # a query in one compiled call (learned field, fastest checker; false: op by op)
 
 validate:

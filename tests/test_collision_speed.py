@@ -364,7 +364,7 @@ def test_compiled_corner_cut_equals_the_loop(sid):
             assert c1 == checked
             want, want_checked = corner_cut(
                 path, lambda a, b: chk.segments_valid(a, b, world, 0.02, first_only=True),
-                passes, frac, excess, full)
+                passes, frac, excess, full, resolution=0.02)
             np.testing.assert_array_equal(got, want)
             assert checked == want_checked
             np.testing.assert_array_equal(got[[0, -1]], path[[0, -1]])

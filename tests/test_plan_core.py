@@ -1163,6 +1163,36 @@ def test_corner_cut_pulls_a_path_taut_around_an_obstacle():
             check_corner_cut(*bad)
 
 
+@pytest.mark.parametrize("full", [False, True])
+def test_corner_cut_points_lie_on_the_proven_states(full):
+    """With ``resolution``, every state of the cut path at that resolution (``densify``) is a
+    state of an input segment or of a segment the checker proved: the pieces ``u -> a``,
+    ``b -> w`` have a whole number of their segment's steps. Without it (the same path, cut
+    points anywhere) some are new states, between the proven ones."""
+    from nscdf.plan.result import corner_cut
+
+    res = 0.02
+    field = SphereWorldField(np.array([[0.0, 0.0]]), np.array([0.4]))
+    proven = []
+
+    def free(a, b):
+        ok = np.array([field(densify(np.stack([x, y]), 1e-3)).min() > 0 for x, y in zip(a, b)])
+        proven.extend(np.stack([x, y]) for x, y, o in zip(a, b, ok) if o)
+        return ok
+
+    P = np.array([[-0.83, 0.01], [-0.79, 0.77], [0.05, 0.93], [0.81, 0.83], [0.8, -0.03]])
+    n_new = {}
+    for snap in (res, None):
+        proven.clear()
+        out, _ = corner_cut(P, free, 3, 0.5, 0.0, full=full, resolution=snap)
+        assert len(out) > len(P) - full * 2 and proven
+        known = np.vstack([densify(P, res)] + [densify(s, res) for s in proven])
+        mine = densify(out, res)
+        gap = np.min(np.linalg.norm(mine[:, None, :] - known[None], axis=2), axis=1)
+        n_new[snap] = int((gap > 1e-9).sum())
+    assert n_new[res] == 0 and n_new[None] > 0, n_new
+
+
 def test_pbrm_star_corner_cuts_are_checked_free_and_never_longer():
     """PBRM* with corner cuts on a roadmap with hybrid vertices: the same ends and success as
     without, never longer, free for the (exact) checker, strictly shorter on some queries,

@@ -480,8 +480,8 @@ def test_pbrm_star_hybrid_shortcut_in_one_checker_call_matches_the_loop():
     rm = make_planner("pbrm_star", sc3, world, n_balls=120, seed=2).roadmap
     n_shorter = 0
     for name in ("pbrm_star", "pbrm_star_shortcut"):  # (corner cuts would follow either)
-        p = make_planner(name, sc3, world, roadmap=rm, corner_cuts=0)
-        loop = make_planner(name, sc3, world, roadmap=rm, corner_cuts=0)
+        p = make_planner(name, sc3, world, roadmap=rm, corner_cuts=0, hybrid_shortcut=True)
+        loop = make_planner(name, sc3, world, roadmap=rm, corner_cuts=0, hybrid_shortcut=True)
         loop._backend.impl.path_shortcut = None  # the loop over segment checks
         assert p._backend.impl.path_shortcut is not None
         plain = make_planner("pbrm_star", sc3, world, roadmap=rm, hybrid_shortcut=False,

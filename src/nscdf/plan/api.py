@@ -18,9 +18,11 @@ prm_star            none                                                        
 segment checked by the hybrid checker (:meth:`PBRMPlanner._shortcut
 <nscdf.plan.pbrm.PBRMPlanner._shortcut>`): shorter paths that leave the ball corridor
 where a shortcut is taken, for a few hundred microseconds more (phase ``shortcut``).
-``pbrm_star`` itself shortens only the checked pieces of its path, those through radius-0
-hybrid vertices, RRT states and hybrid ends, which the corridor program cannot move
-(``PlannerSettings.hybrid_shortcut``, on by default; off: the corridor program alone).
+``pbrm_star`` itself cuts the corners of its path by checked segments
+(``PlannerSettings.corner_cuts``, ``corner_full``: each corner dropped where its neighbours
+see each other, else cut); ``PlannerSettings.hybrid_shortcut`` (off by default since
+2026-12-23) also shortens the checked pieces of its path, those through radius-0 hybrid
+vertices, RRT states and hybrid ends, which the corridor program cannot move.
 
 PBRM/PBRM* use a distance field (``DistanceField`` protocol): the learned field, or by
 default the certified :class:`~nscdf.plan.clearance_field.ClearanceField`. The OMPL
@@ -145,8 +147,10 @@ class PlannerSettings:
             segments through radius-0 hybrid vertices, RRT states and hybrid ends, which the
             corridor program cannot move) by greedy shortcuts checked by the hybrid checker
             (:meth:`~nscdf.plan.pbrm.PBRMPlanner._shortcut_hybrid`, phase ``shortcut``); the
-            pieces inside balls stay the corridor program's. False: the corridor program
-            only (the paper's PBRM*, which has no hybrid vertices).
+            pieces inside balls stay the corridor program's. Default False since 2026-12-23:
+            the corner cuts with ``corner_full`` cover it (they drop a hybrid vertex where
+            its neighbours see each other), with shorter paths on five of the benchmark's
+            seven system-settings and less time on four (docs/design.md, "Corner cuts").
         corner_cuts: with ``hybrid``, passes of corner cutting over PBRM*'s whole path after
             the shortcuts (:func:`~nscdf.plan.result.corner_cut`, phase ``shortcut``): at a
             corner, a segment checked by the hybrid checker between points on its two
@@ -161,7 +165,8 @@ class PlannerSettings:
         corner_min_excess: a corner is tried only if its two segments exceed the straight
             line between their far ends by more than this fraction of it (default 0.05).
         corner_full: first try the segment between the corner's two neighbours (the corner
-            dropped, as a shortcut would), then the two cuts.
+            dropped, as a shortcut would), then the two cuts. Default True since
+            2026-12-23.
         compiled_query: PBRM/PBRM* answer a query in one compiled call when the field is
             the learned one and ``hybrid_checker`` is ``"fastest"`` or ``"compiled"``:
             the same results as the op-by-op query (:mod:`nscdf.plan._fused`), which False
@@ -186,11 +191,11 @@ class PlannerSettings:
     bridge_time: float = 0.1
     bridge_components: int = 8
     lazy_links: bool = True
-    hybrid_shortcut: bool = True
+    hybrid_shortcut: bool = False
     corner_cuts: int = 2
     corner_fraction: float = 0.5
     corner_min_excess: float = 0.05
-    corner_full: bool = False
+    corner_full: bool = True
     compiled_query: bool = True
 
     def __post_init__(self) -> None:
@@ -338,7 +343,7 @@ class _PBRMBackend:
             corner_cuts=p.settings.corner_cuts if self.star and p.settings.hybrid else 0,
             corner_fraction=p.settings.corner_fraction,
             corner_min_excess=p.settings.corner_min_excess,
-            corner_full=p.settings.corner_full,
+            corner_full=p.settings.corner_full, resolution=p.settings.resolution,
             path_corner_cut=(self._path_corner_cut if p.settings.hybrid
                              and p.settings.hybrid_checker in _SEGMENT_CHECKERS else None),
             rrt_bridge_time=p.settings.rrt_bridge_time, lazy_links=p.settings.lazy_links,

@@ -3,7 +3,8 @@ one call: :func:`corner_cut_validator` binds a :class:`~nscdf.collision.Compiled
 world, and the kernel checks each cut segment with the checker's segment kernel (the states
 of :meth:`~nscdf.collision.CompiledChecker.segments_valid`: coarse to fine, stopping at the
 first colliding one). The result is the same as :func:`~nscdf.plan.result.corner_cut` over
-``segments_valid`` (the same arithmetic in the same order; tested); the one-call query
+``segments_valid`` with the same ``resolution`` (the same arithmetic in the same order;
+tested); the one-call query
 (:mod:`nscdf.plan._fused`) calls the same kernel.
 """
 
@@ -23,9 +24,10 @@ __all__ = ["compiled_corner_cut", "corner_cut_validator"]
 @njit(cache=True, nogil=True)
 def _corner_cut_kernel(P, passes, frac, min_excess, full, res, fmask, flo, fhi, G, family, M,
                        robot, fixed_hit, err):
-    """:func:`nscdf.plan.result.corner_cut` of the polyline ``P`` (n, D) in compiled code,
-    each cut segment checked by the compiled checker's segment kernel (its world arguments
-    from :meth:`~nscdf.collision.CompiledChecker.kernel_bundle`). Returns ``(path, segments
+    """:func:`nscdf.plan.result.corner_cut` of the polyline ``P`` (n, D) in compiled code
+    with ``resolution=res`` (cut points on the segments' states), each cut segment checked
+    by the compiled checker's segment kernel (its world arguments from
+    :meth:`~nscdf.collision.CompiledChecker.kernel_bundle`). Returns ``(path, segments
     checked)``; stops early if ``err`` is set."""
     n, D = P.shape
     cur = P.copy()
@@ -51,13 +53,20 @@ def _corner_cut_kernel(P, passes, frac, min_excess, full, res, fmask, flo, fhi, 
                 no += 1
                 continue
             done = False
+            m_uv, m_vw = max(1, math.ceil(luv / res)), max(1, math.ceil(lvw / res))
             for k in range(0 if full else 1, 3):  # the whole corner (full), a cut, half of it
                 step = (1.0 if k == 0 else (frac if k == 1 else 0.5 * frac)) * max(luv, lvw)
                 fa, fb = min(1.0, step / luv), min(1.0, step / lvw)
+                # the nearest states of the two segments at the resolution (result._grid_point)
+                ia = min(max(math.floor((1.0 - fa) * m_uv + 0.5), 0), m_uv - 1)
+                ib = min(max(math.floor(fb * m_vw + 0.5), 1), m_vw)
+                ta, tb = ia / m_uv, ib / m_vw
+                fa = 1.0 if ia == 0 else 1.0 - ta
+                fb = 1.0 if ib == m_vw else tb
                 for d in range(D):
                     u_d, v_d, w_d = out[no - 1, d], cur[i, d], cur[i + 1, d]
-                    A[0, d] = u_d if fa >= 1.0 else v_d + fa * (u_d - v_d)
-                    B[0, d] = w_d if fb >= 1.0 else v_d + fb * (w_d - v_d)
+                    A[0, d] = u_d if ia == 0 else u_d + ta * (v_d - u_d)
+                    B[0, d] = w_d if ib == m_vw else v_d + tb * (w_d - v_d)
                 free[0] = False
                 _segments_kernel(A, B, res, True, fmask, flo, fhi, G, family, M, robot,
                                  fixed_hit, err, free)
@@ -101,7 +110,7 @@ def corner_cut_validator(checker, world, resolution: float):
     def slow(path, passes, fraction, min_excess, full=False):
         P = np.ascontiguousarray(system.check_q(path, "path"), dtype=float)
         return corner_cut(P, lambda a, b: checker.segments_valid(a, b, world, resolution, True),
-                          passes, fraction, min_excess, full)
+                          passes, fraction, min_excess, full, resolution)
 
     if bundle is None:
         return slow

@@ -133,7 +133,8 @@ class PBRMPlanner:
             the runs of checked segments through radius-0 corridor points, i.e. hybrid
             vertices, RRT states and hybrid ends), which the corridor program cannot shorten;
             the pieces inside balls are the program's. Implied by ``shortcut``. Off by default
-            here; :class:`~nscdf.plan.api.PlannerSettings` turns it on.
+            (also in :class:`~nscdf.plan.api.PlannerSettings`, whose corner cuts with
+            ``corner_full`` drop such vertices where their neighbours see each other).
         path_shortcut: optional ``path (n, D) -> (kept indices, segments checked)``, the
             greedy shortcut of :meth:`_shortcut` by the same checker in one call (e.g.
             :meth:`nscdf.collision.CompiledChecker.shortcut`); the same result as the loop
@@ -145,9 +146,13 @@ class PBRMPlanner:
             replaces it, and the result leaves the corridor there; corners whose excess over
             the straight line is at most ``corner_min_excess`` of it are not tried; with
             ``corner_full`` the segment between the corner's neighbours is tried first (the
-            corner dropped). 0 (default here; the paper's PBRM*) disables it;
-            :class:`~nscdf.plan.api.PlannerSettings` sets 2.
+            corner dropped; :class:`~nscdf.plan.api.PlannerSettings` sets it). 0 (default
+            here; the paper's PBRM*) disables it; ``PlannerSettings`` sets 2.
         corner_fraction, corner_min_excess, corner_full: see ``corner_cuts``.
+        resolution: the resolution at which ``segment_checker`` checks a segment's states
+            (``densify``'s): corner cuts place their points on those states
+            (:func:`~nscdf.plan.result.corner_cut`), so that the pieces they keep are
+            proven at it too. None: anywhere on the segment.
         path_corner_cut: optional ``(path, passes, fraction, min_excess, full) -> (path,
             segments checked)``, the same corner cutting by the same checker in one call (e.g.
             :func:`nscdf.plan.corner.corner_cut_validator`); the loop over
@@ -194,6 +199,7 @@ class PBRMPlanner:
         corner_fraction: float = 0.5,
         corner_min_excess: float = 0.05,
         corner_full: bool = False,
+        resolution: float | None = None,
         path_corner_cut=None,
         rrt_time: float = 0.1,
         rrt_bridge_time: float = 0.0,
@@ -216,6 +222,10 @@ class PBRMPlanner:
         if self.corner_cuts and segment_checker is None:
             raise ValueError("corner_cuts needs a segment_checker (the conventional checker)")
         self.path_corner_cut = path_corner_cut
+        if resolution is not None and not (isinstance(resolution, (int, float, np.floating))
+                                           and 0 < resolution < math.inf):
+            raise ValueError(f"resolution must be a positive number, got {resolution!r}")
+        self.resolution = None if resolution is None else float(resolution)
         self.lazy_links = bool(lazy_links)
         self.field = field
         self._connect_ends = getattr(field, "connect_ends", None) if compiled_connect else None
@@ -964,7 +974,7 @@ class PBRMPlanner:
         args = (self.corner_cuts, self.corner_fraction, self.corner_min_excess, self.corner_full)
         if self.path_corner_cut is not None:
             return self.path_corner_cut(np.ascontiguousarray(path, dtype=float), *args)
-        return corner_cut(path, self.segment_checker, *args)
+        return corner_cut(path, self.segment_checker, *args, resolution=self.resolution)
 
     def _shortcut_hybrid(self, path: np.ndarray, centres: np.ndarray,
                          radii: np.ndarray) -> tuple[np.ndarray, int]:

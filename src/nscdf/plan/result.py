@@ -130,7 +130,8 @@ def check_corner_cut(passes, fraction, min_excess, full=False) -> tuple[int, flo
 
 
 def corner_cut(path: np.ndarray, free_first, passes: int, fraction: float,
-               min_excess: float, full: bool = False) -> tuple[np.ndarray, int]:
+               min_excess: float, full: bool = False,
+               resolution: float | None = None) -> tuple[np.ndarray, int]:
     """Corner cutting (deterministic partial shortcuts) of a polyline whose segments are
     free. Each pass walks the interior vertices in order; at vertex ``v`` between ``u`` (the
     last vertex kept or added) and ``w`` (the next one) it goes back from ``v`` towards
@@ -139,10 +140,14 @@ def corner_cut(path: np.ndarray, free_first, passes: int, fraction: float,
     ``free_first(a[None], b[None])[0]`` reports the segment ``a -> b`` free it replaces
     ``v`` by ``a, b``; if not, the same with half that step, and ``v`` stays if that is
     blocked too. With ``full`` the segment ``u -> w`` is tried first (a step of the whole
-    longer segment: ``v`` is dropped if it is free), then the two partial cuts. ``u -> a`` and ``b -> w`` are pieces of free segments, so the result
-    is free where its input was (for a segment proven by its states at a resolution, the
-    piece's own states at that resolution lie between the proven ones; docs/design.md,
-    "Corner cuts"), and never longer (triangle inequality). A corner is tried
+    longer segment: ``v`` is dropped if it is free), then the two partial cuts. ``u -> a``
+    and ``b -> w`` are pieces of free segments, so the result is free where its input was,
+    and never longer (triangle inequality). For segments proven by their states at a
+    ``resolution`` (``a + (i / m) (b - a)``, ``m = max(1, ceil(|b - a| / resolution))``, the
+    states of ``densify``), give it: ``a`` and ``b`` are then moved to the nearest of those
+    states of their segments (``a`` never onto ``v``, ``b`` may land on ``w``), so a piece
+    has a whole number of the segment's steps and its own states at the resolution are
+    proven ones (without it they lie between them). A corner is tried
     only if ``|u - v| + |v - w| - |u - w| > min_excess |u - w|`` (nearly straight corners
     cost a checked segment for little). Stops after ``passes`` passes or the first pass
     that cuts nothing. Where a shortcut between vertices (:func:`greedy_shortcut`) is
@@ -173,8 +178,12 @@ def corner_cut(path: np.ndarray, free_first, passes: int, fraction: float,
             for f in ((1.0,) if full else ()) + (fraction, 0.5 * fraction):
                 step = f * max(luv, lvw)
                 fa, fb = min(1.0, step / luv), min(1.0, step / lvw)
-                a = u if fa >= 1.0 else v + fa * (u - v)
-                b = w if fb >= 1.0 else v + fb * (w - v)
+                if resolution is not None:
+                    fa, a = _grid_point(u, v, luv, 1.0 - fa, resolution, True)
+                    fb, b = _grid_point(v, w, lvw, fb, resolution, False)
+                else:
+                    a = u if fa >= 1.0 else v + fa * (u - v)
+                    b = w if fb >= 1.0 else v + fb * (w - v)
                 checked += 1
                 if bool(free_first(a[None], b[None])[0]):
                     if fa < 1.0:
@@ -190,6 +199,22 @@ def corner_cut(path: np.ndarray, free_first, passes: int, fraction: float,
         if not cut:
             break
     return cur, checked
+
+
+def _grid_point(p: np.ndarray, q: np.ndarray, length: float, t: float, resolution: float,
+                from_end: bool) -> tuple[float, np.ndarray]:
+    """The state of segment ``p -> q`` at resolution ``resolution`` nearest ``p + t (q - p)``
+    (``i / m``, ``i`` rounded half up): a corner cut's point on the segment before the corner
+    (``from_end``: ``q`` is the corner, ``i`` in ``[0, m - 1]``, and the fraction returned is
+    measured from ``q``) or after it (``p`` is the corner, ``i`` in ``[1, m]``). Returns
+    ``(fraction from the corner, point)``; fraction 1 means the far end itself."""
+    m = max(1, math.ceil(length / resolution))
+    i = math.floor(t * m + 0.5)
+    if from_end:
+        i = min(max(i, 0), m - 1)
+        return (1.0, p) if i == 0 else (1.0 - i / m, p + (i / m) * (q - p))
+    i = min(max(i, 1), m)
+    return (1.0, q) if i == m else (i / m, p + (i / m) * (q - p))
 
 
 def _norm(x: np.ndarray) -> float:
