@@ -1185,7 +1185,7 @@ def test_corner_cut_points_lie_on_the_proven_states(full):
     for snap in (res, None):
         proven.clear()
         out, _ = corner_cut(P, free, 3, 0.5, 0.0, full=full, resolution=snap)
-        assert len(out) > len(P) - full * 2 and proven
+        assert proven and (len(out) != len(P) or not np.array_equal(out, P))  # cuts made
         known = np.vstack([densify(P, res)] + [densify(s, res) for s in proven])
         mine = densify(out, res)
         gap = np.min(np.linalg.norm(mine[:, None, :] - known[None], axis=2), axis=1)
