@@ -118,6 +118,7 @@ benchmark:
     corner_min_excess: 0.05  # corners straighter than this (excess / chord) are not tried
     corner_full: true        # try dropping each corner (its neighbours joined) before cutting it
     compiled_query: true     # a query in one compiled call (learned field, fastest checker; false: op by op)
+    fold_field: true         # query-time field values through the networks folded over cells (built per world)
 
 validate:
   n_obstacles: ${scales.${scale}.validate.n_obstacles}   # unseen geometry vectors (App. C: 10)

@@ -603,6 +603,65 @@ def test_folded_values_equal_the_dense_networks() -> None:
     assert np.mean(np.all(np.abs(g4 - g4_ref) <= 1e-4 * (1 + np.abs(g4_ref)), axis=1)) >= 0.999
 
 
+def test_small_batches_through_the_folded_cells() -> None:
+    """After ``fold_small_batches`` the small-batch kernels (a planner's query: ends, traced
+    rays, chains) read each row's cell of the folded networks: the dense values up to
+    float32 rounding, rows outside the box exactly the dense ones, a network that did not
+    fold still dense; the compiled tracing agrees with op-by-op tracing on the same
+    values. Without a box, for float64 fields and with numpy small batches it does
+    nothing."""
+    obs, slf = _nets(2)
+    lo, hi = np.array([-1.0, -0.8, -1.2]), np.array([1.0, 0.9, 0.7])
+    rng = np.random.default_rng(11)
+    q = _box_points(rng, lo, hi, 600)
+    q = q[rng.permutation(len(q))[:900]]  # inside, corners, cell faces and outside
+    dense = NeuralSCDF(obs, OBSTACLES, slf, fold="off")
+    field = NeuralSCDF(obs, OBSTACLES, slf, box=(lo, hi), fold_min_gain=1e-3)
+    assert not field.small_batch_folded and field.folded is None
+    assert np.array_equal(field(q), dense(q))  # dense until asked
+    spent = field.fold_small_batches()
+    assert field.small_batch_folded and spent > 0 and 0.9 * spent <= field.fold_seconds <= spent
+    cells = field.folded
+    assert field.fold_small_batches() < spent and field.folded is cells  # not rebuilt
+    got, ref = field(q), dense(q)
+    np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-5)
+    assert not np.array_equal(got, ref)  # through the cells, not the dense products
+    out = ((q < lo) | (q > hi)).any(axis=1)
+    assert out.sum() >= 100
+    assert np.array_equal(field(q[out][:20]), dense(q[out][:20]))  # outside: densely
+    mixed = np.concatenate([q[~out][:5], q[out][:3]])
+    np.testing.assert_allclose(field(mixed), dense(mixed), rtol=1e-5, atol=1e-5)
+    assert np.array_equal(field(mixed)[5:], dense(q[out][:3]))
+    # one network folded (the memory budget keeps the obstacle network dense)
+    sizes = NeuralSCDF(obs, OBSTACLES, slf, box=(lo, hi), fold="now", fold_min_gain=1e-3).fold()
+    tight = NeuralSCDF(obs, OBSTACLES, slf, box=(lo, hi), fold_min_gain=1e-3,
+                       fold_max_mb=1.5 * sizes[1]["megabytes"])
+    tight.fold_small_batches()
+    assert tight.folded[0] is None and tight.folded[1] is not None and tight.small_batch_folded
+    np.testing.assert_allclose(tight(q), ref, rtol=1e-5, atol=1e-5)
+    # compiled sphere tracing and chains on the folded values: as the op-by-op loops, which
+    # call the field (``_Plain`` hides the compiled paths)
+    from nscdf.plan.tracing import segments_free, trace_chains
+
+    a = rng.uniform(lo, hi, size=(24, 3))
+    b = a + rng.normal(0.0, 0.3, size=(24, 3)).clip(lo - a, hi - a)
+    plain = _Plain(field)
+    m = float(np.quantile(field(a), 0.3))  # a margin that leaves some segments free
+    free_k, n_k = segments_free(field, a, b, lo, hi, margin=m, eps=1e-3)
+    free_p, n_p = segments_free(plain, a, b, lo, hi, margin=m, eps=1e-3)
+    assert np.array_equal(free_k, free_p) and n_k == n_p > 0 and 0 < free_k.sum() < len(a)
+    for x, y in zip(trace_chains(field, a, b, margin=m), trace_chains(plain, a, b, margin=m),
+                    strict=True):
+        assert (x is None) == (y is None)
+        if x is not None:
+            assert np.array_equal(x[0], y[0]) and np.array_equal(x[1], y[1])
+    # no-ops: no box, float64, numpy small batches
+    for f in (NeuralSCDF(obs, OBSTACLES, slf),
+              NeuralSCDF(obs, OBSTACLES, slf, box=(lo, hi), dtype=np.float64),
+              NeuralSCDF(obs, OBSTACLES, slf, box=(lo, hi), small_batch="numpy")):
+        assert f.fold_small_batches() == 0.0 and not f.small_batch_folded and f.folded is None
+
+
 def test_fold_policy_and_bad_arguments() -> None:
     obs, slf = _nets(2)
     box = (np.full(3, -1.0), np.full(3, 1.0))

@@ -596,9 +596,11 @@ def test_hybrid_checker_is_set_up_offline_not_in_the_first_query(sc3, sc3_pbrm, 
     assert not made
 
 
-def test_one_call_query_answers_as_the_op_by_op_query(sc3):
-    """PBRM and PBRM* with a learned field (numba small batches) and the compiled hybrid
-    checker answer a query in one compiled call (nscdf.plan._fused): path, length,
+@pytest.mark.parametrize("folded", [False, True])
+def test_one_call_query_answers_as_the_op_by_op_query(sc3, folded):
+    """PBRM and PBRM* with a learned field (numba small batches; dense, or through the
+    folded cells as ``fold_field`` makes them for a field with a box) and the compiled
+    hybrid checker answer a query in one compiled call (nscdf.plan._fused): path, length,
     corridor, collision-check count and repairs are those of the op-by-op query, including
     queries it leaves to that query (its fall-backs) and after repairs rebuilt the tables."""
     from dataclasses import replace
@@ -620,10 +622,12 @@ def test_one_call_query_answers_as_the_op_by_op_query(sc3):
         obs.net[-1].weight *= 10.0
         obs.net[-1].bias -= float(np.quantile(NeuralSCDF(obs, g, None)(pts), 0.3))
         slf.net[-1].bias += 10.0
-    field = NeuralSCDF(obs, g, slf, margin=0.05)
+    box = {"box": (sc3.lower, sc3.upper), "fold_min_gain": 1e-3} if folded else {}
+    field = NeuralSCDF(obs, g, slf, margin=0.05, **box)
     kw = {"n_balls": 60, "seed": 1, "hybrid_vertices": 20, "bridge_time": 0.0, "rrt_time": 0.02,
           "max_repairs": 2}
     rm = make_planner("pbrm", sc3, SC3_WORLD, field=field, **kw).roadmap
+    assert field.small_batch_folded == folded
     queries = make_queries(sc3, SC3_WORLD, 16, np.random.default_rng(9))
     v = field(np.vstack([q for pair in queries for q in pair]))
     assert (v < field.margin).any() and (v > field.margin).any()  # hybrid and traced ends

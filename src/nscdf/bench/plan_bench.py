@@ -193,7 +193,9 @@ def run_plan_benchmark(
                                   roadmap=roadmap if p.startswith("pbrm") else None, settings=settings)
                 if p.startswith("pbrm"):
                     # a shared roadmap costs its build once: report the original build time
-                    builds[lab].append(roadmap.stats["time_total_s"] if shared else planner.build_info["build_s"])
+                    # and the world's field fold (PlannerSettings.fold_field)
+                    builds[lab].append(roadmap.stats["time_total_s"] + getattr(fobj, "fold_seconds", 0.0)
+                                       if shared else planner.build_info["build_s"])
                     roadmap = planner.roadmap
                 else:
                     builds[lab].append(planner.build_info["build_s"])
@@ -273,7 +275,9 @@ def build_roadmaps(system_id: str, n_worlds: int, setting: str, seed: int, n_bal
     stats = []
     for wi, world in enumerate(worlds):
         fobj, field_name = load_field(field, system, world, models_dir)
-        settings = PlannerSettings.with_options(planner_options, n_balls=n_balls, seed=seed + wi)
+        # the roadmap is grown with the dense field; folding it is the benchmark's query set-up
+        settings = PlannerSettings.with_options({**(planner_options or {}), "fold_field": False},
+                                                n_balls=n_balls, seed=seed + wi)
         planner = Planner("pbrm", system, world, field=fobj, settings=settings)
         rm = planner.roadmap
         rm.stats["world"] = world.to_dict()

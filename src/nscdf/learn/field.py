@@ -51,7 +51,15 @@ import scipy.linalg
 import torch
 from numba import njit
 
-from nscdf.learn.folded import FoldedGroup, fold_component, folded_min, group_components
+from nscdf.learn.folded import (
+    FoldedGroup,
+    empty_pack,
+    fold_component,
+    fold_rows_min,
+    folded_min,
+    group_components,
+    pack_groups,
+)
 from nscdf.learn.margin import MarginCalibration, calibrate_margin
 from nscdf.learn.model import SCDFNet, yaw_features
 from nscdf.plan._kernels import ball_scan, nearest_keys
@@ -419,19 +427,60 @@ def _nb_grads(q, rows, comp, a_q, a_qt, c, w2, w2t, b2, w3, w3t, b3, w4, grad):
 
 
 @njit(cache=True, nogil=True)
-def _nb_min(p, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two):
+def _nb_min(p, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two, fz):
     """(R, D) -> (R,) float64 min over the components of one or two networks (the second
-    only if ``two``): the combined field of :meth:`NeuralSCDF.__call__`."""
-    k1 = c1.shape[0]
-    m = k1 + (c2.shape[0] if two else 0)
+    only if ``two``): the combined field of :meth:`NeuralSCDF.__call__`. With folded groups
+    in ``fz`` (:func:`nscdf.learn.folded.pack_groups`; :meth:`NeuralSCDF.fold_small_batches`)
+    their networks are evaluated through their cells (:func:`nscdf.learn.folded.fold_rows_min`),
+    the others densely, and a row outside some group's box densely throughout."""
+    R = p.shape[0]
+    out = np.empty(R)
+    if fz.args[0] == 0:
+        _nb_min_dense(p, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32,
+                      w42, b42, two, True, True, out)
+        return out
+    fv = np.empty(R, dtype=np.float32)
+    inside = np.empty(R, dtype=np.bool_)
+    n_out = fold_rows_min(p, fz, fv, inside)
+    for i in range(R):
+        out[i] = fv[i] if inside[i] else np.inf
+    dense = fz.args[1]
+    if dense[0] or (two and dense[1]):  # networks that did not fold
+        dv = np.empty(R)
+        _nb_min_dense(p, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32,
+                      w42, b42, two, dense[0], dense[1], dv)
+        for i in range(R):
+            out[i] = min(out[i], dv[i])
+    if n_out:
+        rows = np.flatnonzero(~inside)
+        sub = np.empty((rows.shape[0], p.shape[1]), dtype=p.dtype)
+        for j in range(rows.shape[0]):
+            sub[j] = p[rows[j]]
+        dv = np.empty(rows.shape[0])
+        _nb_min_dense(sub, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32,
+                      w42, b42, two, True, True, dv)
+        for j in range(rows.shape[0]):
+            out[rows[j]] = dv[j]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _nb_min_dense(p, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42,
+                  two, use1, use2, out):
+    """``out`` (R,) float64: the min over the components of the first network (if ``use1``)
+    and of the second (if ``two`` and ``use2``), dense; inf where neither is used."""
+    k1 = c1.shape[0] if use1 else 0
+    m = k1 + (c2.shape[0] if two and use2 else 0)
+    if m == 0:
+        out[:] = np.inf
+        return
     vals = np.empty((p.shape[0], m), dtype=c1.dtype)
-    _nb_values(p, a1, c1, w21, b21, w31, b31, w41, b41, vals, 0)
-    if two:
+    if use1:
+        _nb_values(p, a1, c1, w21, b21, w31, b31, w41, b41, vals, 0)
+    if two and use2:
         _nb_values(p, a2, c2, w22, b22, w32, b32, w42, b42, vals, k1)
-    out = np.empty(p.shape[0])
     for i in range(p.shape[0]):
         out[i] = vals[i].min()
-    return out
 
 
 @njit(cache=True, nogil=True)
@@ -506,7 +555,7 @@ def _nb_value_grad(q, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w3
 
 @njit(cache=True, nogil=True)
 def _nb_on_rays(a, u, t, act, na, a1, c1, w21, b21, w31, b31, w41, b41,
-                a2, c2, w22, b22, w32, b32, w42, b42, two):
+                a2, c2, w22, b22, w32, b32, w42, b42, two, fz):
     """Field values (float64) at ``a[i] + t[i] u[i]`` for the rays ``i = act[:na]``, the
     points cast to the networks' dtype as the field's own input check does."""
     d = a.shape[1]
@@ -516,12 +565,12 @@ def _nb_on_rays(a, u, t, act, na, a1, c1, w21, b21, w31, b31, w41, b41,
         for k in range(d):
             p[j, k] = a[i, k] + t[i] * u[i, k]
     return _nb_min(p, a1, c1, w21, b21, w31, b31, w41, b41,
-                   a2, c2, w22, b22, w32, b32, w42, b42, two)
+                   a2, c2, w22, b22, w32, b32, w42, b42, two, fz)
 
 
 @njit(cache=True, nogil=True)
 def _nb_trace(a, direction, goal_t, active, margin, eps, max_steps, r0, use_r0,
-              a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two):
+              a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two, fz):
     """Sphere tracing of segments ``a + t direction``, ``t`` in ``[0, goal_t]``, for the
     rows in ``active``; step for step the algorithm of
     :func:`nscdf.plan.tracing.segments_free` (same batches, same float32 field values), in
@@ -542,7 +591,7 @@ def _nb_trace(a, direction, goal_t, active, margin, eps, max_steps, r0, use_r0,
                 r[j] = r0[act[j]]
         else:
             r = _nb_on_rays(a, direction, t, act, na, a1, c1, w21, b21, w31, b31, w41, b41,
-                            a2, c2, w22, b22, w32, b32, w42, b42, two)
+                            a2, c2, w22, b22, w32, b32, w42, b42, two, fz)
             n_evals += na
         keep = 0
         for j in range(na):
@@ -562,7 +611,7 @@ def _nb_trace(a, direction, goal_t, active, margin, eps, max_steps, r0, use_r0,
 
 @njit(cache=True, nogil=True)
 def _nb_chains(a, u, goal_t, start_r, margin, step_fraction, eps, max_balls,
-               a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two):
+               a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two, fz):
     """Ball chains along segments ``a + t u`` (the algorithm of
     :func:`nscdf.plan.tracing.trace_chains`, same batches and float32 values, one call).
     ``start_r`` caps the first radius (``inf``: no cap). Returns ``(ok (S,), t_of_ball
@@ -579,7 +628,7 @@ def _nb_chains(a, u, goal_t, start_r, margin, step_fraction, eps, max_balls,
         if na == 0:
             break
         r = _nb_on_rays(a, u, t, act, na, a1, c1, w21, b21, w31, b31, w41, b41,
-                        a2, c2, w22, b22, w32, b32, w42, b42, two)
+                        a2, c2, w22, b22, w32, b32, w42, b42, two, fz)
         keep = 0
         for j in range(na):
             i = act[j]
@@ -603,7 +652,7 @@ def _nb_chains(a, u, goal_t, start_r, margin, step_fraction, eps, max_balls,
 
 @njit(cache=True, nogil=True)
 def _nb_trace_links(ends, fv, which, ids, centres, radii, lower, upper, margin, eps, max_steps,
-                    a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two):
+                    a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two, fz):
     """Sphere trace the query links ``ends[which[s]] -> centres[ids[s]]`` in one batch, as
     :func:`nscdf.plan.tracing.segments_free` with ``end_radius = radii[ids]`` (tracing stops
     at the target ball) and ``start_value = fv[which]`` (the ends' field values); a centre
@@ -636,13 +685,13 @@ def _nb_trace_links(ends, fv, which, ids, centres, radii, lower, upper, margin, 
             active[na] = s
             na += 1
     return _nb_trace(a, u, goal_t, active[:na], margin, eps, max_steps, r0, True,
-                     a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two)
+                     a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two, fz)
 
 
 @njit(cache=True, nogil=True)
 def _nb_lazy_links(ends, fv, table, cand, n_cand, deferred, w, bound, centres, radii, lower,
                    upper, margin, eps, max_steps, a1, c1, w21, b21, w31, b31, w41, b41,
-                   a2, c2, w22, b22, w32, b32, w42, b42, two):
+                   a2, c2, w22, b22, w32, b32, w42, b42, two, fz):
     """The lazy link search of a PBRM query in one call (the loop of
     :meth:`nscdf.plan.PBRMPlanner._lazy_links`): ``cand[i, :n_cand[i]]`` are end i's
     candidate vertices with link lengths ``w``, untested where ``deferred[i]`` (else known
@@ -681,7 +730,7 @@ def _nb_lazy_links(ends, fv, table, cand, n_cand, deferred, w, bound, centres, r
             return status, n_evals
         free, ne = _nb_trace_links(ends, fv, which[:n], ids[:n], centres, radii, lower, upper,
                                    margin, eps, max_steps, a1, c1, w21, b21, w31, b31, w41,
-                                   b41, a2, c2, w22, b22, w32, b32, w42, b42, two)
+                                   b41, a2, c2, w22, b22, w32, b32, w42, b42, two, fz)
         n_evals += ne
         for t in range(n):
             status[which[t], pos[t]] = 1 if free[t] else -1
@@ -702,7 +751,7 @@ def _nb_lazy_links(ends, fv, table, cand, n_cand, deferred, w, bound, centres, r
                         n += 1
             free, ne = _nb_trace_links(ends, fv, wh, idn, centres, radii, lower, upper, margin,
                                        eps, max_steps, a1, c1, w21, b21, w31, b31, w41, b41,
-                                       a2, c2, w22, b22, w32, b32, w42, b42, two)
+                                       a2, c2, w22, b22, w32, b32, w42, b42, two, fz)
             n_evals += ne
             for t in range(n):
                 status[wh[t], ps[t]] = 1 if free[t] else -1
@@ -711,7 +760,7 @@ def _nb_lazy_links(ends, fv, table, cand, n_cand, deferred, w, bound, centres, r
 
 @njit(cache=True, nogil=True)
 def _nb_connect(ends, lower, upper, centres, radii, alive, k, tol, checked, trace, margin, eps,
-                max_steps, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two):
+                max_steps, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two, fz):
     """The connect step of a PBRM query (:meth:`NeuralSCDF.connect_ends`) in one call:
     the field at both ends, their effective radii (field - margin, capped by the joint
     box), the roadmap balls each end's ball intersects (:func:`nscdf.plan._kernels.ball_scan`)
@@ -730,7 +779,7 @@ def _nb_connect(ends, lower, upper, centres, radii, alive, k, tol, checked, trac
     for i in range(2):
         for j in range(d):
             p[i, j] = ends[i, j]
-    fv = _nb_min(p, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two)
+    fv = _nb_min(p, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two, fz)
     r_end = np.empty(2)
     for i in range(2):
         r = fv[i] - margin
@@ -776,7 +825,7 @@ def _nb_connect(ends, lower, upper, centres, radii, alive, k, tol, checked, trac
             s += 1
     free, n_evals = _nb_trace_links(ends, fv, which, ids, centres, radii, lower, upper, margin,
                                     eps, max_steps, a1, c1, w21, b21, w31, b31, w41, b41,
-                                    a2, c2, w22, b22, w32, b32, w42, b42, two)
+                                    a2, c2, w22, b22, w32, b32, w42, b42, two, fz)
     return fv, r_end, dist, links, n_links, tried, n_tried, free, n_evals
 
 
@@ -914,6 +963,10 @@ class NeuralSCDF:
             x for n in pair for x in (n.a_qt, n.c, n.w2t, n.b2, n.w3t, n.b3, n.w4, n.b4)
         ) + (len(self._nets) == 2,)
         self._kernel_hidden = tuple(x for n in pair for x in (n.w2, n.w3))  # (out, in) layout
+        #: the folded groups of the small-batch kernels (none until fold_small_batches)
+        self._kernel_fold = empty_pack()
+        #: seconds spent folding the networks (fold, fold_small_batches)
+        self.fold_seconds = 0.0
         self.box = None
         if box is not None:
             lo, hi = (np.asarray(b, dtype=np.float64).reshape(-1) for b in box)
@@ -1077,7 +1130,7 @@ class NeuralSCDF:
         free, n_evals = _nb_trace(
             a, direction, np.ascontiguousarray(goal_t, dtype=np.float64),
             np.ascontiguousarray(active, dtype=np.int64), float(margin), float(eps),
-            int(max_steps), r0, use_r0, *self._kernel_nets,
+            int(max_steps), r0, use_r0, *self._kernel_nets, self._kernel_fold,
         )
         return free, int(n_evals)
 
@@ -1087,7 +1140,7 @@ class NeuralSCDF:
         (:mod:`nscdf.plan._fused`); None when small batches do not run in numba."""
         if self.small_batch != "numba":
             return None
-        return self._kernel_nets, self.torch_threshold
+        return self._kernel_nets + (self._kernel_fold,), self.torch_threshold
 
     def connect_ends(
         self,
@@ -1135,7 +1188,7 @@ class NeuralSCDF:
             ends, np.ascontiguousarray(lower, dtype=np.float64),
             np.ascontiguousarray(upper, dtype=np.float64), centres, radii, alive, int(k),
             float(tol), bool(checked), bool(trace), self.margin, float(eps), int(max_steps),
-            *self._kernel_nets,
+            *self._kernel_nets, self._kernel_fold,
         )
 
     def trace_links(
@@ -1160,7 +1213,7 @@ class NeuralSCDF:
             np.ascontiguousarray(which, dtype=np.int64), np.ascontiguousarray(ids, dtype=np.int64),
             centres, radii, np.ascontiguousarray(lower, dtype=np.float64),
             np.ascontiguousarray(upper, dtype=np.float64), self.margin, float(eps),
-            int(max_steps), *self._kernel_nets,
+            int(max_steps), *self._kernel_nets, self._kernel_fold,
         )
 
     def lazy_links(
@@ -1179,7 +1232,7 @@ class NeuralSCDF:
             np.ascontiguousarray(values, dtype=np.float64), table, cand, n_cand, deferred,
             weights, float(bound), centres, radii, np.ascontiguousarray(lower, dtype=np.float64),
             np.ascontiguousarray(upper, dtype=np.float64), self.margin, float(eps),
-            int(max_steps), *self._kernel_nets,
+            int(max_steps), *self._kernel_nets, self._kernel_fold,
         )
 
     def trace_chains(
@@ -1208,7 +1261,7 @@ class NeuralSCDF:
                else np.asarray(start_radius, dtype=np.float64).reshape(-1))
         ok, tb, rb, nb = _nb_chains(
             a, u, np.ascontiguousarray(goal_t, dtype=np.float64), cap, float(margin),
-            float(step_fraction), float(eps), int(max_balls), *self._kernel_nets,
+            float(step_fraction), float(eps), int(max_balls), *self._kernel_nets, self._kernel_fold,
         )
         out: list[tuple[np.ndarray, np.ndarray] | None] = []
         for i in range(len(a)):
@@ -1230,6 +1283,7 @@ class NeuralSCDF:
         if self.box is None:
             raise ValueError("fold needs the field's box (pass box=(lower, upper))")
         lo, hi = self.box
+        t_fold = time.perf_counter()
         self.folded, summary, self._fold_groups = [], [], []
         total_mb = 0.0
         for n in self._nets:
@@ -1255,7 +1309,44 @@ class NeuralSCDF:
                 "build_s": time.perf_counter() - t0,
             })
         self._fold_groups = group_components([fc for f in self.folded if f for fc in f])
+        if self.small_batch_folded:  # keep the small-batch kernels on the new cells
+            self._kernel_fold = self._pack_fold()
+        self.fold_seconds += time.perf_counter() - t_fold
         return summary
+
+    @property
+    def small_batch_folded(self) -> bool:
+        """Small batches run through the folded cells (:meth:`fold_small_batches`)."""
+        return self._kernel_fold.args[0] > 0
+
+    def _pack_fold(self) -> tuple:
+        pair = (list(range(len(self._nets))) * 2)[:2]  # the kernels' network pair
+        return pack_groups(self._fold_groups, tuple(self.folded[i] is None for i in pair))
+
+    def fold_small_batches(self) -> float:
+        """Evaluate small batches (a planner's queries: its ends, traced rays and chains)
+        through the folded cells too: folds the networks first if they are not
+        (:meth:`fold`, about 1 s per network and obstacle), then every value call below
+        ``torch_threshold`` rows and the compiled query kernels read each row's cell of the
+        folded networks (:func:`nscdf.learn.folded.fold_rows_min`) instead of the dense
+        hidden layers; networks that did not fold, and rows outside the box, stay dense.
+        Values equal the dense ones up to float32 rounding of the folded weights. Gradients
+        (:meth:`value_and_grad`, ball growth) stay dense. A no-op without a ``box``, for
+        float64 fields (the cells are float32) and with ``small_batch="numpy"``.
+
+        Returns:
+            the seconds this call spent folding (0 when the networks were folded already).
+        """
+        if self.box is None or self.dtype != np.float32 or self.small_batch != "numba":
+            return 0.0
+        t0 = time.perf_counter()
+        if self.folded is None:
+            self.fold()
+        t1 = time.perf_counter()
+        self._kernel_fold = self._pack_fold()
+        t2 = time.perf_counter()
+        self.fold_seconds += t2 - t1
+        return t2 - t0
 
     def _bulk_min(self, q: np.ndarray, grad: bool = False):
         """Field values (B,) of a large batch (and, with ``grad``, the gradients (B, D) of
@@ -1313,7 +1404,7 @@ class NeuralSCDF:
         """(B, D) -> (B,) combined signed distance (min over components)."""
         q = self._check(q)
         if q.shape[0] < self.torch_threshold and self.small_batch == "numba":
-            return _nb_min(q, *self._kernel_nets).astype(self.dtype)  # one call, min inside
+            return _nb_min(q, *self._kernel_nets, self._kernel_fold).astype(self.dtype)  # one call, min inside
         if q.shape[0] == 1:
             return np.array([min(net.forward_single(q[0])[0].min() for net in self._nets)])
         if q.shape[0] >= self.torch_threshold:

@@ -57,6 +57,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from nscdf._boxed import ArgsBox, box_args
+
 __all__ = ["FoldedComponent", "FoldedGroup", "fold_component", "folded_min", "folded_values", "group_components"]
 
 
@@ -604,3 +606,125 @@ def _pool(n: int) -> ThreadPoolExecutor:
     if n not in _POOLS:
         _POOLS[n] = ThreadPoolExecutor(max_workers=n, thread_name_prefix="nscdf-fold")
     return _POOLS[n]
+
+
+# ---------------------------------------------------------------- small batches (queries)
+#
+# A planner's query evaluates the field at a few configurations at a time (its two ends,
+# the points of a few sphere-traced rays), where the dense kernel's cost is the hidden
+# layers' full products. The packed form below holds every folded group of a field in one
+# tuple of flat arrays (a fixed numba type, empty when nothing is folded), and
+# :func:`fold_rows_min` evaluates it row by row: the row's cell in each group, then that
+# cell's small network per component, with no sorting and no scratch beyond two feature
+# vectors.
+
+
+def pack_groups(groups: list[FoldedGroup], dense: tuple[bool, bool]) -> ArgsBox:
+    """The groups as one tuple of flat arrays for :func:`fold_rows_min`, held by the
+    compiled side (:func:`nscdf._boxed.box_args`: a call unboxes one object, not 25
+    arrays): ``(n_groups,
+    dense (2,) bool, dim_ptr, dims, lo, hi, width, k, stride, n_cells, x_base, comp_ptr,
+    n1, n2, n3, o1, o2, o3, a1, b2, b3, ow, w4u, b4, feature width)``. Group ``g`` reads the
+    coordinates ``dims[dim_ptr[g]:dim_ptr[g + 1]]``; its component ``j``'s cell ``c`` is
+    entry ``x_base[g] + j * n_cells[g] + c`` of the per-cell arrays, whose offsets are
+    rebased into the concatenated weights; ``dense[i]``: the kernel's network ``i`` (of
+    the pair the dense kernels take) is not folded and is evaluated densely."""
+    i64 = lambda parts: np.ascontiguousarray(np.concatenate(parts) if parts else np.zeros(0), dtype=np.int64)
+    f64 = lambda parts: np.ascontiguousarray(np.concatenate(parts) if parts else np.zeros(0), dtype=np.float64)
+    f32 = lambda parts: np.ascontiguousarray(np.concatenate(parts) if parts else np.zeros(0), dtype=np.float32)
+
+    def offsets(name: str) -> np.ndarray:
+        parts, base = [], 0
+        for grp in groups:
+            a = getattr(grp, name)
+            parts.append(a[:-1] + base)
+            base += int(a[-1])
+        parts.append(np.array([base]))
+        return i64(parts)
+
+    grids = [grp.grid for grp in groups]
+    dim_ptr = np.concatenate([[0], np.cumsum([len(g.dims) for g in grids])])
+    x_base = np.concatenate([[0], np.cumsum([len(grp.n1) for grp in groups])])[:-1]
+    comp_ptr = np.concatenate([[0], np.cumsum([len(grp.b4) for grp in groups])])
+    return box_args((
+        len(groups), np.array(dense, dtype=np.bool_), i64([dim_ptr]), i64([g.dims for g in grids]),
+        f64([g.lo for g in grids]), f64([g.hi for g in grids]), f64([g.width for g in grids]),
+        i64([g.k for g in grids]), i64([g.stride for g in grids]),
+        i64([[g.n_cells for g in grids]]), i64([x_base]), i64([comp_ptr]),
+        i64([grp.n1 for grp in groups]), i64([grp.n2 for grp in groups]),
+        i64([grp.n3 for grp in groups]), offsets("o1"), offsets("o2"), offsets("o3"),
+        f32([grp.a1 for grp in groups]), f32([grp.b2 for grp in groups]),
+        f32([grp.b3 for grp in groups]), offsets("ow"), f32([grp.w4u for grp in groups]),
+        f32([grp.b4 for grp in groups]), max([grp.width for grp in groups], default=_PAD),
+    ))
+
+
+def empty_pack() -> ArgsBox:
+    """The packed form of no folded group (the dense kernels' argument of the same type)."""
+    return pack_groups([], (True, True))
+
+
+@njit(cache=True, nogil=True)
+def fold_rows_min(p, fz, out, inside):
+    """``out[b]``: the minimum over the packed groups' components ``fz``
+    (:func:`pack_groups`) at row ``p[b]`` (float32 (B, D)), as :func:`_rows_min` computes
+    a row's values; ``inside[b]`` False (and ``out[b]`` not set) where the row lies outside
+    some group's box, which its caller evaluates densely. Returns the number of such rows."""
+    (G, _, dim_ptr, dims, glo, ghi, gwidth, gk, gstride, n_cells, x_base, comp_ptr, n1, n2, n3,
+     o1, o2, o3, a1, b2, b3, ow, w4u, b4, width) = fz.args
+    zero = np.float32(0.0)
+    f = np.zeros(width, dtype=np.float32)  # features (q, 1, u1, u2); padded reads see zeros
+    g = np.zeros(width, dtype=np.float32)
+    n_out = 0
+    for b in range(p.shape[0]):
+        best = np.float32(np.inf)
+        ok = True
+        for gi in range(G):
+            d0 = dim_ptr[gi]
+            r = dim_ptr[gi + 1] - d0
+            ci = 0
+            for i in range(r):
+                x = p[b, dims[d0 + i]]
+                if not (glo[d0 + i] <= x <= ghi[d0 + i]):
+                    ok = False
+                    break
+                j = int((x - glo[d0 + i]) / gwidth[d0 + i])
+                ci += min(j, gk[d0 + i] - 1) * gstride[d0 + i]
+            if not ok:
+                break
+            for i in range(r):
+                f[i] = p[b, dims[d0 + i]]
+            f[r] = 1.0
+            C = n_cells[gi]
+            for comp in range(comp_ptr[gi + 1] - comp_ptr[gi]):
+                x = x_base[gi] + comp * C + ci
+                m1, m2, m3 = n1[x], n2[x], n3[x]
+                w2 = (r + m1 + _PAD) // _PAD * _PAD
+                w3 = (r + m1 + m2 + _PAD) // _PAD * _PAD
+                A1 = a1[o1[x]:o1[x + 1]].reshape((m1, r + 1))
+                B2 = b2[o2[x]:o2[x + 1]].reshape((m2, w2))
+                B3 = b3[o3[x]:o3[x + 1]].reshape((m3 + 1, w3))
+                W4 = w4u[ow[x]:ow[x + 1]]
+                for j in range(m1):
+                    z = A1[j, r]
+                    for i in range(r):
+                        z += A1[j, i] * f[i]
+                    f[r + 1 + j] = max(z, zero)
+                for j in range(m2):  # into g first (see _rows_min)
+                    g[j] = max(_dot(B2[j], f, w2), zero)
+                for j in range(m2):
+                    f[r + 1 + m1 + j] = g[j]
+                v = b4[comp_ptr[gi] + comp] + _dot(B3[m3], f, w3)
+                for j in range(m3):
+                    v += W4[j] * max(_dot(B3[j], f, w3), zero)
+                for j in range(r + 1, r + 1 + m1 + m2):  # the next component's padded reads
+                    f[j] = 0.0
+                best = min(best, v)
+            for i in range(r + 1):
+                f[i] = 0.0
+        inside[b] = ok
+        if ok:
+            out[b] = best
+        else:
+            n_out += 1
+    return n_out

@@ -27,9 +27,9 @@ import time
 import numpy as np
 from llvmlite import ir
 from numba import njit, types
-from numba.experimental import structref
-from numba.extending import intrinsic, overload
+from numba.extending import intrinsic
 
+from nscdf._boxed import ArgsBox, box_args
 from nscdf.collision.compiled import _rows_inside, _segments_kernel, _shortcut_kernel
 from nscdf.learn.field import _nb_chains, _nb_connect, _nb_lazy_links
 from nscdf.plan._kernels import (
@@ -86,55 +86,14 @@ def _now(clock, buf, clock_id):
     return buf[0] + buf[1] * 1e-9
 
 
-@structref.register
-class _StaticType(types.StructRef):
-    """The numba type of :class:`FusedStatic`."""
+#: a planner's fixed arguments of :func:`fused_query` (one tuple, ``args``), held by the
+#: compiled side: a call unboxes one object (about 0.6 us) instead of each of the 60 arrays
+#: and numbers (about 6 us as one tuple, 15 us as separate arguments); the arrays are
+#: shared, not copied (the planner's in-place roadmap repairs stay visible)
+FusedStatic = ArgsBox
 
-    def preprocess_fields(self, fields):
-        return tuple((name, types.unliteral(typ)) for name, typ in fields)
-
-
-class FusedStatic(structref.StructRefProxy):
-    """A planner's fixed arguments of :func:`fused_query` (one tuple, ``args``), held by
-    the compiled side: a call unboxes one object (about 0.6 us) instead of each of the 60
-    arrays and numbers (about 6 us as one tuple, 15 us as separate arguments). The arrays
-    are shared, not copied (the planner's in-place roadmap repairs stay visible). Made by
-    :func:`make_static`."""
-
-    @property
-    def args(self) -> tuple:
-        """The tuple of arguments (boxed anew on each access)."""
-        return _static_args(self)
-
-
-structref.define_boxing(_StaticType, FusedStatic)
-
-
-@njit(cache=True)
-def _static_args(static):
-    return static.args
-
-
-def _new_static(args):  # typed by the overload below; only called from compiled code
-    raise NotImplementedError
-
-
-@overload(_new_static)
-def _new_static_impl(args):
-    typ = _StaticType([("args", args)])
-
-    def impl(args):
-        st = structref.new(typ)
-        st.args = args
-        return st
-
-    return impl
-
-
-@njit(cache=True)
-def make_static(args):
-    """:class:`FusedStatic` of the tuple ``args`` (see :func:`fused_query`)."""
-    return _new_static(args)
+#: :class:`FusedStatic` of the tuple ``args`` (see :func:`fused_query`)
+make_static = box_args
 
 
 @njit(cache=True, nogil=True)
@@ -176,7 +135,7 @@ def fused_query(ends, d_sg, checked, star, margin, shrink, lens_tol, pull_tol, p
      chain_r, checker, clock, nets) = static.args
     res, fmask, flo, fhi, G, family, model, moving, fixed_hit, err, lo_tol, hi_tol = checker
     clock, clock_buf, clock_id = clock
-    a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two = nets
+    a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two, fz = nets
     d = ends.shape[1]
     m = centres.shape[0]
     times = np.zeros(5)
@@ -188,7 +147,7 @@ def fused_query(ends, d_sg, checked, star, margin, shrink, lens_tol, pull_tol, p
     fv, r_ends, dist, links, n_links, tried, n_tried, _, _ = _nb_connect(
         ends, lower, upper, centres, radii, alive, k, tol, checked, False, margin, eps,
         max_steps, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42,
-        two)
+        two, fz)
     n_checks = 2
     hybrid = np.empty(2, dtype=np.bool_)
     r_se = np.zeros(2)
@@ -254,7 +213,7 @@ def fused_query(ends, d_sg, checked, star, margin, shrink, lens_tol, pull_tol, p
         st, n_evals = _nb_lazy_links(ends, fv, table, cand, n_cand, deferred, w, bound, centres,
                                      radii, lower, upper, margin, eps, max_steps, a1, c1, w21,
                                      b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42,
-                                     b42, two)
+                                     b42, two, fz)
         n_checks += n_evals
         for i in range(2):
             if not deferred[i]:
@@ -376,7 +335,7 @@ def fused_query(ends, d_sg, checked, star, margin, shrink, lens_tol, pull_tol, p
             cap[s] = cr[i]
         ok, tb, rb, nb = _nb_chains(a, u, goal_t, cap, margin, step_fraction, chain_eps,
                                     max_balls, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2,
-                                    w22, b22, w32, b32, w42, b42, two)
+                                    w22, b22, w32, b32, w42, b42, two, fz)
         sizes = np.zeros(nj, dtype=np.int64)
         total = 0
         for s in range(n_need):

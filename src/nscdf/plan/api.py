@@ -171,6 +171,13 @@ class PlannerSettings:
             the learned one and ``hybrid_checker`` is ``"fastest"`` or ``"compiled"``:
             the same results as the op-by-op query (:mod:`nscdf.plan._fused`), which False
             forces (e.g. to compare the two: ``--pbrm compiled_query=false``).
+        fold_field: PBRM/PBRM* evaluate the learned field's small batches (query ends,
+            traced links and chains) through its networks folded over cells of the joint
+            limits (:meth:`~nscdf.learn.field.NeuralSCDF.fold_small_batches`): per cell only
+            the neurons whose sign the cell leaves open, the same values up to float32
+            rounding. The fold is built once per world when the planner is (about 1 s per
+            network and obstacle, reported in ``build_info["fold_s"]`` and in the build
+            time); the roadmap itself is grown with the dense field. False: dense.
     """
 
     n_balls: int = 250
@@ -197,6 +204,7 @@ class PlannerSettings:
     corner_min_excess: float = 0.05
     corner_full: bool = True
     compiled_query: bool = True
+    fold_field: bool = True
 
     def __post_init__(self) -> None:
         self.validate()
@@ -207,7 +215,7 @@ class PlannerSettings:
             if getattr(self, what) not in CHECKERS:
                 raise ValueError(f"unknown {what} {getattr(self, what)!r}; valid: "
                                  f"{', '.join(CHECKERS)}")
-        for what in ("hybrid", "lazy_links", "hybrid_shortcut", "compiled_query"):
+        for what in ("hybrid", "lazy_links", "hybrid_shortcut", "compiled_query", "fold_field"):
             if not isinstance(getattr(self, what), (bool, np.bool_)):
                 raise ValueError(f"{what} must be true or false, got {getattr(self, what)!r}")
         for what, low in (("n_balls", 1), ("prm_vertices", 1), ("k_neighbors", 1),
@@ -326,6 +334,10 @@ class _PBRMBackend:
                     f"roadmap (dim {rm.dim}, limits {rm.lower}..{rm.upper}) does not match "
                     f"system {p.system.id}"
                 )
+        fold_s = 0.0
+        fold = getattr(p.field, "fold_small_batches", None)
+        if p.settings.fold_field and fold is not None:  # after the roadmap: grown densely
+            fold_s = fold()
         fused = None
         if p.settings.hybrid and p.settings.compiled_query:  # the compiled checker's
             # kernels, for the one-call query
@@ -357,7 +369,7 @@ class _PBRMBackend:
                 self._seg_valid(q, q)
                 self._seg_short(np.vstack([q, q, q]))
                 self._seg_corner(np.vstack([q, q, q]), 1, 0.5, 0.0, p.settings.corner_full)
-        return {"build_s": time.perf_counter() - t0, **{
+        return {"build_s": time.perf_counter() - t0, "fold_s": fold_s, **{
             k: v for k, v in p.roadmap.stats.items() if isinstance(v, (int, float, bool))
         }}
 

@@ -16,7 +16,8 @@ which (``"field"``). ``--roadmap FILE.npz``: load the PBRM roadmap from FILE if 
 else build it and save it there. The returned path is re-checked by the exact python-fcl
 checker at the OMPL adapters' resolution (``fcl_collision_free``). ``--pbrm KEY=VALUE``
 (repeatable) sets any other :class:`~nscdf.plan.api.PlannerSettings` field, typed as in a
-Hydra override, e.g. ``--pbrm hybrid_vertices=0 --pbrm lazy_links=false``.
+Hydra override, e.g. ``--pbrm hybrid_vertices=0 --pbrm lazy_links=false``; for its one
+query the field is not folded (``fold_field`` is false unless ``--pbrm fold_field=true``).
 """
 
 from __future__ import annotations
@@ -126,8 +127,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     system = get(args.system)
+    # one query does not pay for folding the field (about 1 s per network and obstacle)
     settings = PlannerSettings.with_options(  # a bad option fails before any work
-        dict(args.pbrm), n_balls=args.balls, prm_vertices=args.prm_vertices,
+        {"fold_field": False, **dict(args.pbrm)}, n_balls=args.balls, prm_vertices=args.prm_vertices,
         prm_star_time=args.prm_star_time, checker=args.checker, resolution=args.resolution,
         seed=args.seed)
     if not args.world.is_file():

@@ -50,6 +50,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from nscdf._boxed import compiled_entry
 from nscdf.plan._kernels import (
     ball_scan,
     best_pair,
@@ -292,6 +293,7 @@ class PBRMPlanner:
         from nscdf.plan._fused import fused_query, make_static, monotonic_clock
 
         self._fused_query = fused_query
+        self._fused_entry = None  # its entry point, found after the first call
         clock = monotonic_clock()
         if nets is None or clock is None:
             return None
@@ -311,10 +313,14 @@ class PBRMPlanner:
         """The query in one compiled call (:mod:`nscdf.plan._fused`); None when the call
         leaves it to the op-by-op query."""
         co = self.corridor
-        code, path, length, c, r, n_checks, t = self._fused_query(
-            ends, math.dist(ends[0].tolist(), ends[1].tolist()), checked, star,
-            float(self.field.margin), co.shrink, co.tol, co.pull_tol,
-            co.pull_sweeps if co.pull else 0, co.pull_check, co.pull_relax, self._fused)
+        args = (ends, math.dist(ends[0].tolist(), ends[1].tolist()), checked, star,
+                float(self.field.margin), co.shrink, co.tol, co.pull_tol,
+                co.pull_sweeps if co.pull else 0, co.pull_check, co.pull_relax, self._fused)
+        if self._fused_entry is not None:  # the compiled overload, past numba's dispatch
+            code, path, length, c, r, n_checks, t = self._fused_entry(*args)
+        else:
+            code, path, length, c, r, n_checks, t = self._fused_query(*args)
+            self._fused_entry = compiled_entry(self._fused_query, args)
         if code == 2 and not self.rrt_bridge_time > 0:  # what the op-by-op query returns
             t1, t2 = float(t[1]), float(t[2])
             return failure("pbrm_star" if star else "pbrm", self.dim, (t2 - t0) * 1e3,
