@@ -317,6 +317,46 @@ def _dot(w, f, n):
     return z
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _cell_net(x, r, n1, n2, n3, o1, o2, o3, a1, b2, b3, ow, w4u):
+    """The small network of per-cell entry ``x`` (a component's cell) over ``r`` inputs:
+    ``(m1, m2, m3, w2, w3, A1, B2, B3, W4)``, views into the flat arrays (``w2``, ``w3``:
+    the padded widths of layers 2 and 3)."""
+    m1, m2, m3 = n1[x], n2[x], n3[x]
+    w2 = (r + m1 + _PAD) // _PAD * _PAD
+    w3 = (r + m1 + m2 + _PAD) // _PAD * _PAD
+    A1 = a1[o1[x]:o1[x + 1]].reshape((m1, r + 1))
+    B2 = b2[o2[x]:o2[x + 1]].reshape((m2, w2))
+    B3 = b3[o3[x]:o3[x + 1]].reshape((m3 + 1, w3))
+    W4 = w4u[ow[x]:ow[x + 1]]
+    return m1, m2, m3, w2, w3, A1, B2, B3, W4
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _cell_value(f, g, z3, r, m1, m2, m3, w2, w3, A1, B2, B3, W4):
+    """A row's value through one cell's network (without the output bias): ``f`` holds
+    ``(q, 1)`` in its first ``r + 1`` slots and receives ``u1, u2``; ``z3`` the layer-3
+    pre-activations (for the gradient); ``g`` scratch."""
+    zero = np.float32(0.0)
+    for j in range(m1):
+        z = A1[j, r]
+        for i in range(r):
+            z += A1[j, i] * f[i]
+        f[r + 1 + j] = max(z, zero)
+    # layer 2 into g first: its rows' padded reads reach the slots being written, and a
+    # vector load over a just-stored scalar stalls store forwarding (measured: 2x slower)
+    for j in range(m2):
+        g[j] = max(_dot(B2[j], f, w2), zero)
+    for j in range(m2):
+        f[r + 1 + m1 + j] = g[j]
+    v = _dot(B3[m3], f, w3)
+    for j in range(m3):  # branch-free: the signs are unpredictable
+        z = _dot(B3[j], f, w3)
+        z3[j] = z
+        v += W4[j] * max(z, zero)
+    return v
+
+
 @njit(cache=True, nogil=True)
 def _rows_min(q, order, start, cells, dims, C, n1, n2, n3, o1, o2, o3, a1, b2, b3, ow, w4u,
               b4, out, grad, f, g):
@@ -340,37 +380,15 @@ def _rows_min(q, order, start, cells, dims, C, n1, n2, n3, o1, o2, o3, a1, b2, b
         if hi == lo:
             continue
         for comp in range(M):  # a component's cell views once, then its rows
-            x = comp * C + ci
-            m1, m2, m3 = n1[x], n2[x], n3[x]
-            w2 = (r + m1 + _PAD) // _PAD * _PAD
-            w3 = (r + m1 + m2 + _PAD) // _PAD * _PAD
-            A1 = a1[o1[x]:o1[x + 1]].reshape((m1, r + 1))
-            B2 = b2[o2[x]:o2[x + 1]].reshape((m2, w2))
-            B3 = b3[o3[x]:o3[x + 1]].reshape((m3 + 1, w3))
-            W4 = w4u[ow[x]:ow[x + 1]]
+            m1, m2, m3, w2, w3, A1, B2, B3, W4 = _cell_net(comp * C + ci, r, n1, n2, n3, o1, o2,
+                                                           o3, a1, b2, b3, ow, w4u)
             c4 = b4[comp]
             for t in range(lo, hi):
                 row = order[t]
                 for i in range(r):
                     f[i] = np.float32(q[row, dims[i]])
                 f[r] = 1.0
-                for j in range(m1):
-                    z = A1[j, r]
-                    for i in range(r):
-                        z += A1[j, i] * f[i]
-                    f[r + 1 + j] = max(z, zero)
-                # layer 2 into g first: its rows' padded reads reach the slots being
-                # written, and a vector load over a just-stored scalar stalls store
-                # forwarding (measured: 2x slower)
-                for j in range(m2):
-                    g[j] = max(_dot(B2[j], f, w2), zero)
-                for j in range(m2):
-                    f[r + 1 + m1 + j] = g[j]
-                v = c4 + _dot(B3[m3], f, w3)
-                for j in range(m3):  # branch-free: the signs are unpredictable
-                    z = _dot(B3[j], f, w3)
-                    z3[j] = z
-                    v += W4[j] * max(z, zero)
+                v = c4 + _cell_value(f, g, z3, r, m1, m2, m3, w2, w3, A1, B2, B3, W4)
                 if v < out[row]:
                     out[row] = v
                     if want:  # d v / d f, then back through layers 2 and 1 to q
@@ -621,10 +639,11 @@ def _pool(n: int) -> ThreadPoolExecutor:
 
 def pack_groups(groups: list[FoldedGroup], dense: tuple[bool, bool]) -> ArgsBox:
     """The groups as one tuple of flat arrays for :func:`fold_rows_min`, held by the
-    compiled side (:func:`nscdf._boxed.box_args`: a call unboxes one object, not 25
+    compiled side (:func:`nscdf._boxed.box_args`: a call unboxes one object, not 23
     arrays): ``(n_groups,
     dense (2,) bool, dim_ptr, dims, lo, hi, width, k, stride, n_cells, x_base, comp_ptr,
-    n1, n2, n3, o1, o2, o3, a1, b2, b3, ow, w4u, b4, feature width)``. Group ``g`` reads the
+    n1, n2, n3, o1, o2, o3, a1, b2, b3, ow, w4u, b4, feature width, 1 + the most undecided
+    layer-3 neurons)``. Group ``g`` reads the
     coordinates ``dims[dim_ptr[g]:dim_ptr[g + 1]]``; its component ``j``'s cell ``c`` is
     entry ``x_base[g] + j * n_cells[g] + c`` of the per-cell arrays, whose offsets are
     rebased into the concatenated weights; ``dense[i]``: the kernel's network ``i`` (of
@@ -656,6 +675,7 @@ def pack_groups(groups: list[FoldedGroup], dense: tuple[bool, bool]) -> ArgsBox:
         f32([grp.a1 for grp in groups]), f32([grp.b2 for grp in groups]),
         f32([grp.b3 for grp in groups]), offsets("ow"), f32([grp.w4u for grp in groups]),
         f32([grp.b4 for grp in groups]), max([grp.width for grp in groups], default=_PAD),
+        max([int(grp.n3.max()) for grp in groups], default=0) + 1,
     ))
 
 
@@ -671,10 +691,10 @@ def fold_rows_min(p, fz, out, inside):
     a row's values; ``inside[b]`` False (and ``out[b]`` not set) where the row lies outside
     some group's box, which its caller evaluates densely. Returns the number of such rows."""
     (G, _, dim_ptr, dims, glo, ghi, gwidth, gk, gstride, n_cells, x_base, comp_ptr, n1, n2, n3,
-     o1, o2, o3, a1, b2, b3, ow, w4u, b4, width) = fz.args
-    zero = np.float32(0.0)
+     o1, o2, o3, a1, b2, b3, ow, w4u, b4, width, width3) = fz.args
     f = np.zeros(width, dtype=np.float32)  # features (q, 1, u1, u2); padded reads see zeros
     g = np.zeros(width, dtype=np.float32)
+    z3 = np.zeros(width3, dtype=np.float32)  # layer-3 pre-activations
     n_out = 0
     for b in range(p.shape[0]):
         best = np.float32(np.inf)
@@ -697,26 +717,10 @@ def fold_rows_min(p, fz, out, inside):
             f[r] = 1.0
             C = n_cells[gi]
             for comp in range(comp_ptr[gi + 1] - comp_ptr[gi]):
-                x = x_base[gi] + comp * C + ci
-                m1, m2, m3 = n1[x], n2[x], n3[x]
-                w2 = (r + m1 + _PAD) // _PAD * _PAD
-                w3 = (r + m1 + m2 + _PAD) // _PAD * _PAD
-                A1 = a1[o1[x]:o1[x + 1]].reshape((m1, r + 1))
-                B2 = b2[o2[x]:o2[x + 1]].reshape((m2, w2))
-                B3 = b3[o3[x]:o3[x + 1]].reshape((m3 + 1, w3))
-                W4 = w4u[ow[x]:ow[x + 1]]
-                for j in range(m1):
-                    z = A1[j, r]
-                    for i in range(r):
-                        z += A1[j, i] * f[i]
-                    f[r + 1 + j] = max(z, zero)
-                for j in range(m2):  # into g first (see _rows_min)
-                    g[j] = max(_dot(B2[j], f, w2), zero)
-                for j in range(m2):
-                    f[r + 1 + m1 + j] = g[j]
-                v = b4[comp_ptr[gi] + comp] + _dot(B3[m3], f, w3)
-                for j in range(m3):
-                    v += W4[j] * max(_dot(B3[j], f, w3), zero)
+                m1, m2, m3, w2, w3, A1, B2, B3, W4 = _cell_net(
+                    x_base[gi] + comp * C + ci, r, n1, n2, n3, o1, o2, o3, a1, b2, b3, ow, w4u)
+                v = b4[comp_ptr[gi] + comp] + _cell_value(f, g, z3, r, m1, m2, m3, w2, w3, A1,
+                                                          B2, B3, W4)
                 for j in range(r + 1, r + 1 + m1 + m2):  # the next component's padded reads
                     f[j] = 0.0
                 best = min(best, v)
