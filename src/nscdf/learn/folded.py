@@ -633,7 +633,7 @@ def _pool(n: int) -> ThreadPoolExecutor:
 # layers' full products. The packed form below holds every folded group of a field in one
 # tuple of flat arrays (a fixed numba type, empty when nothing is folded), and
 # :func:`fold_rows_min` evaluates it row by row: the row's cell in each group, then that
-# cell's small network per component, with no sorting and no scratch beyond two feature
+# cell's small network per component, with no sorting and no scratch beyond three small
 # vectors.
 
 
