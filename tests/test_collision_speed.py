@@ -278,6 +278,92 @@ def test_compiled_segments_equal_densified_exact_checks(sid):
         chk.segments_validator(world, -1.0)
 
 
+def _volume_points(chk, rng, per_link: int = 24) -> list[np.ndarray]:
+    """Points (link frame) on each link's bounding sphere, capsule and box, the volumes the
+    compiled checker's culls and certified motion use (empty for a link without primitives)."""
+    M = chk._model
+    lc, lrad, lps, lpe, ce0, ced, crad, lbc, lbh = (M[8], M[9], M[10], M[11], M[24], M[25],
+                                                    M[26], M[28], M[29])
+    out = []
+    for k in range(len(lc)):
+        if lpe[k] == lps[k]:
+            out.append(np.zeros((0, 3)))
+            continue
+        u = rng.normal(size=(per_link, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        s = rng.uniform(size=(per_link, 1))
+        corners = np.array(list(itertools.product((-1.0, 1.0), repeat=3))) * lbh[k] + lbc[k]
+        out.append(np.vstack([lc[k] + lrad[k] * u, ce0[k] + s * ced[k] + crad[k] * u, corners]))
+    return out
+
+
+@pytest.mark.parametrize("sid", ["sc3", "sc4", "mr", "wd", "arm6"])
+def test_motion_bounds_hold_for_random_joint_changes(sid):
+    """The compiled checker's certified segment motion rests on these bounds: a change of
+    the joint values moves every point of a link's bounding volumes by at most
+    ``links[k] @ |dv|`` and changes the distance between points of a self pair's two links
+    by at most ``pairs[p] @ |dv|`` (large and small changes, anywhere in the limits), and
+    neither bound is loose by orders of magnitude."""
+    rng = np.random.default_rng(_seed(sid, "motion"))
+    s = systems.get(sid)
+    chk = CompiledChecker(s, n_threads=1)
+    M = chk._model
+    sa, sb, mpair, mlink = M[20], M[21], M[31], M[32]
+    pts = _volume_points(chk, rng)
+    q0 = s.sample_uniform(300, rng)
+    q1 = np.clip(q0 + rng.choice([0.01, 0.3, 3.0], size=(300, 1)) * rng.normal(size=q0.shape),
+                 s.lower, s.upper)
+    w = _world(s, rng) if s.family == "offset" else None  # mr: robot b's base where it stays
+    T0, T1 = s.fk(q0, w), s.fk(q1, w)
+    dv = np.abs(s.to_urdf(q1) - s.to_urdf(q0))
+    world = [lambda T, k=k: np.einsum("bij,pj->bpi", T[:, k, :3, :3], pts[k]) + T[:, k, None, :3, 3]
+             for k in range(len(pts))]
+    tight = []
+    for k in range(len(pts)):
+        if len(pts[k]) == 0:
+            continue
+        move = np.linalg.norm(world[k](T1) - world[k](T0), axis=2).max(axis=1)
+        bound = dv @ mlink[k]
+        assert np.all(move <= bound + 1e-12), (k, float((move - bound).max()))
+        tight.append(move.max() / bound.max() if bound.max() > 0 else 1.0)
+    assert max(tight) > 0.1  # the bounds follow the robot's real reach
+    for p, (a, b) in enumerate(zip(sa, sb)):
+        d0 = np.linalg.norm(world[a](T0)[:, :, None] - world[b](T0)[:, None], axis=3)
+        d1 = np.linalg.norm(world[a](T1)[:, :, None] - world[b](T1)[:, None], axis=3)
+        change = np.abs(d1 - d0).max(axis=(1, 2))
+        assert np.all(change <= dv @ mpair[p] + 1e-12), (p, float((change - dv @ mpair[p]).max()))
+
+
+@pytest.mark.parametrize("sid", ["sc3", "sc4", "mr", "wd", "arm6"])
+def test_certified_segment_motion_keeps_every_verdict(sid):
+    """``segments_valid`` skips the states and pairs that an earlier state of the same
+    segment proves apart; its verdicts are still exactly those of checking every state
+    (``in_collision`` of the densified segment), for short and long segments in worlds with
+    one and with five obstacles, and for segments along the contact boundary (ends pulled to
+    the last free state of a colliding segment)."""
+    from nscdf.plan.ompl_adapters import densify
+
+    rng = np.random.default_rng(_seed(sid, "certified"))
+    s = systems.get(sid)
+    chk = CompiledChecker(s, n_threads=1)
+    for n in (1, 5):
+        world = _world(s, rng, n=n)
+        a = s.sample_uniform(240, rng)
+        step = rng.choice([0.05, 0.3, 1.0], size=(240, 1))
+        b = np.clip(a + step * (s.sample_uniform(240, rng) - a), s.lower, s.upper)
+        states = [densify(np.stack([x, y]), 0.02) for x, y in zip(a, b)]
+        hits = [chk.in_collision(q, world) for q in states]
+        # grazing segments: a colliding segment cut at its last free state before the hit
+        for k in np.flatnonzero([h.any() for h in hits])[:60]:
+            i = int(np.argmax(hits[k]))
+            if i >= 2:
+                b[k] = states[k][i - 1]
+        want = np.array([not chk.in_collision(densify(np.stack([x, y]), 0.02), world).any()
+                         for x, y in zip(a, b)])
+        assert want.sum() > 40 and (~want).sum() > 10
+        np.testing.assert_array_equal(chk.segments_valid(a, b, world, 0.02), want)
+
+
 @pytest.mark.parametrize("sid", ["sc3", "mr", "wd"])
 def test_compiled_shortcut_equals_the_greedy_loop(sid):
     """``CompiledChecker.shortcut`` (one kernel call) keeps exactly the vertices of the

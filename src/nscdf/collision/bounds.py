@@ -32,7 +32,7 @@ import numpy as np
 
 from nscdf.systems.urdf import Primitive
 
-__all__ = ["capsule_distance", "link_capsule", "primitive_hull_points"]
+__all__ = ["capsule_distance", "link_capsule", "motion_coefficients", "primitive_hull_points"]
 
 #: sides of the polygons circumscribing a cylinder's rims
 _RIM_SIDES = 32
@@ -136,3 +136,67 @@ def _link_capsule(prims: Sequence[Primitive], obstacle_radius: float, steps: int
     _, e0, e1 = best
     radius = float((capsule_distance(pts, e0, e1) + rad).max())  # recomputed, exact
     return e0, e1, radius * (1.0 + _SLACK) + 1e-12
+
+
+def motion_coefficients(jpar: np.ndarray, jchild: np.ndarray, jkind: np.ndarray, jT: np.ndarray,
+                        jq: np.ndarray, travel: np.ndarray, reach: np.ndarray, root: int,
+                        pair_a: np.ndarray, pair_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """How far a link's bounding volumes can move when the joints move: ``(pairs, links)``,
+    ``(P, J)`` and ``(L, J)`` with ``J`` joint values, such that a change ``dv`` of the joint
+    values moves every point within ``reach[k]`` of link ``k``'s frame origin by at most
+    ``links[k] @ |dv|`` in the world, and the points of self pair ``p``'s two links by at
+    most ``pairs[p] @ |dv|`` relative to each other.
+
+    The joints move one after the other (forward kinematics depends only on the final
+    values): a prismatic joint moves the points below it by ``|dv_j|``; a revolute joint by
+    at most ``rho |dv_j|`` (a chord ``2 r sin(theta / 2) <= r theta`` for a point at
+    distance ``r`` from the axis), where ``rho`` bounds, in every configuration, the
+    distance from the joint's origin to the point: the lengths ``|jT|`` of the origins below
+    it (plus the largest travel of a prismatic joint among them) and ``reach``. For a pair,
+    the joints above the two links' common ancestor move both rigidly and do not count.
+
+    Args:
+        jpar, jchild: (T,) parent and child link of each joint of the tree (topological order).
+        jkind: (T,) 0 fixed (or held constant), 1 revolute, 2 prismatic.
+        jT: (T, 3) joint origins (translation in the parent's frame).
+        jq: (T,) the joint value each joint reads (-1: none).
+        travel: (J,) largest ``|value|`` of each joint value over the joint limits.
+        reach: (L,) distance from each link's frame origin that its volumes stay within.
+        root: the root link.
+        pair_a, pair_b: (P,) the two links of each self pair.
+    """
+    L, J = len(reach), len(travel)
+    up = {int(c): k for k, c in enumerate(jchild)}  # the joint above each link
+
+    def chain(k: int) -> list[int]:  # joints from the root down to link k
+        out = []
+        while k != root and k in up:
+            j = up[k]
+            out.append(j)
+            k = int(jpar[j])
+        return out[::-1]
+
+    def coefficients(k: int, joints: list[int]) -> np.ndarray:
+        row = np.zeros(J)
+        path = chain(k)
+        for pos, j in enumerate(path):
+            if j not in joints or jkind[j] == 0 or jq[j] < 0:
+                continue
+            if jkind[j] == 2:
+                row[jq[j]] += 1.0
+                continue
+            below = path[pos + 1:]
+            rho = float(reach[k]) + sum(
+                float(np.linalg.norm(jT[i])) + (float(travel[jq[i]]) if jkind[i] == 2 and jq[i] >= 0 else 0.0)
+                for i in below)
+            row[jq[j]] += rho
+        return row
+
+    links = np.array([coefficients(k, chain(k)) for k in range(L)], dtype=float).reshape(L, J)
+    pairs = np.zeros((len(pair_a), J))
+    for p, (a, b) in enumerate(zip(pair_a, pair_b)):
+        ca, cb = chain(int(a)), chain(int(b))
+        shared = set(ca) & set(cb)
+        pairs[p] = (coefficients(int(a), [j for j in ca if j not in shared])
+                    + coefficients(int(b), [j for j in cb if j not in shared]))
+    return pairs, links

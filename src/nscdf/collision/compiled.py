@@ -49,7 +49,7 @@ import numpy as np
 from numba import njit
 
 from nscdf.collision.batched import _pool, check_obstacle_vectors
-from nscdf.collision.bounds import link_capsule
+from nscdf.collision.bounds import link_capsule, motion_coefficients
 from nscdf.collision.primitives import VERTICAL_TOL
 from nscdf.systems.registry import System
 from nscdf.systems.urdf import _axis_angle
@@ -72,6 +72,9 @@ _CHUNK = 2048
 _MASK_MIN_N, _MASK_MIN_CHECKS = 8, 4096
 #: bins per axis of the interval masks
 _MASK_BINS = 128
+#: certified motion along a segment (:func:`_segments_kernel`): the gap a certificate must
+#: keep (m)
+_CA_SLACK = 1e-9
 
 
 # ------------------------------------------------------------------ scalar geometry
@@ -439,6 +442,37 @@ def _pose(i, pl, pR, pT, pid, LR, Lt, W):
             W[i, 3 + 3 * a + c] = LR[lk, a, 0] * pR[i, 0, c] + LR[lk, a, 1] * pR[i, 1, c] + LR[lk, a, 2] * pR[i, 2, c]
 
 
+# ---------------------------------------------------------- certified segment motion
+# Along a segment the kernel skips work that an earlier state of the same segment proves
+# unnecessary (conservative advancement): a unit (a self pair, a link against all obstacles,
+# a pair of mr's two robots) whose bounding volumes are ``g`` apart at state ``i`` of ``m``
+# stays apart at every state ``j`` with ``g - v |j - i| / m > 0``, ``v`` the unit's motion
+# bound over the whole segment (:func:`nscdf.collision.bounds.motion_coefficients` times the
+# joint values' change). Those states are marked certified for the unit; a state certified
+# for every unit is free without forward kinematics. The verdicts are those of checking
+# every state: only separations proven with a margin (``_CA_SLACK``) are skipped.
+@njit(inline="always", **_JIT)
+def _certify(u, i, g, v, m, cert, cnt):
+    """Mark the states of the segment (``m`` steps) around state ``i`` that unit ``u``'s gap
+    ``g`` at ``i`` proves apart (motion bound ``v``); ``cnt[j]``: units certified at ``j``."""
+    if not g > _CA_SLACK:
+        return
+    x = (g - _CA_SLACK) * m / v if v > 0.0 else m + 1.0
+    r = m if x > m else math.ceil(x) - 1  # the largest |j - i| with v |j - i| / m < g - slack
+    for j in range(max(0, i - r), min(m, i + r) + 1):
+        if not cert[u, j]:
+            cert[u, j] = True
+            cnt[j] += 1
+
+
+@njit(inline="always", **_JIT)
+def _capsule(lk, LR, Lt, ce0, ced, capw):
+    """Link ``lk``'s bounding capsule in the world (start, direction) into ``capw[lk]``."""
+    for a in range(3):
+        capw[lk, a] = LR[lk, a, 0] * ce0[lk, 0] + LR[lk, a, 1] * ce0[lk, 1] + LR[lk, a, 2] * ce0[lk, 2] + Lt[lk, a]
+        capw[lk, 3 + a] = LR[lk, a, 0] * ced[lk, 0] + LR[lk, a, 1] * ced[lk, 1] + LR[lk, a, 2] * ced[lk, 2]
+
+
 # ------------------------------------------------------------------------- kernel
 def _make_kernel(family_id: int):
     """The kernel with the obstacle family a compile-time constant: each family's machine
@@ -446,7 +480,7 @@ def _make_kernel(family_id: int):
     once the capsule culls of the other families were added, measured)."""
 
     @njit(**_JIT)
-    def kernel(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first):
+    def kernel(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first, sidx, vpair, vlink):
         """Verdicts of configurations ``q`` (B, D); ``out`` (B, 1) or (B, N). The URDF joint
         values are the affine map ``Aq q + cq`` of the planned coordinates.
 
@@ -455,10 +489,17 @@ def _make_kernel(family_id: int):
         evaluated). Otherwise returns -1.
 
         ``robot`` are the links tested against the obstacles (sphere and box families);
-        ``fixed_hit`` (N,) marks obstacles already known to touch a link that never moves."""
+        ``fixed_hit`` (N,) marks obstacles already known to touch a link that never moves.
+
+        ``sidx`` (B,), non-empty in mode ``_IN_COLLISION`` only: the rows are the ``B``
+        states ``a + (i / m) (b - a)`` of one segment, ``m = B - 1``, row ``k`` being state
+        ``sidx[k]``; ``vpair`` (self pairs) and ``vlink`` (links) bound their volumes'
+        motion over the segment (see :func:`_certify`): work an earlier row proves
+        unnecessary is skipped."""
         family = family_id
         (jpar, jchild, jtype, jR, jT, jax, jq, root, lc, lrad, lps, lpe,
-         K, pl, pR, pT, S, pbound, _, other, sa, sb, Aq, cq, ce0, ced, crad, cinv, lbc, lbh, pid) = M
+         K, pl, pR, pT, S, pbound, _, other, sa, sb, Aq, cq, ce0, ced, crad, cinv, lbc, lbh, pid,
+         _mp, _ml) = M
         B = q.shape[0]
         J, D = Aq.shape
         jv = np.zeros(J)
@@ -504,6 +545,32 @@ def _make_kernel(family_id: int):
         else:
             mleft = mright = np.zeros((3, 1, 1), dtype=np.uint64)
             m0, minv = np.zeros(3), np.ones(3)
+        # certified motion (segments): units are the self pairs, then the links against the
+        # obstacles (sphere and box families, without interval masks) or mr's robot pairs
+        ca = sidx.shape[0] > 0 and mode == _IN_COLLISION
+        NP, R, O = sa.shape[0], robot.shape[0], other.shape[0]
+        ca_obs = ca and family != 2 and not masks
+        ca_cross = ca and family == 2 and N == 1
+        U = (NP + (R if family != 2 else R * O)) if ca else 0
+        ms = B - 1  # the segment's steps
+        cert = np.zeros((U, B if ca else 0), dtype=np.bool_)
+        cnt = np.zeros(B if ca else 0, dtype=np.int64)
+        capd = np.zeros(L, dtype=np.bool_)  # capsules computed at this row (certified motion)
+        vu = np.empty(U)
+        if ca:
+            for m in range(NP):
+                vu[m] = vpair[m]
+            if family != 2:
+                for m in range(R):
+                    vu[NP + m] = vlink[robot[m]]
+            else:
+                for m in range(R):
+                    for m2 in range(O):
+                        vu[NP + m * O + m2] = vlink[robot[m]] + vlink[other[m2]]
+            # a whole row needs the obstacle units too (not certified with masks)
+            whole = U if N == 0 or (ca_obs if family != 2 else ca_cross) else -1
+        else:
+            whole = -1
         fixw = np.zeros(NW, dtype=np.uint64)  # decided obstacles as mask words
         hitw = np.zeros(NW, dtype=np.uint64)
         for n in range(N):
@@ -512,6 +579,10 @@ def _make_kernel(family_id: int):
         for b in range(B):
             if stop_first and b > 0 and out[b - 1, 0]:
                 return b - 1
+            si = sidx[b] if ca else 0
+            if ca and cnt[si] == whole and feasible[b]:  # every unit certified: free, no kinematics
+                out[b, 0] = False
+                continue
             for j in range(J):
                 v = cq[j]
                 for d in range(D):
@@ -523,7 +594,10 @@ def _make_kernel(family_id: int):
                     continue
                 for a in range(3):
                     cw[lk, a] = LR[lk, a, 0] * lc[lk, 0] + LR[lk, a, 1] * lc[lk, 1] + LR[lk, a, 2] * lc[lk, 2] + Lt[lk, a]
-            if family != 1 and (mode != _PER_OBSTACLE or family == 2):  # self / robot pairs:
+            if ca:
+                for lk in range(L):
+                    capd[lk] = False
+            elif family != 1 and (mode != _PER_OBSTACLE or family == 2):  # self / robot pairs:
                 for lk in range(L):  # every link's capsule in the world (start, direction)
                     for a in range(3):
                         capw[lk, a] = (LR[lk, a, 0] * ce0[lk, 0] + LR[lk, a, 1] * ce0[lk, 1]
@@ -537,16 +611,28 @@ def _make_kernel(family_id: int):
                 for m in range(sa.shape[0]):
                     if hit:
                         break
+                    if ca and cert[m, si]:
+                        continue
                     la, lb = sa[m], sb[m]
                     dx, dy, dz = cw[la, 0] - cw[lb, 0], cw[la, 1] - cw[lb, 1], cw[la, 2] - cw[lb, 2]
                     rr = lrad[la] + lrad[lb]
-                    if dx * dx + dy * dy + dz * dz > rr * rr + _EPS_CULL:
+                    d2 = dx * dx + dy * dy + dz * dz
+                    if d2 > rr * rr + _EPS_CULL:
+                        if ca:
+                            _certify(m, si, math.sqrt(d2) - rr, vu[m], ms, cert, cnt)
                         continue
-                    if family != 1:  # capsules (boxes' robots: no gain, measured)
+                    if family != 1 or ca:  # capsules (boxes' robots: no gain per state, measured)
+                        if ca:
+                            for lk in (la, lb):
+                                if not capd[lk]:
+                                    _capsule(lk, LR, Lt, ce0, ced, capw)
+                                    capd[lk] = True
                         rr = crad[la] + crad[lb]
-                        if _segment_gap2(capw[la, 0], capw[la, 1], capw[la, 2], capw[la, 3], capw[la, 4], capw[la, 5],
-                                         capw[lb, 0], capw[lb, 1], capw[lb, 2], capw[lb, 3], capw[lb, 4], capw[lb, 5]
-                                         ) > rr * rr + _EPS_CULL:
+                        g2 = _segment_gap2(capw[la, 0], capw[la, 1], capw[la, 2], capw[la, 3], capw[la, 4], capw[la, 5],
+                                           capw[lb, 0], capw[lb, 1], capw[lb, 2], capw[lb, 3], capw[lb, 4], capw[lb, 5])
+                        if g2 > rr * rr + _EPS_CULL:
+                            if ca:
+                                _certify(m, si, math.sqrt(g2) - rr, vu[m], ms, cert, cnt)
                             continue
                     for i in range(lps[la], lpe[la]):
                         if not have[i]:
@@ -589,6 +675,8 @@ def _make_kernel(family_id: int):
                     for w in range(NW):
                         hitw[w] = fixw[w]
                 for m in range(robot.shape[0]):
+                    if ca_obs and cert[NP + m, si]:
+                        continue
                     lk = robot[m]
                     lx, ly, lz, lr = cw[lk, 0], cw[lk, 1], cw[lk, 2], lrad[lk]
                     if masks:
@@ -653,8 +741,22 @@ def _make_kernel(family_id: int):
                             v = lim - (dx * dx + dy * dy + dz * dz)
                             near[n] = v
                             n_near += v >= 0.0
+                    gl = np.inf  # certified motion: the link's gap to the obstacles it does not meet
+                    if ca_obs:
+                        for n in range(N):
+                            if near[n] < 0.0:
+                                if family == 0:
+                                    dx, dy, dz = lx - gx[n], ly - gy[n], lz - gz[n]
+                                    gl = min(gl, math.sqrt(dx * dx + dy * dy + dz * dz) - lr - gr[n])
+                                else:
+                                    dx = max(abs(lx - gx[n]) - ghx[n], 0.0)
+                                    dy = max(abs(ly - gy[n]) - ghy[n], 0.0)
+                                    dz = max(abs(lz - gz[n]) - ghz[n], 0.0)
+                                    gl = min(gl, math.sqrt(dx * dx + dy * dy + dz * dz) - lr)
                     if not masks:
                         if n_near == 0:  # the link meets no obstacle (the common case): no compaction
+                            if ca_obs:
+                                _certify(NP + m, si, gl, vu[NP + m], ms, cert, cnt)
                             continue
                         # compact the obstacles that meet the link and are not decided yet
                         nc = 0
@@ -676,12 +778,37 @@ def _make_kernel(family_id: int):
                         for c in range(nc):
                             n = cand[c]
                             wx, wy, wz = gx[n] - ax, gy[n] - ay, gz[n] - az
-                            t = min(max((wx * ex + wy * ey + wz * ez) * inv, 0.0), 1.0)
-                            dx, dy, dz = wx - t * ex, wy - t * ey, wz - t * ez
+                            sc = min(max((wx * ex + wy * ey + wz * ez) * inv, 0.0), 1.0)
+                            dx, dy, dz = wx - sc * ex, wy - sc * ey, wz - sc * ez
                             rr = cr + gr[n]
+                            d2 = dx * dx + dy * dy + dz * dz
                             cand[keep] = n
-                            keep += dx * dx + dy * dy + dz * dz <= rr * rr + _EPS_CULL
+                            keep += d2 <= rr * rr + _EPS_CULL
+                            if ca_obs and d2 > rr * rr + _EPS_CULL:
+                                gl = min(gl, math.sqrt(d2) - rr)
                         nc = keep
+                    elif ca_obs:
+                        # certified motion, boxes: the candidates against the link's bounding
+                        # box (a separating axis bounds the distance from below)
+                        ox = LR[lk, 0, 0] * lbc[lk, 0] + LR[lk, 0, 1] * lbc[lk, 1] + LR[lk, 0, 2] * lbc[lk, 2] + Lt[lk, 0]
+                        oy = LR[lk, 1, 0] * lbc[lk, 0] + LR[lk, 1, 1] * lbc[lk, 1] + LR[lk, 1, 2] * lbc[lk, 2] + Lt[lk, 1]
+                        oz = LR[lk, 2, 0] * lbc[lk, 0] + LR[lk, 2, 1] * lbc[lk, 1] + LR[lk, 2, 2] * lbc[lk, 2] + Lt[lk, 2]
+                        keep = 0
+                        for c in range(nc):
+                            n = cand[c]
+                            sep = _obb_aabb(gx[n] - ox, gy[n] - oy, gz[n] - oz,
+                                            LR[lk, 0, 0], LR[lk, 0, 1], LR[lk, 0, 2], LR[lk, 1, 0], LR[lk, 1, 1],
+                                            LR[lk, 1, 2], LR[lk, 2, 0], LR[lk, 2, 1], LR[lk, 2, 2],
+                                            lbh[lk, 0], lbh[lk, 1], lbh[lk, 2], ghx[n], ghy[n], ghz[n])
+                            if sep > _CA_SLACK:
+                                gl = min(gl, sep)
+                            else:
+                                cand[keep] = n
+                                keep += 1
+                        nc = keep
+                    if ca_obs and nc == 0:
+                        _certify(NP + m, si, gl, vu[NP + m], ms, cert, cnt)
+                        continue
                     # pass 2, primitive-major: one primitive's pose in registers against the
                     # candidate obstacles, a touching primitive decides the obstacle
                     for i in range(lps[lk], lpe[lk]):
@@ -747,15 +874,28 @@ def _make_kernel(family_id: int):
                 for m in range(robot.shape[0]):
                     la = robot[m]
                     for m2 in range(other.shape[0]):
+                        u = NP + m * O + m2
+                        if ca_cross and cert[u, si]:
+                            continue
                         lb = other[m2]
                         dx, dy, dz = cw[la, 0] - cw[lb, 0] - p, cw[la, 1] - cw[lb, 1], cw[la, 2] - cw[lb, 2]
                         rr = lrad[la] + lrad[lb]
-                        if dx * dx + dy * dy + dz * dz > rr * rr + _EPS_CULL:
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 > rr * rr + _EPS_CULL:
+                            if ca_cross:
+                                _certify(u, si, math.sqrt(d2) - rr, vu[u], ms, cert, cnt)
                             continue
+                        if ca:
+                            for lk in (la, lb):
+                                if not capd[lk]:
+                                    _capsule(lk, LR, Lt, ce0, ced, capw)
+                                    capd[lk] = True
                         rr = crad[la] + crad[lb]
-                        if _segment_gap2(capw[la, 0], capw[la, 1], capw[la, 2], capw[la, 3], capw[la, 4], capw[la, 5],
-                                         capw[lb, 0] + p, capw[lb, 1], capw[lb, 2], capw[lb, 3], capw[lb, 4], capw[lb, 5]
-                                         ) > rr * rr + _EPS_CULL:
+                        g2 = _segment_gap2(capw[la, 0], capw[la, 1], capw[la, 2], capw[la, 3], capw[la, 4], capw[la, 5],
+                                           capw[lb, 0] + p, capw[lb, 1], capw[lb, 2], capw[lb, 3], capw[lb, 4], capw[lb, 5])
+                        if g2 > rr * rr + _EPS_CULL:
+                            if ca_cross:
+                                _certify(u, si, math.sqrt(g2) - rr, vu[u], ms, cert, cnt)
                             continue
                         for i in range(lps[la], lpe[la]):
                             if not have[i]:
@@ -802,17 +942,20 @@ def _make_kernel(family_id: int):
 
 
 _KERNELS = tuple(_make_kernel(f) for f in range(3))
+#: no certified motion (the rows are not one segment's states)
+_NO_STATES, _NO_MOTION = np.zeros(0, dtype=np.int64), np.zeros(0)
 _kernel_sphere, _kernel_box, _kernel_offset = _KERNELS
 
 
 @njit(**_JIT)
-def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err, stop_first):
-    """Verdicts of configurations ``q`` for the obstacle ``family`` (see :func:`_make_kernel`)."""
+def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err, stop_first, sidx, vpair, vlink):
+    """Verdicts of configurations ``q`` for the obstacle ``family`` (see :func:`_make_kernel`;
+    ``sidx``, ``vpair``, ``vlink``: the certified motion of one segment's states, empty: none)."""
     if family == 0:
-        return _kernel_sphere(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first)
+        return _kernel_sphere(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first, sidx, vpair, vlink)
     if family == 1:
-        return _kernel_box(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first)
-    return _kernel_offset(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first)
+        return _kernel_box(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first, sidx, vpair, vlink)
+    return _kernel_offset(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first, sidx, vpair, vlink)
 
 
 @njit(**_JIT)
@@ -822,10 +965,23 @@ def _segments_kernel(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robo
     exactly) is collision-free. The states are made here and checked coarse to fine, the
     two ends last; each segment stops at its first colliding state; with ``first_only`` the
     segments after the first free one are not checked. Kinematic feasibility: URDF joints ``fmask`` inside
-    ``[flo, fhi]``."""
+    ``[flo, fhi]``.
+
+    The states of a segment go to the kernel with its certified motion (:func:`_certify`):
+    the joint values change by ``|Aq (b - a)|`` per unit of ``t``, so the bounds of
+    :func:`nscdf.collision.bounds.motion_coefficients` (``M[31]``, ``M[32]``) give each
+    unit's motion (none when an obstacle touches a link that never moves: every state
+    collides)."""
     S, D = A.shape
     Aq, cq = M[22], M[23]
+    mpair, mlink = M[31], M[32]
     J = Aq.shape[0]
+    ca = True
+    for n in range(fixed_hit.shape[0]):
+        if fixed_hit[n]:
+            ca = False
+    dj = np.empty(J)
+    vpair, vlink = np.empty(mpair.shape[0]), np.empty(mlink.shape[0])
     counts = np.empty(S, dtype=np.int64)
     for k in range(S):
         L2 = 0.0
@@ -837,8 +993,25 @@ def _segments_kernel(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robo
     out = np.zeros((counts.max() + 1, 1), dtype=np.bool_)
     order = np.empty(counts.max() + 1, dtype=np.int64)
     seen = np.zeros(counts.max() + 1, dtype=np.bool_)
+    sidx = np.empty(counts.max() + 1 if ca else 0, dtype=np.int64)
     for k in range(S):
         m = counts[k]
+        if ca:
+            for j in range(J):
+                v = 0.0
+                for d in range(D):
+                    v += Aq[j, d] * (Bq[k, d] - A[k, d])
+                dj[j] = abs(v)
+            for u in range(mpair.shape[0]):
+                v = 0.0
+                for j in range(J):
+                    v += mpair[u, j] * dj[j]
+                vpair[u] = v
+            for u in range(mlink.shape[0]):
+                v = 0.0
+                for j in range(J):
+                    v += mlink[u, j] * dj[j]
+                vlink[u] = v
         # coarse to fine (halves, quarters, ...; both ends last: they are usually path
         # vertices, known to be free): the same states, but a colliding segment usually
         # shows it within the first few (the ends last: hybrid shortcuts 2-4 % faster)
@@ -859,6 +1032,8 @@ def _segments_kernel(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robo
         for r in range(m + 1):
             i = order[r]
             t = i / m
+            if ca:
+                sidx[r] = i
             for d in range(D):
                 buf[r, d] = Bq[k, d] if i == m else A[k, d] + t * (Bq[k, d] - A[k, d])
             ok = True
@@ -871,7 +1046,7 @@ def _segments_kernel(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robo
                         ok = False
             feas[r] = ok
         hit = _kernel(buf[: m + 1], feas[: m + 1], G, family, _IN_COLLISION, M, robot,
-                      fixed_hit, out[: m + 1], err, True)
+                      fixed_hit, out[: m + 1], err, True, sidx[: m + 1], vpair, vlink)
         free[k] = hit < 0
         if first_only and free[k]:
             return
@@ -963,6 +1138,7 @@ class CompiledChecker:
             else:
                 jT[k] = jT[k] + x * (jR[k] @ jax[k])
             jtype[k] = 0
+        jkind = jtype.copy()  # 0 fixed or held constant, 1 revolute, 2 prismatic
         for k in range(len(order)):  # an unrotated origin: _fk copies the parent's rotation
             if np.array_equal(jR[k], np.eye(3)):  # (every wd joint: FK 338 -> 292 ns)
                 jtype[k] += 3
@@ -1035,6 +1211,24 @@ class CompiledChecker:
             other = []
         pairs = m.self_collision_pairs()
         i64 = np.int64
+        # certified segment motion: how far each link's volumes (bounding sphere, capsule,
+        # box) can move per change of the joint values (bounds.motion_coefficients)
+        reach = np.zeros(L)
+        for lk in range(L):
+            if lpe[lk] > lps[lk]:
+                reach[lk] = max(np.linalg.norm(lc[lk]) + lrad[lk], np.linalg.norm(ce0[lk]) + crad[lk],
+                                np.linalg.norm(ce0[lk] + ced[lk]) + crad[lk],
+                                np.linalg.norm(lbc[lk]) + np.linalg.norm(lbh[lk]))
+        if self._affine:  # the joint values' largest magnitudes over the planned limits
+            lo_j = cq + np.minimum(Aq * system.lower, Aq * system.upper).sum(axis=1)
+            hi_j = cq + np.maximum(Aq * system.lower, Aq * system.upper).sum(axis=1)
+            travel = np.maximum(np.abs(lo_j), np.abs(hi_j))
+        else:  # no segment kernel (states go through system.to_urdf): unused
+            travel = np.full(len(cq), np.inf)
+        mpair, mlink = motion_coefficients(
+            jpar, jchild, jkind, jT, jq, travel, reach, m.link_index[m.root],
+            np.array([m.link_index[a] for a, _ in pairs], dtype=i64),
+            np.array([m.link_index[b] for _, b in pairs], dtype=i64))
         self._model = (
             jpar, jchild, jtype, jR, jT, jax, jq, i64(m.link_index[m.root]), lc, lrad, lps, lpe,
             np.array(pk, dtype=i64), np.array(pl, dtype=i64), np.array(pR, dtype=float).reshape(-1, 3, 3),
@@ -1044,6 +1238,7 @@ class CompiledChecker:
             np.array([m.link_index[b] for _, b in pairs], dtype=i64),
             Aq, cq, ce0, ced, crad, cinv, lbc, lbh,
             np.array([np.array_equal(r, np.eye(3)) for r in pR], dtype=np.bool_),
+            np.ascontiguousarray(mpair), np.ascontiguousarray(mlink),
         )
         self._family = _FAMILY[system.family]
         self._empty_G = np.zeros((0, system.geom_dim))
@@ -1129,7 +1324,8 @@ class CompiledChecker:
             out = np.zeros((1, len(G)), dtype=np.bool_)
             no = np.zeros(len(G), dtype=np.bool_)
             _kernel(self._q_any, np.ones(1, dtype=np.bool_), G, self._family, _PER_OBSTACLE,
-                    self._model, self._fixed_links, no, out, err, False)
+                    self._model, self._fixed_links, no, out, err, False, _NO_STATES, _NO_MOTION,
+                    _NO_MOTION)
             hit = out[0]
             if len(self._fixed_cache) >= 64:
                 self._fixed_cache.clear()
@@ -1158,13 +1354,14 @@ class CompiledChecker:
         fam, M, links = self._family, self._model, self._moving_links
         fixed = self._fixed_hit(G, err) if mode != _SELF else np.zeros(0, dtype=np.bool_)
         if B <= _CHUNK or self.n_threads == 1:
-            _kernel(jv, feasible, G, fam, mode, M, links, fixed, out, err, False)
+            _kernel(jv, feasible, G, fam, mode, M, links, fixed, out, err, False, _NO_STATES,
+                    _NO_MOTION, _NO_MOTION)
         else:
             step = max(256, min(_CHUNK, -(-B // (4 * self.n_threads))))
 
             def run(a: int) -> None:
                 _kernel(jv[a : a + step], feasible[a : a + step], G, fam, mode, M, links, fixed,
-                        out[a : a + step], err, False)
+                        out[a : a + step], err, False, _NO_STATES, _NO_MOTION, _NO_MOTION)
 
             list(_pool(self.n_threads).map(run, range(0, B, step)))
         self._raise_on(err)
