@@ -139,33 +139,38 @@ def _link_capsule(prims: Sequence[Primitive], obstacle_radius: float, steps: int
 
 
 def motion_coefficients(jpar: np.ndarray, jchild: np.ndarray, jkind: np.ndarray, jT: np.ndarray,
-                        jq: np.ndarray, travel: np.ndarray, reach: np.ndarray, root: int,
+                        jR: np.ndarray, jax: np.ndarray, jq: np.ndarray, travel: np.ndarray,
+                        balls: Sequence[tuple[np.ndarray, np.ndarray]], root: int,
                         pair_a: np.ndarray, pair_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """How far a link's bounding volumes can move when the joints move: ``(pairs, links)``,
     ``(P, J)`` and ``(L, J)`` with ``J`` joint values, such that a change ``dv`` of the joint
-    values moves every point within ``reach[k]`` of link ``k``'s frame origin by at most
-    ``links[k] @ |dv|`` in the world, and the points of self pair ``p``'s two links by at
-    most ``pairs[p] @ |dv|`` relative to each other.
+    values moves every point of link ``k``'s volumes by at most ``links[k] @ |dv|`` in the
+    world, and changes the distance between points of self pair ``p``'s two links by at
+    most ``pairs[p] @ |dv|``.
 
     The joints move one after the other (forward kinematics depends only on the final
     values): a prismatic joint moves the points below it by ``|dv_j|``; a revolute joint by
     at most ``rho |dv_j|`` (a chord ``2 r sin(theta / 2) <= r theta`` for a point at
-    distance ``r`` from the axis), where ``rho`` bounds, in every configuration, the
-    distance from the joint's origin to the point: the lengths ``|jT|`` of the origins below
-    it (plus the largest travel of a prismatic joint among them) and ``reach``. For a pair,
-    the joints above the two links' common ancestor move both rigidly and do not count.
+    distance ``r`` from the axis), where ``rho`` bounds that distance in every configuration
+    of the joints below: the origins below it and the volumes, each counted by its part
+    across the axis as long as every joint in between keeps the axis' direction (a
+    revolute joint about a parallel axis, a prismatic or fixed one), else by its length (a
+    prismatic joint's by its largest travel). For a pair, the joints above the two links'
+    common ancestor move both rigidly and do not count.
 
     Args:
         jpar, jchild: (T,) parent and child link of each joint of the tree (topological order).
         jkind: (T,) 0 fixed (or held constant), 1 revolute, 2 prismatic.
-        jT: (T, 3) joint origins (translation in the parent's frame).
+        jT, jR: (T, 3) and (T, 3, 3) joint origins (in the parent's frame).
+        jax: (T, 3) joint axes (in the joint's frame).
         jq: (T,) the joint value each joint reads (-1: none).
         travel: (J,) largest ``|value|`` of each joint value over the joint limits.
-        reach: (L,) distance from each link's frame origin that its volumes stay within.
+        balls: per link, ``(centres (K, 3), radii (K,))`` in its frame whose union's convex
+            hull contains its volumes (empty for a link without any).
         root: the root link.
         pair_a, pair_b: (P,) the two links of each self pair.
     """
-    L, J = len(reach), len(travel)
+    L, J = len(balls), len(travel)
     up = {int(c): k for k, c in enumerate(jchild)}  # the joint above each link
 
     def chain(k: int) -> list[int]:  # joints from the root down to link k
@@ -176,20 +181,33 @@ def motion_coefficients(jpar: np.ndarray, jchild: np.ndarray, jkind: np.ndarray,
             k = int(jpar[j])
         return out[::-1]
 
+    def across(v: np.ndarray, a: np.ndarray | None) -> float:  # v's part across the axis
+        return float(np.linalg.norm(v if a is None else np.cross(v, a)))
+
+    def rho(j: int, below: list[int], k: int) -> float:
+        a = np.asarray(jax[j], dtype=float)
+        a = a / np.linalg.norm(a)  # the axis in joint j's (child) frame
+        total = 0.0
+        for i in below:
+            total += across(jT[i], a)
+            a = None if a is None else jR[i].T @ a  # the axis in joint i's frame
+            if jkind[i] == 2 and jq[i] >= 0:
+                u = np.asarray(jax[i], dtype=float) / np.linalg.norm(jax[i])
+                total += float(travel[jq[i]]) * across(u, a)
+            elif jkind[i] == 1 and a is not None and np.linalg.norm(np.cross(jax[i], a)) > 1e-12:
+                a = None  # a rotation about another axis: lengths from here on
+        centres, radii = balls[k]
+        if len(radii):
+            total += max(across(c, a) + r for c, r in zip(centres, radii))
+        return total
+
     def coefficients(k: int, joints: list[int]) -> np.ndarray:
         row = np.zeros(J)
         path = chain(k)
         for pos, j in enumerate(path):
             if j not in joints or jkind[j] == 0 or jq[j] < 0:
                 continue
-            if jkind[j] == 2:
-                row[jq[j]] += 1.0
-                continue
-            below = path[pos + 1:]
-            rho = float(reach[k]) + sum(
-                float(np.linalg.norm(jT[i])) + (float(travel[jq[i]]) if jkind[i] == 2 and jq[i] >= 0 else 0.0)
-                for i in below)
-            row[jq[j]] += rho
+            row[jq[j]] += 1.0 if jkind[j] == 2 else rho(j, path[pos + 1:], k)
         return row
 
     links = np.array([coefficients(k, chain(k)) for k in range(L)], dtype=float).reshape(L, J)

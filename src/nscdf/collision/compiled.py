@@ -17,7 +17,11 @@ capsule (:mod:`.bounds`), and only
 the obstacles left go on to the link's primitives, whose world poses are computed on first
 use; self pairs (and mr's robot pairs) are culled by link spheres, then capsules; a (configuration, obstacle) test stops at the first touching primitive pair, and
 ``in_collision`` at the first hit of the configuration. Links that never move are decided
-once per obstacle set. There is no per-call array work beyond input validation, so it is
+once per obstacle set. Along a checked segment (:meth:`CompiledChecker.segments_valid`), a
+self pair, a link against the obstacles or a pair of mr's robots that one state proves
+apart by a margin stays certified at the neighbouring states its motion bound allows
+(:func:`_certify`): it is not tested there, and a state certified for everything needs no
+kinematics; the verdicts stay those of every state. There is no per-call array work beyond input validation, so it is
 fast for one configuration (about 10 us, most of it Python) and for millions (cache-sized
 chunks on ``n_threads`` threads; the kernel releases the GIL).
 
@@ -42,6 +46,7 @@ Example:
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 
@@ -159,6 +164,19 @@ def _obb_aabb(t0, t1, t2, r00, r01, r02, r10, r11, r12, r20, r21, r22, ha0, ha1,
     best = _edge(best, t1 * r01 - t0 * r11, hb0 * abs(r11) + hb1 * abs(r01) + ha2 * abs(r20) + ha0 * abs(r22), r21)
     best = _edge(best, t1 * r02 - t0 * r12, hb0 * abs(r12) + hb1 * abs(r02) + ha0 * abs(r21) + ha1 * abs(r20), r22)
     return best
+
+
+@njit(**_JIT)
+def _obb_aabb_faces(t0, t1, t2, r00, r01, r02, r10, r11, r12, r20, r21, r22, ha0, ha1, ha2, hb0, hb1, hb2):
+    """The largest separation of an oriented box and an aligned one (as :func:`_obb_aabb`)
+    along the six face axes: a lower bound of their distance when positive (any axis'
+    separation is), larger than the first separating axis that :func:`_obb_aabb` returns."""
+    best = abs(t0) - hb0 - (ha0 * abs(r00) + ha1 * abs(r01) + ha2 * abs(r02))
+    best = max(best, abs(t1) - hb1 - (ha0 * abs(r10) + ha1 * abs(r11) + ha2 * abs(r12)))
+    best = max(best, abs(t2) - hb2 - (ha0 * abs(r20) + ha1 * abs(r21) + ha2 * abs(r22)))
+    best = max(best, abs(t0 * r00 + t1 * r10 + t2 * r20) - ha0 - (hb0 * abs(r00) + hb1 * abs(r10) + hb2 * abs(r20)))
+    best = max(best, abs(t0 * r01 + t1 * r11 + t2 * r21) - ha1 - (hb0 * abs(r01) + hb1 * abs(r11) + hb2 * abs(r21)))
+    return max(best, abs(t0 * r02 + t1 * r12 + t2 * r22) - ha2 - (hb0 * abs(r02) + hb1 * abs(r12) + hb2 * abs(r22)))
 
 
 @njit(**_JIT)
@@ -474,10 +492,12 @@ def _capsule(lk, LR, Lt, ce0, ced, capw):
 
 
 # ------------------------------------------------------------------------- kernel
-def _make_kernel(family_id: int):
+def _make_kernel(family_id: int, certified: bool):
     """The kernel with the obstacle family a compile-time constant: each family's machine
     code carries only its own branches (one shared kernel ran the box family 5-15 % slower
-    once the capsule culls of the other families were added, measured)."""
+    once the capsule culls of the other families were added, measured). Likewise
+    ``certified`` (the segment kernel's certified motion, :func:`_certify`): compiled into
+    the batch kernel its bookkeeping made every row 2-10 % slower (paired, in one process)."""
 
     @njit(**_JIT)
     def kernel(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first, sidx, vpair, vlink):
@@ -495,17 +515,21 @@ def _make_kernel(family_id: int):
         states ``a + (i / m) (b - a)`` of one segment, ``m = B - 1``, row ``k`` being state
         ``sidx[k]``; ``vpair`` (self pairs) and ``vlink`` (links) bound their volumes'
         motion over the segment (see :func:`_certify`): work an earlier row proves
-        unnecessary is skipped."""
+        unnecessary is skipped.
+
+        The scratch arrays are allocated here, about 2 us per call: passed in by a caller
+        checking many segments they would save that but make every row slower (arguments
+        may alias, so loads are not hoisted; docs/design.md)."""
         family = family_id
         (jpar, jchild, jtype, jR, jT, jax, jq, root, lc, lrad, lps, lpe,
          K, pl, pR, pT, S, pbound, _, other, sa, sb, Aq, cq, ce0, ced, crad, cinv, lbc, lbh, pid,
          _mp, _ml) = M
         B = q.shape[0]
         J, D = Aq.shape
-        jv = np.zeros(J)
         N = G.shape[0]
         L = lc.shape[0]
         P = K.shape[0]
+        jv = np.zeros(J)
         LR = np.zeros((L, 3, 3))
         Lt = np.zeros((L, 3))
         for a in range(3):
@@ -547,7 +571,7 @@ def _make_kernel(family_id: int):
             m0, minv = np.zeros(3), np.ones(3)
         # certified motion (segments): units are the self pairs, then the links against the
         # obstacles (sphere and box families, without interval masks) or mr's robot pairs
-        ca = sidx.shape[0] > 0 and mode == _IN_COLLISION
+        ca = certified and sidx.shape[0] > 0 and mode == _IN_COLLISION
         NP, R, O = sa.shape[0], robot.shape[0], other.shape[0]
         ca_obs = ca and family != 2 and not masks
         ca_cross = ca and family == 2 and N == 1
@@ -789,14 +813,15 @@ def _make_kernel(family_id: int):
                         nc = keep
                     elif ca_obs:
                         # certified motion, boxes: the candidates against the link's bounding
-                        # box (a separating axis bounds the distance from below)
+                        # box (a separating face axis bounds the distance from below; a box
+                        # the face axes do not separate goes on to the primitives)
                         ox = LR[lk, 0, 0] * lbc[lk, 0] + LR[lk, 0, 1] * lbc[lk, 1] + LR[lk, 0, 2] * lbc[lk, 2] + Lt[lk, 0]
                         oy = LR[lk, 1, 0] * lbc[lk, 0] + LR[lk, 1, 1] * lbc[lk, 1] + LR[lk, 1, 2] * lbc[lk, 2] + Lt[lk, 1]
                         oz = LR[lk, 2, 0] * lbc[lk, 0] + LR[lk, 2, 1] * lbc[lk, 1] + LR[lk, 2, 2] * lbc[lk, 2] + Lt[lk, 2]
                         keep = 0
                         for c in range(nc):
                             n = cand[c]
-                            sep = _obb_aabb(gx[n] - ox, gy[n] - oy, gz[n] - oz,
+                            sep = _obb_aabb_faces(gx[n] - ox, gy[n] - oy, gz[n] - oz,
                                             LR[lk, 0, 0], LR[lk, 0, 1], LR[lk, 0, 2], LR[lk, 1, 0], LR[lk, 1, 1],
                                             LR[lk, 1, 2], LR[lk, 2, 0], LR[lk, 2, 1], LR[lk, 2, 2],
                                             lbh[lk, 0], lbh[lk, 1], lbh[lk, 2], ghx[n], ghy[n], ghz[n])
@@ -941,21 +966,51 @@ def _make_kernel(family_id: int):
     return kernel
 
 
-_KERNELS = tuple(_make_kernel(f) for f in range(3))
+_KERNELS = tuple(_make_kernel(f, False) for f in range(3))
+_kernel_sphere, _kernel_box, _kernel_offset = _KERNELS
+_CERTIFIED = tuple(_make_kernel(f, True) for f in range(3))
+_certified_sphere, _certified_box, _certified_offset = _CERTIFIED
 #: no certified motion (the rows are not one segment's states)
 _NO_STATES, _NO_MOTION = np.zeros(0, dtype=np.int64), np.zeros(0)
-_kernel_sphere, _kernel_box, _kernel_offset = _KERNELS
 
 
 @njit(**_JIT)
-def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err, stop_first, sidx, vpair, vlink):
-    """Verdicts of configurations ``q`` for the obstacle ``family`` (see :func:`_make_kernel`;
-    ``sidx``, ``vpair``, ``vlink``: the certified motion of one segment's states, empty: none)."""
+def _kernel(q, feasible, G, family, mode, M, robot, fixed_hit, out, err, stop_first):
+    """Verdicts of configurations ``q`` for the obstacle ``family`` (see :func:`_make_kernel`)."""
     if family == 0:
-        return _kernel_sphere(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first, sidx, vpair, vlink)
+        return _kernel_sphere(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first,
+                              _NO_STATES, _NO_MOTION, _NO_MOTION)
     if family == 1:
-        return _kernel_box(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first, sidx, vpair, vlink)
-    return _kernel_offset(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first, sidx, vpair, vlink)
+        return _kernel_box(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first,
+                           _NO_STATES, _NO_MOTION, _NO_MOTION)
+    return _kernel_offset(q, feasible, G, mode, M, robot, fixed_hit, out, err, stop_first,
+                          _NO_STATES, _NO_MOTION, _NO_MOTION)
+
+
+@njit(**_JIT)
+def _segment_rows(q, feasible, G, family, M, robot, fixed_hit, out, err, sidx, vpair, vlink):
+    """The states ``q`` of one segment (mode ``_IN_COLLISION``, up to the first colliding
+    one) with their certified motion (:func:`_make_kernel`; ``sidx`` empty: none)."""
+    if family == 0:
+        return _certified_sphere(q, feasible, G, _IN_COLLISION, M, robot, fixed_hit, out, err, True,
+                                 sidx, vpair, vlink)
+    if family == 1:
+        return _certified_box(q, feasible, G, _IN_COLLISION, M, robot, fixed_hit, out, err, True,
+                              sidx, vpair, vlink)
+    return _certified_offset(q, feasible, G, _IN_COLLISION, M, robot, fixed_hit, out, err, True,
+                             sidx, vpair, vlink)
+
+
+@njit(**_JIT)
+def _seg_workspace(M, rows, D):
+    """Scratch of :func:`_segments_ws` for segments of up to ``rows`` states (states,
+    feasibility, verdicts, order, certified motion), allocated once by a caller checking
+    many segments."""
+    J, NP, L = M[22].shape[0], M[31].shape[0], M[32].shape[0]
+    return (np.empty((rows, D)), np.empty(rows, dtype=np.bool_),
+            np.zeros((rows, 1), dtype=np.bool_), np.empty(rows, dtype=np.int64),
+            np.zeros(rows, dtype=np.bool_), np.empty(rows, dtype=np.int64), np.empty(J),
+            np.empty(NP), np.empty(L))
 
 
 @njit(**_JIT)
@@ -973,6 +1028,21 @@ def _segments_kernel(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robo
     unit's motion (none when an obstacle touches a link that never moves: every state
     collides)."""
     S, D = A.shape
+    rows = 2
+    for k in range(S):
+        L2 = 0.0
+        for d in range(D):
+            L2 += (Bq[k, d] - A[k, d]) ** 2
+        rows = max(rows, max(1, math.ceil(math.sqrt(L2) / res)) + 1)
+    _segments_ws(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robot, fixed_hit, err, free,
+                 _seg_workspace(M, rows, D))
+
+
+@njit(**_JIT)
+def _segments_ws(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robot, fixed_hit, err, free, sw):
+    """:func:`_segments_kernel` with its scratch ``sw`` (:func:`_seg_workspace`; a segment
+    with more states than it holds gets its own)."""
+    S, D = A.shape
     Aq, cq = M[22], M[23]
     mpair, mlink = M[31], M[32]
     J = Aq.shape[0]
@@ -980,22 +1050,14 @@ def _segments_kernel(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robo
     for n in range(fixed_hit.shape[0]):
         if fixed_hit[n]:
             ca = False
-    dj = np.empty(J)
-    vpair, vlink = np.empty(mpair.shape[0]), np.empty(mlink.shape[0])
-    counts = np.empty(S, dtype=np.int64)
     for k in range(S):
         L2 = 0.0
         for d in range(D):
             L2 += (Bq[k, d] - A[k, d]) ** 2
-        counts[k] = max(1, math.ceil(math.sqrt(L2) / res))
-    buf = np.empty((counts.max() + 1, D))
-    feas = np.empty(counts.max() + 1, dtype=np.bool_)
-    out = np.zeros((counts.max() + 1, 1), dtype=np.bool_)
-    order = np.empty(counts.max() + 1, dtype=np.int64)
-    seen = np.zeros(counts.max() + 1, dtype=np.bool_)
-    sidx = np.empty(counts.max() + 1 if ca else 0, dtype=np.int64)
-    for k in range(S):
-        m = counts[k]
+        m = max(1, math.ceil(math.sqrt(L2) / res))
+        if m + 1 > sw[0].shape[0]:
+            sw = _seg_workspace(M, m + 1, D)
+        buf, feas, out, order, seen, sidx, dj, vpair, vlink = sw
         if ca:
             for j in range(J):
                 v = 0.0
@@ -1032,8 +1094,7 @@ def _segments_kernel(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robo
         for r in range(m + 1):
             i = order[r]
             t = i / m
-            if ca:
-                sidx[r] = i
+            sidx[r] = i
             for d in range(D):
                 buf[r, d] = Bq[k, d] if i == m else A[k, d] + t * (Bq[k, d] - A[k, d])
             ok = True
@@ -1045,8 +1106,8 @@ def _segments_kernel(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robo
                     if v < flo[j] or v > fhi[j]:
                         ok = False
             feas[r] = ok
-        hit = _kernel(buf[: m + 1], feas[: m + 1], G, family, _IN_COLLISION, M, robot,
-                      fixed_hit, out[: m + 1], err, True, sidx[: m + 1], vpair, vlink)
+        hit = _segment_rows(buf[: m + 1], feas[: m + 1], G, family, M, robot, fixed_hit,
+                            out[: m + 1], err, sidx[: m + 1] if ca else sidx[:0], vpair, vlink)
         free[k] = hit < 0
         if first_only and free[k]:
             return
@@ -1074,6 +1135,13 @@ def _shortcut_kernel(P, res, fmask, flo, fhi, G, family, M, robot, fixed_hit, er
     n, D = P.shape
     keep[0] = 0
     nk, checked, i = 1, 0, 0
+    total = 0.0  # no candidate segment is longer than the path
+    for k in range(n - 1):
+        L2 = 0.0
+        for d in range(D):
+            L2 += (P[k + 1, d] - P[k, d]) ** 2
+        total += math.sqrt(L2)
+    sw = _seg_workspace(M, math.ceil(total / res) + 2, D)
     A = np.empty((max(n - 2, 1), D))
     B = np.empty((max(n - 2, 1), D))
     free = np.zeros(max(n - 2, 1), dtype=np.bool_)
@@ -1084,8 +1152,8 @@ def _shortcut_kernel(P, res, fmask, flo, fhi, G, family, M, robot, fixed_hit, er
                 A[r, d] = P[i, d]
                 B[r, d] = P[n - 1 - r, d]
             free[r] = False
-        _segments_kernel(A[:cnt], B[:cnt], res, True, fmask, flo, fhi, G, family, M, robot,
-                         fixed_hit, err, free[:cnt])
+        _segments_ws(A[:cnt], B[:cnt], res, True, fmask, flo, fhi, G, family, M, robot,
+                     fixed_hit, err, free[:cnt], sw)
         if err[0]:
             return nk, checked
         nxt, used = i + 1, cnt
@@ -1213,12 +1281,14 @@ class CompiledChecker:
         i64 = np.int64
         # certified segment motion: how far each link's volumes (bounding sphere, capsule,
         # box) can move per change of the joint values (bounds.motion_coefficients)
-        reach = np.zeros(L)
+        balls = []  # each link's sphere, capsule ends and box corners (link frame)
         for lk in range(L):
-            if lpe[lk] > lps[lk]:
-                reach[lk] = max(np.linalg.norm(lc[lk]) + lrad[lk], np.linalg.norm(ce0[lk]) + crad[lk],
-                                np.linalg.norm(ce0[lk] + ced[lk]) + crad[lk],
-                                np.linalg.norm(lbc[lk]) + np.linalg.norm(lbh[lk]))
+            if lpe[lk] == lps[lk]:
+                balls.append((np.zeros((0, 3)), np.zeros(0)))
+                continue
+            corners = np.array(list(itertools.product((-1.0, 1.0), repeat=3))) * lbh[lk] + lbc[lk]
+            balls.append((np.vstack([lc[lk], ce0[lk], ce0[lk] + ced[lk], corners]),
+                          np.concatenate([[lrad[lk], crad[lk], crad[lk]], np.zeros(8)])))
         if self._affine:  # the joint values' largest magnitudes over the planned limits
             lo_j = cq + np.minimum(Aq * system.lower, Aq * system.upper).sum(axis=1)
             hi_j = cq + np.maximum(Aq * system.lower, Aq * system.upper).sum(axis=1)
@@ -1226,7 +1296,7 @@ class CompiledChecker:
         else:  # no segment kernel (states go through system.to_urdf): unused
             travel = np.full(len(cq), np.inf)
         mpair, mlink = motion_coefficients(
-            jpar, jchild, jkind, jT, jq, travel, reach, m.link_index[m.root],
+            jpar, jchild, jkind, jT, jR, jax, jq, travel, balls, m.link_index[m.root],
             np.array([m.link_index[a] for a, _ in pairs], dtype=i64),
             np.array([m.link_index[b] for _, b in pairs], dtype=i64))
         self._model = (
@@ -1324,8 +1394,7 @@ class CompiledChecker:
             out = np.zeros((1, len(G)), dtype=np.bool_)
             no = np.zeros(len(G), dtype=np.bool_)
             _kernel(self._q_any, np.ones(1, dtype=np.bool_), G, self._family, _PER_OBSTACLE,
-                    self._model, self._fixed_links, no, out, err, False, _NO_STATES, _NO_MOTION,
-                    _NO_MOTION)
+                    self._model, self._fixed_links, no, out, err, False)
             hit = out[0]
             if len(self._fixed_cache) >= 64:
                 self._fixed_cache.clear()
@@ -1354,14 +1423,13 @@ class CompiledChecker:
         fam, M, links = self._family, self._model, self._moving_links
         fixed = self._fixed_hit(G, err) if mode != _SELF else np.zeros(0, dtype=np.bool_)
         if B <= _CHUNK or self.n_threads == 1:
-            _kernel(jv, feasible, G, fam, mode, M, links, fixed, out, err, False, _NO_STATES,
-                    _NO_MOTION, _NO_MOTION)
+            _kernel(jv, feasible, G, fam, mode, M, links, fixed, out, err, False)
         else:
             step = max(256, min(_CHUNK, -(-B // (4 * self.n_threads))))
 
             def run(a: int) -> None:
                 _kernel(jv[a : a + step], feasible[a : a + step], G, fam, mode, M, links, fixed,
-                        out[a : a + step], err, False, _NO_STATES, _NO_MOTION, _NO_MOTION)
+                        out[a : a + step], err, False)
 
             list(_pool(self.n_threads).map(run, range(0, B, step)))
         self._raise_on(err)

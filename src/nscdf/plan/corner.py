@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
-from nscdf.collision.compiled import _rows_inside, _segments_kernel
+from nscdf.collision.compiled import _rows_inside, _seg_workspace, _segments_ws
 from nscdf.plan.result import check_corner_cut, corner_cut
 
 __all__ = ["compiled_corner_cut", "corner_cut_validator"]
@@ -35,6 +35,13 @@ def _corner_cut_kernel(P, passes, frac, min_excess, full, res, fmask, flo, fhi, 
     A = np.empty((1, D))
     B = np.empty((1, D))
     free = np.zeros(1, dtype=np.bool_)
+    longest = 0.0  # a cut joins two of the path's segments: at most twice the longest
+    for i in range(n - 1):
+        L2 = 0.0
+        for d in range(D):
+            L2 += (P[i + 1, d] - P[i, d]) ** 2
+        longest = max(longest, math.sqrt(L2))
+    sw = _seg_workspace(M, math.ceil(2.0 * longest / res) + 2, D)
     for _ in range(passes):
         if n < 3:
             break
@@ -68,8 +75,8 @@ def _corner_cut_kernel(P, passes, frac, min_excess, full, res, fmask, flo, fhi, 
                     A[0, d] = u_d if ia == 0 else u_d + ta * (v_d - u_d)
                     B[0, d] = w_d if ib == m_vw else v_d + tb * (w_d - v_d)
                 free[0] = False
-                _segments_kernel(A, B, res, True, fmask, flo, fhi, G, family, M, robot,
-                                 fixed_hit, err, free)
+                _segments_ws(A, B, res, True, fmask, flo, fhi, G, family, M, robot,
+                             fixed_hit, err, free, sw)
                 checked += 1
                 if err[0]:
                     return cur[:n], checked
