@@ -21,9 +21,9 @@ once per obstacle set. Along a checked segment (:meth:`CompiledChecker.segments_
 self pair, a link against the obstacles or a pair of mr's robots that one state proves
 apart by a margin stays certified at the neighbouring states its motion bound allows
 (:func:`_certify`): it is not tested there, and a state certified for everything needs no
-kinematics; the verdicts stay those of every state. There is no per-call array work beyond input validation, so it is
-fast for one configuration (about 10 us, most of it Python) and for millions (cache-sized
-chunks on ``n_threads`` threads; the kernel releases the GIL).
+kinematics; the verdicts stay those of every state. There is no per-call array work beyond
+input validation, so it is fast for one configuration (about 10 us, most of it Python) and
+for millions (cache-sized chunks on ``n_threads`` threads; the kernel releases the GIL).
 
 Compared with :class:`~nscdf.collision.BatchedChecker` (numpy), which runs about 1,500 array
 operations per call whatever the batch size, this removes the per-call overhead (1-3 ms) and
