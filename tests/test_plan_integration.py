@@ -659,6 +659,29 @@ def test_one_call_query_answers_as_the_op_by_op_query(sc3, folded):
                     assert r1.time_ms >= sum(v for k, v in r1.phases_ms.items() if k != "repair")
         n_one = sum(r is not None for r in answered)
         assert n_one >= 8, (name, n_one, len(answered))  # most queries in one call
+        # the call checks start and goal itself: a bad one is named as op by op; inputs it
+        # does not take as they are (a list, float32, strided, read-only) are answered as
+        # the float64 array of their values
+        a, b = queries[0]
+        for q, msg in ((np.r_[a[:2], np.nan], "start is not finite"),
+                       (np.r_[a[:2], sc3.upper[2] + 0.1], "start is outside the joint limits"),
+                       (np.r_[a[:2], -np.inf], "start is not finite"),
+                       (np.r_[a, 0.0], r"start must have shape \(3,\)"),
+                       (a[None], r"start must have shape \(3,\)")):
+            for p in (impl, plain._backend.impl):
+                with pytest.raises(ValueError, match=msg):
+                    p.plan(q, b)
+                with pytest.raises(ValueError, match=msg.replace("start", "goal")):
+                    p.plan(b, q)
+        ro = a.copy()
+        ro.flags.writeable = False
+        a32 = a.astype(np.float32)
+        for q, same in ((a.tolist(), a), (np.repeat(a, 2)[::2], a), (ro, a),
+                        (a32, a32.astype(np.float64))):
+            r1, r2 = impl.plan(q, b), impl.plan(same, b)
+            assert (r1.success, r1.n_collision_checks) == (r2.success, r2.n_collision_checks)
+            if r1.success:
+                np.testing.assert_array_equal(r1.path, r2.path)
         left[name] = len(answered) - n_one
         assert impl._alive.sum() == plain._backend.impl._alive.sum()
         assert impl._alive.sum() < rm.n_balls  # repairs rebuilt the tables on the way

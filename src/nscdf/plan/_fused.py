@@ -45,6 +45,7 @@ from nscdf.plan.corner import _corner_cut_kernel
 
 FALLBACK = 1  # the code of a query the planner answers op by op
 NO_PATH = 2  # linked ends that the roadmap keeps apart (times: start, connect, search)
+BAD_INPUT = 3  # a start or goal of the wrong shape, not finite or outside the limits
 
 
 @intrinsic
@@ -97,19 +98,21 @@ make_static = box_args
 
 
 @njit(cache=True, nogil=True)
-def fused_query(ends, d_sg, checked, star, margin, shrink, lens_tol, pull_tol, pull_sweeps,
-                pull_check, pull_relax, static):
+def fused_query(start, goal, checked, star, static):
     """One PBRM (``star`` False) or PBRM* query, as ``PBRMPlanner._plan`` with lazy links,
     the all-pairs search, the field's compiled connect step, checked hybrid links and
     shortcuts by the compiled checker and the compiled corridor optimisation.
 
     Args:
-        ends: (2, D) start and goal, validated; d_sg: their distance (``math.dist``).
+        start, goal: (D,) float64 arrays as the user passed them: checked here (shape,
+            finite, inside the joint limits; code 3 if not, for the planner to name the
+            problem) instead of in Python before the call, which cost 8 us per query with
+            warm caches and 18 us after the exact re-check of the previous path (wd, with
+            the argument assembly 7 us more; session measurement, docs/design.md).
         checked: both ends hybrid (``checked_ends``).
-        margin: the field's margin.
-        shrink ... pull_relax: the corridor solver's settings (``pull_sweeps`` 0: no pull).
         static: :class:`FusedStatic` of the planner's fixed arguments, the tuple
-            ``(hybrid_short, corner_passes, corner_fraction, corner_min_excess, corner_full,
+            ``(margin, shrink, lens_tol, pull_tol, pull_sweeps, pull_check, pull_relax,
+            hybrid_short, corner_passes, corner_fraction, corner_min_excess, corner_full,
             k, tol, entry, ball, segment, eps, max_steps, torch_threshold, step_fraction, chain_eps,
             max_balls, lower, upper, centres, radii, alive, table, pred, cover, adj_ptr,
             adj_v, adj_e, edge_alive, chain_ptr, chain_c, chain_r, checker, clock, nets)``:
@@ -121,27 +124,40 @@ def fused_query(ends, d_sg, checked, star, margin, shrink, lens_tol, pull_tol, p
             distances and predecessors; the stored chains (``optimise_corridor``); the
             compiled checker's bound world
             (:meth:`nscdf.collision.CompiledChecker.kernel_bundle`); :func:`monotonic_clock`;
-            the learned field's networks (``NeuralSCDF.query_kernel_args``).
+            the learned field's networks (``NeuralSCDF.query_kernel_args``); first the
+            field's margin and the corridor solver's settings (``pull_sweeps`` 0: no pull).
 
     Returns:
         ``(code, path, length, corridor centres, corridor radii, collision checks,
         times (5,))``: code 0 answered (times: start, connect, search, optimize and shortcut
         ends), 1 answer the query op by op, 2 both ends linked and no roadmap path between
-        them (the planner's failure unless it bridges components online).
+        them (the planner's failure unless it bridges components online), 3 a bad start or
+        goal (:data:`BAD_INPUT`).
     """
-    (hybrid_short, corner_passes, corner_frac, corner_min, corner_full, k, tol, entry, ball,
+    (margin, shrink, lens_tol, pull_tol, pull_sweeps, pull_check, pull_relax, hybrid_short, corner_passes, corner_frac, corner_min, corner_full, k, tol, entry, ball,
      segment, eps, max_steps, torch_threshold, step_fraction, chain_eps, max_balls, lower, upper, centres,
      radii, alive, table, pred, cover, adj_ptr, adj_v, adj_e, edge_alive, chain_ptr, chain_c,
      chain_r, checker, clock, nets) = static.args
     res, fmask, flo, fhi, G, family, model, moving, fixed_hit, err, lo_tol, hi_tol = checker
     clock, clock_buf, clock_id = clock
     a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two, fz = nets
-    d = ends.shape[1]
-    m = centres.shape[0]
     times = np.zeros(5)
     times[0] = _now(clock, clock_buf, clock_id)
+    d = lower.shape[0]
+    m = centres.shape[0]
     empty_c = np.zeros((0, d))
     empty_r = np.zeros(0)
+    if start.shape[0] != d or goal.shape[0] != d:
+        return BAD_INPUT, empty_c, 0.0, empty_c, empty_r, 0, times
+    ends = np.empty((2, d))
+    for j in range(d):  # PBRMPlanner._validate: finite, inside the limits (NaN fails)
+        xs, xg = start[j], goal[j]
+        if not (math.isfinite(xs) and math.isfinite(xg) and lower[j] <= xs <= upper[j]
+                and lower[j] <= xg <= upper[j]):
+            return BAD_INPUT, empty_c, 0.0, empty_c, empty_r, 0, times
+        ends[0, j] = xs
+        ends[1, j] = xg
+    d_sg = polyline_length(ends)
     if m == 0 or 2 * k >= torch_threshold:
         return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
     fv, r_ends, dist, links, n_links, tried, n_tried, _, _ = _nb_connect(

@@ -60,6 +60,7 @@ from nscdf.plan._kernels import (
     lens_inside,
     nearest_keys,
     optimise_corridor,
+    polyline_length,
     prune_corridor,
     surface_targets,
 )
@@ -92,6 +93,18 @@ HYBRID_ENTRY = 0.9
 #: an RRT link (PBRMPlanner._rrt_link) reaches a radius-0 hybrid vertex when it gets this
 #: close to it (planned units); a checked segment covers the rest
 HYBRID_REACH = 0.05
+
+
+def _plain_vector(q) -> bool:
+    """Whether ``q`` is an array the one-call query takes as it is (float64, 1-D,
+    C-contiguous, aligned, writeable: the types of its compiled entry point)."""
+    if type(q) is not np.ndarray or q.dtype is not _F64 or q.ndim != 1:
+        return False
+    f = q.flags
+    return f.c_contiguous and f.aligned and f.writeable
+
+
+_F64 = np.dtype(np.float64)
 
 
 class PBRMPlanner:
@@ -299,7 +312,10 @@ class PBRMPlanner:
             return None
         nets, torch_threshold = nets
         adj, chains = self._chains
+        co = self.corridor  # its settings and the margin as at construction, like the rest
         return make_static((
+            float(self.field.margin), co.shrink, co.tol, co.pull_tol,
+            co.pull_sweeps if co.pull else 0, co.pull_check, co.pull_relax,
             self.hybrid_shortcut, self.corner_cuts, self.corner_fraction, self.corner_min_excess,
             self.corner_full,
             self.k_neighbors, OVERLAP_TOL, HYBRID_ENTRY, _BALL, _SEGMENT,
@@ -308,14 +324,12 @@ class PBRMPlanner:
             self.graph.pred, self.cover_segments, *adj, self._edge_alive, *chains,
             tuple(self._fused_checker), clock, tuple(nets)))
 
-    def _plan_fused(self, ends: np.ndarray, star: bool, checked: bool, t0: float
-                    ) -> PlanResult | None:
-        """The query in one compiled call (:mod:`nscdf.plan._fused`); None when the call
-        leaves it to the op-by-op query."""
-        co = self.corridor
-        args = (ends, math.dist(ends[0].tolist(), ends[1].tolist()), checked, star,
-                float(self.field.margin), co.shrink, co.tol, co.pull_tol,
-                co.pull_sweeps if co.pull else 0, co.pull_check, co.pull_relax, self._fused)
+    def _plan_fused(self, start: np.ndarray, goal: np.ndarray, star: bool, checked: bool,
+                    t0: float) -> PlanResult | None:
+        """The query in one compiled call (:mod:`nscdf.plan._fused`), which also checks
+        ``start`` and ``goal`` ((D,) float64 arrays); None when the call leaves it to the
+        op-by-op query (which names a bad input)."""
+        args = (start, goal, checked, star, self._fused)
         if self._fused_entry is not None:  # the compiled overload, past numba's dispatch
             code, path, length, c, r, n_checks, t = self._fused_entry(*args)
         else:
@@ -381,7 +395,8 @@ class PBRMPlanner:
                                     self.lower, self.upper, self.trace_eps, self.trace_max_steps)
         if self._fused is not None and self._radii[i] > 0:  # the one-call query, both ends
             # at the largest ball's centre
-            self._plan_fused(np.vstack([c, c]), self.star, False, time.perf_counter())
+            q = np.ascontiguousarray(c[0], dtype=np.float64)
+            self._plan_fused(q, q.copy(), self.star, False, time.perf_counter())
         if self.star:
             self.corridor.warm_up(self.dim)
             if self.compiled_optimise and self._radii[i] > 0:  # a ball join, a traced one
@@ -644,14 +659,14 @@ class PBRMPlanner:
               checked_ends: bool = False) -> PlanResult:
         name = "pbrm_star" if star else "pbrm"
         t0 = time.perf_counter()
+        if self._fused is not None and _plain_vector(start) and _plain_vector(goal):
+            done = self._plan_fused(start, goal, star, bool(checked_ends), t0)
+            if done is not None:
+                return done
         start = self._validate(start, "start")
         goal = self._validate(goal, "goal")
         ends = np.empty((2, self.dim))
         ends[0], ends[1] = start, goal
-        if self._fused is not None:
-            done = self._plan_fused(ends, star, bool(checked_ends), t0)
-            if done is not None:
-                return done
         lazy = self.lazy_links and self.search == "apsp"
         fused = None
         if self._connect_ends is not None:
@@ -679,7 +694,7 @@ class PBRMPlanner:
                     raise ValueError(f"{what} in collision (effective radius {r_ends[i]:.3g} <= 0)")
                 hybrid[i] = True  # connect with the conventional checker
         r_s, r_g = (0.0 if h else max(float(r), 0.0) for h, r in zip(hybrid, r_ends))
-        d_sg = math.dist(start.tolist(), goal.tolist())
+        d_sg = float(polyline_length(ends))  # as the one-call query computes it
         direct = d_sg if d_sg < r_s + r_g - OVERLAP_TOL else None
         deferred: dict[int, np.ndarray] = {}  # traced ends' candidates, for the lazy search
 
