@@ -227,6 +227,30 @@ def test_segment_form_gives_the_batch_forms_roadmap_and_answers():
         PRMBaseline(LO2, HI2, discs_valid, segment_valid=3)
 
 
+def test_checkers_are_called_once_before_any_budget():
+    """Both checkers are called once at construction, at the box centre and uncounted, so
+    that a compiled checker's first-call compilation (about a minute on a fresh install)
+    falls outside the roadmap build's time limit and PRM*'s query budget."""
+    seen = []
+
+    def valid(q):
+        seen.append(("state", q.copy()))
+        return discs_valid(q)
+
+    def seg(a, b):
+        seen.append(("motion", a.copy(), b.copy()))
+        return discs_segments_valid(a, b)
+
+    for cls in (PRMBaseline, PRMStarBaseline):
+        seen.clear()
+        p = cls(LO2, HI2, valid, segment_valid=seg)
+        assert [s[0] for s in seen] == ["state", "motion"]
+        np.testing.assert_array_equal(seen[0][1], [[0.0, 0.0]])
+        np.testing.assert_array_equal(seen[1][1], [[0.0, 0.0]])
+        np.testing.assert_array_equal(seen[1][2], [[0.0, 0.0]])
+        assert p.n_collision_checks == 0
+
+
 def test_build_is_reproducible_with_seed():
     a = PRMBaseline(LO2, HI2, discs_valid)
     a.build(n_vertices=50, seed=123)

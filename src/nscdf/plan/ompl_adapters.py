@@ -257,6 +257,15 @@ class _Space:
         self.si.setStateValidityCheckingResolution(min(1.0, resolution / extent))
         self.si.setup()
 
+    def warm_up(self) -> None:
+        """Call each checker once at the box centre, uncounted: a compiled checker's first
+        call compiles it (or loads its cache; on a fresh install about a minute), which
+        must not be spent inside a roadmap build's time limit or PRM*'s query budget."""
+        mid = ((self.lower + self.upper) / 2)[None]
+        self._is_valid(mid)
+        if self.segment_valid is not None:
+            self.segment_valid(mid, mid.copy())
+
     # -- conversions -------------------------------------------------------------------
     def from_state(self, s) -> np.ndarray:
         return np.fromiter((s[i] for i in range(self.dim)), dtype=float, count=self.dim)
@@ -338,6 +347,7 @@ class _Baseline:
     ):
         set_ompl_log_level()
         self._space = _Space(lower, upper, is_valid, resolution, segment_valid)
+        self._space.warm_up()
 
     @property
     def dim(self) -> int:
