@@ -106,9 +106,8 @@ def fused_query(start, goal, checked, star, static):
     Args:
         start, goal: (D,) float64 arrays as the user passed them: checked here (shape,
             finite, inside the joint limits; code 3 if not, for the planner to name the
-            problem) instead of in Python before the call, which cost 8 us per query with
-            warm caches and 18 us after the exact re-check of the previous path (wd, with
-            the argument assembly 7 us more; session measurement, docs/design.md).
+            problem) instead of in Python before the call, which with the argument
+            assembly cost 13 us per query with warm caches (wd; docs/design.md).
         checked: both ends hybrid (``checked_ends``).
         static: :class:`FusedStatic` of the planner's fixed arguments, the tuple
             ``(margin, shrink, lens_tol, pull_tol, pull_sweeps, pull_check, pull_relax,
@@ -134,7 +133,8 @@ def fused_query(start, goal, checked, star, static):
         them (the planner's failure unless it bridges components online), 3 a bad start or
         goal (:data:`BAD_INPUT`).
     """
-    (margin, shrink, lens_tol, pull_tol, pull_sweeps, pull_check, pull_relax, hybrid_short, corner_passes, corner_frac, corner_min, corner_full, k, tol, entry, ball,
+    (margin, shrink, lens_tol, pull_tol, pull_sweeps, pull_check, pull_relax, hybrid_short,
+     corner_passes, corner_frac, corner_min, corner_full, k, tol, entry, ball,
      segment, eps, max_steps, torch_threshold, step_fraction, chain_eps, max_balls, lower, upper, centres,
      radii, alive, table, pred, cover, adj_ptr, adj_v, adj_e, edge_alive, chain_ptr, chain_c,
      chain_r, checker, clock, nets) = static.args
