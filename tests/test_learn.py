@@ -662,6 +662,62 @@ def test_small_batches_through_the_folded_cells() -> None:
         assert f.fold_small_batches() == 0.0 and not f.small_batch_folded and f.folded is None
 
 
+def test_cell_bounds_let_small_batches_skip_components() -> None:
+    """Every folded cell holds a lower bound of its component's output over the cell (the
+    fold's intervals and linear relaxations, carried through the output layer): values at
+    random points, cell faces and corners are never below it. The small-batch kernel,
+    which evaluates the components by ascending bound and stops at the first bound that
+    reaches the smallest value so far, returns the minimum of the kernel evaluating every
+    component, bit for bit; a component whose bound lies above every value is never used."""
+    import dataclasses
+
+    from nscdf.learn.folded import (
+        _cells,
+        fold_rows_min,
+        folded_values,
+        group_components,
+        pack_groups,
+    )
+
+    obs, slf = _nets(3)
+    lo, hi = np.array([-1.0, -0.8, -1.2]), np.array([1.0, 0.9, 0.7])
+    q = _box_points(np.random.default_rng(12), lo, hi, 4000)
+    q = np.ascontiguousarray(q[~((q < lo) | (q > hi)).any(axis=1)])
+    field = NeuralSCDF(obs, OBSTACLES, slf, box=(lo, hi), fold="now", fold_cells=64,
+                       fold_min_gain=1e-3)
+    fcs = [fc for f in field.folded for fc in f]
+    assert len(fcs) == 3  # two obstacles and the self network
+    gaps = []
+    for fc in fcs:
+        cell = np.empty(len(q), dtype=np.int64)
+        _cells(q, fc.dims, fc.lo, fc.hi, fc.width, fc.k, fc.stride, cell)
+        assert (cell >= 0).all()
+        v = folded_values(fc, q)
+        assert np.all(v >= fc.vlo[cell]), float((v - fc.vlo[cell]).min())
+        gaps.append(np.median(v - fc.vlo[cell]))
+    assert np.all(np.isfinite(gaps))
+
+    def rows_min(groups):
+        out = np.empty(len(q), dtype=np.float32)
+        inside = np.zeros(len(q), dtype=np.bool_)
+        assert fold_rows_min(q, pack_groups(groups, (False, False)), out, inside) == 0
+        assert inside.all()
+        return out
+
+    unbounded = lambda groups: [dataclasses.replace(g, vlo=np.full_like(g.vlo, -np.inf)) for g in groups]
+    groups = group_components(fcs)
+    got = rows_min(groups)
+    assert np.array_equal(got, rows_min(unbounded(groups)))
+    np.testing.assert_allclose(got, field(q), rtol=1e-5, atol=1e-5)
+    # the first obstacle's bound raised above everything: the minimum of the other two
+    high = [dataclasses.replace(g, vlo=g.vlo.copy()) for g in groups]
+    C = fcs[0].n_cells
+    assert high[0].grid is fcs[0]  # its cells first
+    high[0].vlo[:C] = np.inf
+    others = rows_min(unbounded(group_components(fcs[1:])))
+    assert np.array_equal(rows_min(high), others) and not np.array_equal(others, got)
+
+
 def test_fold_policy_and_bad_arguments() -> None:
     obs, slf = _nets(2)
     box = (np.full(3, -1.0), np.full(3, 1.0))

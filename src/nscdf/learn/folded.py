@@ -18,7 +18,9 @@ component, keeps only the neurons whose sign the bounds cannot decide:
   one affine output term.
 
 What is left per cell is a small network on the features ``f = (q, 1, u1, u2)`` (``u1, u2``
-the undecided neurons of layers 1 and 2). Gains in multiply-adds per row (dense / folded)
+the undecided neurons of layers 1 and 2). The same bounds, carried through the output
+layer, give each cell a lower bound of the component's value (``vlo``), with which the
+small-batch kernel (:func:`fold_rows_min`) skips components that cannot be a row's minimum. Gains in multiply-adds per row (dense / folded)
 of the trained quick networks, one random obstacle, default budget of 1296 cells: sc3's
 sphere network 44.5x (10^3 cells), its self network 24.9x; wd 40.9x and 12.3x; sc4 11.6x
 and 7.7x (6^4 cells); mr's self network 141x (36^2 cells per robot), but its obstacle
@@ -75,6 +77,9 @@ class _CellArrays:
             undecided layer-3 neurons, then the folded always-on part of the output.
         ow: (n + 1,) offsets into ``w4u``; w4u: flat float32 output weights of the
             undecided layer-3 neurons.
+        vlo: (n,) float32 lower bound of the component's output over the cell (its bias
+            included, rounded down by :data:`_BOUND_SLACK`): a component whose bound is at
+            least a row's smallest value so far cannot be its minimum.
     """
 
     n1: np.ndarray
@@ -88,9 +93,15 @@ class _CellArrays:
     b3: np.ndarray
     ow: np.ndarray
     w4u: np.ndarray
+    vlo: np.ndarray
 
 
-_CELL_FIELDS = ("n1", "n2", "n3", "o1", "o2", "o3", "a1", "b2", "b3", "ow", "w4u")
+_CELL_FIELDS = ("n1", "n2", "n3", "o1", "o2", "o3", "a1", "b2", "b3", "ow", "w4u", "vlo")
+
+#: subtracted from each cell's output bound before it is stored: far above the float32
+#: rounding of the folded weights (values within 1e-6 of the dense network's), so a
+#: component skipped by the bound would not have changed a row's minimum as evaluated
+_BOUND_SLACK = 1e-4
 
 
 @dataclass
@@ -221,6 +232,7 @@ def fold_component(A: np.ndarray, c: np.ndarray, w2: np.ndarray, b2: np.ndarray,
     l1, u1 = m1 - r1, m1 + r1
     n1s, n2s, n3s = np.zeros(C, np.int64), np.zeros(C, np.int64), np.zeros(C, np.int64)
     a1s, b2s, b3s, w4s = [], [], [], []
+    vlo = np.full(C, -np.inf)
     macs = 0.0
     H1, H2, H3 = A.shape[0], w2.shape[0], w3.shape[0]
     dense_macs = float(H1 * r + H2 * H1 + H3 * H2 + H3)
@@ -269,6 +281,19 @@ def fold_component(A: np.ndarray, c: np.ndarray, w2: np.ndarray, b2: np.ndarray,
                                  c1, mid[ci], rad[ci])
         lo3, hi3 = np.maximum(lo3, dlo), np.minimum(hi3, dhi)
         on3, und3 = lo3 >= 0.0, (hi3 > 0.0) & (lo3 < 0.0)
+        # the output's lower bound over the cell, both ways: intervals of relu(z3), and
+        # w4 . relu(z3) >= cz . z3 + wn . iu3 (each ReLU by its lower relaxation where its
+        # weight is positive, its upper one where negative) back-substituted like layer 3
+        su3, iu3, sl3 = _relax(lo3, hi3)
+        wp, wn = np.maximum(w4, 0.0), np.minimum(w4, 0.0)
+        ibp = wp @ np.maximum(lo3, 0.0) + wn @ np.maximum(hi3, 0.0)
+        cz = wp * sl3 + wn * su3
+        Qc = cz @ Q
+        Gc = np.maximum(Qc, 0.0) * sl2 + np.minimum(Qc, 0.0) * su2
+        dlo4, _ = _relaxed_bounds(((cz @ P) + Gc @ W2U)[None], ((cz @ R) + Gc @ L2U)[None],
+                                  np.array([cz @ s + wn @ iu3 + Gc @ m2U + np.minimum(Qc, 0.0) @ iu2]),
+                                  relax1, A1, c1, mid[ci], rad[ci])
+        vlo[ci] = max(ibp, float(dlo4[0])) + b4
         # features f = (q, 1, u1, u2): every layer reads a prefix; rows of layers 2 and 3
         # zero-padded to _PAD entries
         F = np.concatenate([R, s[:, None], P, Q], axis=1)  # (H3, r + 1 + n1 + n2)
@@ -287,7 +312,8 @@ def fold_component(A: np.ndarray, c: np.ndarray, w2: np.ndarray, b2: np.ndarray,
     return FoldedComponent(
         dims=dims.astype(np.int64), lo=lo, hi=hi, width=width, k=k, stride=stride,
         n1=n1s, n2=n2s, n3=n3s, o1=offs(a1s), o2=offs(b2s), o3=offs(b3s),
-        a1=f32(a1s), b2=f32(b2s), b3=f32(b3s), ow=offs(w4s), w4u=f32(w4s), b4=float(b4),
+        a1=f32(a1s), b2=f32(b2s), b3=f32(b3s), ow=offs(w4s), w4u=f32(w4s),
+        vlo=np.nextafter((vlo - _BOUND_SLACK).astype(np.float32), np.float32(-np.inf)), b4=float(b4),
         macs=macs / C, dense_macs=dense_macs,
     )
 
@@ -642,8 +668,8 @@ def pack_groups(groups: list[FoldedGroup], dense: tuple[bool, bool]) -> ArgsBox:
     compiled side (:func:`nscdf._boxed.box_args`: a call unboxes one object, not 23
     arrays): ``(n_groups,
     dense (2,) bool, dim_ptr, dims, lo, hi, width, k, stride, n_cells, x_base, comp_ptr,
-    n1, n2, n3, o1, o2, o3, a1, b2, b3, ow, w4u, b4, feature width, 1 + the most undecided
-    layer-3 neurons)``. Group ``g`` reads the
+    n1, n2, n3, o1, o2, o3, a1, b2, b3, ow, w4u, b4, vlo, feature width, 1 + the most
+    undecided layer-3 neurons)``. Group ``g`` reads the
     coordinates ``dims[dim_ptr[g]:dim_ptr[g + 1]]``; its component ``j``'s cell ``c`` is
     entry ``x_base[g] + j * n_cells[g] + c`` of the per-cell arrays, whose offsets are
     rebased into the concatenated weights; ``dense[i]``: the kernel's network ``i`` (of
@@ -674,7 +700,7 @@ def pack_groups(groups: list[FoldedGroup], dense: tuple[bool, bool]) -> ArgsBox:
         i64([grp.n3 for grp in groups]), offsets("o1"), offsets("o2"), offsets("o3"),
         f32([grp.a1 for grp in groups]), f32([grp.b2 for grp in groups]),
         f32([grp.b3 for grp in groups]), offsets("ow"), f32([grp.w4u for grp in groups]),
-        f32([grp.b4 for grp in groups]), max([grp.width for grp in groups], default=_PAD),
+        f32([grp.b4 for grp in groups]), f32([grp.vlo for grp in groups]), max([grp.width for grp in groups], default=_PAD),
         max([int(grp.n3.max()) for grp in groups], default=0) + 1,
     ))
 
@@ -689,21 +715,30 @@ def fold_rows_min(p, fz, out, inside):
     """``out[b]``: the minimum over the packed groups' components ``fz``
     (:func:`pack_groups`) at row ``p[b]`` (float32 (B, D)), as :func:`_rows_min` computes
     a row's values; ``inside[b]`` False (and ``out[b]`` not set) where the row lies outside
-    some group's box, which its caller evaluates densely. Returns the number of such rows."""
+    some group's box, which its caller evaluates densely. Returns the number of such rows.
+
+    The components run in the order of their cells' output bounds (``vlo``), lowest first,
+    and stop at the first whose bound is at least the smallest value so far: no later one
+    can be lower (each value is at least its cell's bound), so the minimum is the one every
+    component gives. A far obstacle's component then costs one comparison (about 3 in 4
+    of the components of wd's cluttered worlds, 1 in 2 of sc4's, at uniform rows)."""
     (G, _, dim_ptr, dims, glo, ghi, gwidth, gk, gstride, n_cells, x_base, comp_ptr, n1, n2, n3,
-     o1, o2, o3, a1, b2, b3, ow, w4u, b4, width, width3) = fz.args
+     o1, o2, o3, a1, b2, b3, ow, w4u, b4, vlo, width, width3) = fz.args
     f = np.zeros(width, dtype=np.float32)  # features (q, 1, u1, u2); padded reads see zeros
     g = np.zeros(width, dtype=np.float32)
     z3 = np.zeros(width3, dtype=np.float32)  # layer-3 pre-activations
+    M = comp_ptr[G]
+    cells = np.empty(G, dtype=np.int64)
+    key = np.empty(M, dtype=np.float32)  # the components' bounds, ascending
+    ent = np.empty(M, dtype=np.int64)  # their per-cell entries
+    grp = np.empty(M, dtype=np.int64)  # their groups
     n_out = 0
     for b in range(p.shape[0]):
-        best = np.float32(np.inf)
         ok = True
         for gi in range(G):
             d0 = dim_ptr[gi]
-            r = dim_ptr[gi + 1] - d0
             ci = 0
-            for i in range(r):
+            for i in range(dim_ptr[gi + 1] - d0):
                 x = p[b, dims[d0 + i]]
                 if not (glo[d0 + i] <= x <= ghi[d0 + i]):
                     ok = False
@@ -712,23 +747,39 @@ def fold_rows_min(p, fz, out, inside):
                 ci += min(j, gk[d0 + i] - 1) * gstride[d0 + i]
             if not ok:
                 break
+            cells[gi] = ci
+        inside[b] = ok
+        if not ok:
+            n_out += 1
+            continue
+        m = 0  # insertion sort by bound (a handful of components)
+        for gi in range(G):
+            for comp in range(comp_ptr[gi + 1] - comp_ptr[gi]):
+                x = x_base[gi] + comp * n_cells[gi] + cells[gi]
+                v = vlo[x]
+                t = m
+                while t > 0 and key[t - 1] > v:
+                    key[t], ent[t], grp[t] = key[t - 1], ent[t - 1], grp[t - 1]
+                    t -= 1
+                key[t], ent[t], grp[t] = v, x, gi
+                m += 1
+        best = np.float32(np.inf)
+        for t in range(m):
+            if key[t] >= best:
+                break
+            gi, x = grp[t], ent[t]
+            d0 = dim_ptr[gi]
+            r = dim_ptr[gi + 1] - d0
             for i in range(r):
                 f[i] = p[b, dims[d0 + i]]
             f[r] = 1.0
-            C = n_cells[gi]
-            for comp in range(comp_ptr[gi + 1] - comp_ptr[gi]):
-                m1, m2, m3, w2, w3, A1, B2, B3, W4 = _cell_net(
-                    x_base[gi] + comp * C + ci, r, n1, n2, n3, o1, o2, o3, a1, b2, b3, ow, w4u)
-                v = b4[comp_ptr[gi] + comp] + _cell_value(f, g, z3, r, m1, m2, m3, w2, w3, A1,
-                                                          B2, B3, W4)
-                for j in range(r + 1, r + 1 + m1 + m2):  # the next component's padded reads
-                    f[j] = 0.0
-                best = min(best, v)
-            for i in range(r + 1):
-                f[i] = 0.0
-        inside[b] = ok
-        if ok:
-            out[b] = best
-        else:
-            n_out += 1
+            m1, m2, m3, w2, w3, A1, B2, B3, W4 = _cell_net(x, r, n1, n2, n3, o1, o2, o3, a1, b2,
+                                                           b3, ow, w4u)
+            comp = (x - x_base[gi]) // n_cells[gi]
+            v = b4[comp_ptr[gi] + comp] + _cell_value(f, g, z3, r, m1, m2, m3, w2, w3, A1, B2,
+                                                      B3, W4)
+            for j in range(r + 1 + m1 + m2):  # the next component's padded reads
+                f[j] = 0.0
+            best = min(best, v)
+        out[b] = best
     return n_out
