@@ -663,9 +663,10 @@ def test_small_batches_through_the_folded_cells() -> None:
 
 
 def test_cell_bounds_let_small_batches_skip_components() -> None:
-    """Every folded cell holds a lower bound of its component's output over the cell (the
-    fold's intervals and linear relaxations, carried through the output layer): values at
-    random points, cell faces and corners are never below it. The small-batch kernel,
+    """Every folded cell holds lower bounds of its component's output over the cell (the
+    fold's intervals and linear relaxations, carried through the output layer; a constant
+    and a linear one): values at random points, cell faces and corners are never below
+    either, and the linear one is the tighter at a row. The small-batch kernel,
     which evaluates the components by ascending bound and stops at the first bound that
     reaches the smallest value so far, returns the minimum of the kernel evaluating every
     component, bit for bit; a component whose bound lies above every value is never used."""
@@ -694,8 +695,13 @@ def test_cell_bounds_let_small_batches_skip_components() -> None:
         assert (cell >= 0).all()
         v = folded_values(fc, q)
         assert np.all(v >= fc.vlo[cell]), float((v - fc.vlo[cell]).min())
-        gaps.append(np.median(v - fc.vlo[cell]))
+        r = len(fc.dims)
+        lin = fc.vlin.reshape(-1, r + 1)[cell]
+        lin = (lin[:, :r] * q[:, fc.dims]).sum(axis=1) + lin[:, r]  # the bound at the row
+        assert np.all(v >= lin), float((v - lin).min())
+        gaps.append((np.median(v - fc.vlo[cell]), np.median(v - np.maximum(lin, fc.vlo[cell]))))
     assert np.all(np.isfinite(gaps))
+    assert all(at_row < const for const, at_row in gaps)  # the row's bound is the tighter
 
     def rows_min(groups):
         out = np.empty(len(q), dtype=np.float32)
@@ -704,7 +710,14 @@ def test_cell_bounds_let_small_batches_skip_components() -> None:
         assert inside.all()
         return out
 
-    unbounded = lambda groups: [dataclasses.replace(g, vlo=np.full_like(g.vlo, -np.inf)) for g in groups]
+    def unbounded(groups):
+        out = []
+        for g in groups:
+            lin = np.zeros_like(g.vlin).reshape(-1, len(g.grid.dims) + 1)
+            lin[:, -1] = -np.inf
+            out.append(dataclasses.replace(g, vlo=np.full_like(g.vlo, -np.inf), vlin=lin.ravel()))
+        return out
+
     groups = group_components(fcs)
     got = rows_min(groups)
     assert np.array_equal(got, rows_min(unbounded(groups)))

@@ -80,6 +80,10 @@ class _CellArrays:
         vlo: (n,) float32 lower bound of the component's output over the cell (its bias
             included, rounded down by :data:`_BOUND_SLACK`): a component whose bound is at
             least a row's smallest value so far cannot be its minimum.
+        vlin: flat float64, per cell ``r + 1`` entries ``(slope (r), offset)``: a linear
+            lower bound ``slope . q + offset`` of the output over the cell (the relaxation
+            before it is minimised over the cell; offset less :data:`_BOUND_SLACK`), at a
+            row much tighter than ``vlo`` where the cells are wide.
     """
 
     n1: np.ndarray
@@ -94,9 +98,10 @@ class _CellArrays:
     ow: np.ndarray
     w4u: np.ndarray
     vlo: np.ndarray
+    vlin: np.ndarray
 
 
-_CELL_FIELDS = ("n1", "n2", "n3", "o1", "o2", "o3", "a1", "b2", "b3", "ow", "w4u", "vlo")
+_CELL_FIELDS = ("n1", "n2", "n3", "o1", "o2", "o3", "a1", "b2", "b3", "ow", "w4u", "vlo", "vlin")
 
 #: subtracted from each cell's output bound before it is stored: far above the float32
 #: rounding of the folded weights (values within 1e-6 of the dense network's), so a
@@ -174,6 +179,17 @@ def _relaxed_bounds(E, Lq, k, relax1, A1, c1, mid, rad):
     return lo, hi
 
 
+def _relaxed_lower(E, Lq, k, relax1, A1, c1):
+    """The linear lower bound that :func:`_relaxed_bounds` minimises over the box, for one
+    row (``E`` (n1,), ``Lq`` (r,), ``k`` a number): ``(slope (r,), offset)`` with ``E u1 +
+    Lq q + k >= slope . q + offset`` for every ``q`` of the cell (the lower relaxation of a
+    ReLU holds everywhere, the upper one over the neuron's interval)."""
+    su, iu, sl = relax1
+    P, N = np.maximum(E, 0.0), np.minimum(E, 0.0)
+    cl = P * sl + N * su
+    return cl @ A1 + Lq, float(cl @ c1 + N @ iu + k)
+
+
 def _pad(n: int, mult: int) -> int:
     return -(-n // mult) * mult
 
@@ -233,6 +249,8 @@ def fold_component(A: np.ndarray, c: np.ndarray, w2: np.ndarray, b2: np.ndarray,
     n1s, n2s, n3s = np.zeros(C, np.int64), np.zeros(C, np.int64), np.zeros(C, np.int64)
     a1s, b2s, b3s, w4s = [], [], [], []
     vlo = np.full(C, -np.inf)
+    vlin = np.zeros((C, r + 1))
+    vlin[:, r] = -np.inf
     macs = 0.0
     H1, H2, H3 = A.shape[0], w2.shape[0], w3.shape[0]
     dense_macs = float(H1 * r + H2 * H1 + H3 * H2 + H3)
@@ -290,10 +308,11 @@ def fold_component(A: np.ndarray, c: np.ndarray, w2: np.ndarray, b2: np.ndarray,
         cz = wp * sl3 + wn * su3
         Qc = cz @ Q
         Gc = np.maximum(Qc, 0.0) * sl2 + np.minimum(Qc, 0.0) * su2
-        dlo4, _ = _relaxed_bounds(((cz @ P) + Gc @ W2U)[None], ((cz @ R) + Gc @ L2U)[None],
-                                  np.array([cz @ s + wn @ iu3 + Gc @ m2U + np.minimum(Qc, 0.0) @ iu2]),
-                                  relax1, A1, c1, mid[ci], rad[ci])
-        vlo[ci] = max(ibp, float(dlo4[0])) + b4
+        slope, off = _relaxed_lower((cz @ P) + Gc @ W2U, (cz @ R) + Gc @ L2U,
+                                    cz @ s + wn @ iu3 + Gc @ m2U + np.minimum(Qc, 0.0) @ iu2,
+                                    relax1, A1, c1)
+        vlo[ci] = max(ibp, float(slope @ mid[ci] - np.abs(slope) @ rad[ci] + off)) + b4
+        vlin[ci, :r], vlin[ci, r] = slope, off + b4 - _BOUND_SLACK
         # features f = (q, 1, u1, u2): every layer reads a prefix; rows of layers 2 and 3
         # zero-padded to _PAD entries
         F = np.concatenate([R, s[:, None], P, Q], axis=1)  # (H3, r + 1 + n1 + n2)
@@ -313,7 +332,8 @@ def fold_component(A: np.ndarray, c: np.ndarray, w2: np.ndarray, b2: np.ndarray,
         dims=dims.astype(np.int64), lo=lo, hi=hi, width=width, k=k, stride=stride,
         n1=n1s, n2=n2s, n3=n3s, o1=offs(a1s), o2=offs(b2s), o3=offs(b3s),
         a1=f32(a1s), b2=f32(b2s), b3=f32(b3s), ow=offs(w4s), w4u=f32(w4s),
-        vlo=np.nextafter((vlo - _BOUND_SLACK).astype(np.float32), np.float32(-np.inf)), b4=float(b4),
+        vlo=np.nextafter((vlo - _BOUND_SLACK).astype(np.float32), np.float32(-np.inf)),
+        vlin=vlin.ravel(), b4=float(b4),
         macs=macs / C, dense_macs=dense_macs,
     )
 
@@ -668,12 +688,14 @@ def pack_groups(groups: list[FoldedGroup], dense: tuple[bool, bool]) -> ArgsBox:
     compiled side (:func:`nscdf._boxed.box_args`: a call unboxes one object, not 23
     arrays): ``(n_groups,
     dense (2,) bool, dim_ptr, dims, lo, hi, width, k, stride, n_cells, x_base, comp_ptr,
-    n1, n2, n3, o1, o2, o3, a1, b2, b3, ow, w4u, b4, vlo, feature width, 1 + the most
-    undecided layer-3 neurons)``. Group ``g`` reads the
+    n1, n2, n3, o1, o2, o3, a1, b2, b3, ow, w4u, b4, vlo, vlin, lin_base, feature width, 1 +
+    the most undecided layer-3 neurons)``. Group ``g`` reads the
     coordinates ``dims[dim_ptr[g]:dim_ptr[g + 1]]``; its component ``j``'s cell ``c`` is
     entry ``x_base[g] + j * n_cells[g] + c`` of the per-cell arrays, whose offsets are
-    rebased into the concatenated weights; ``dense[i]``: the kernel's network ``i`` (of
-    the pair the dense kernels take) is not folded and is evaluated densely."""
+    rebased into the concatenated weights (its linear bound at ``lin_base[g] + (j *
+    n_cells[g] + c) * (r + 1)`` of ``vlin``, r the group's coordinates); ``dense[i]``: the
+    kernel's network ``i`` (of the pair the dense kernels take) is not folded and is
+    evaluated densely."""
     i64 = lambda parts: np.ascontiguousarray(np.concatenate(parts) if parts else np.zeros(0), dtype=np.int64)
     f64 = lambda parts: np.ascontiguousarray(np.concatenate(parts) if parts else np.zeros(0), dtype=np.float64)
     f32 = lambda parts: np.ascontiguousarray(np.concatenate(parts) if parts else np.zeros(0), dtype=np.float32)
@@ -700,7 +722,9 @@ def pack_groups(groups: list[FoldedGroup], dense: tuple[bool, bool]) -> ArgsBox:
         i64([grp.n3 for grp in groups]), offsets("o1"), offsets("o2"), offsets("o3"),
         f32([grp.a1 for grp in groups]), f32([grp.b2 for grp in groups]),
         f32([grp.b3 for grp in groups]), offsets("ow"), f32([grp.w4u for grp in groups]),
-        f32([grp.b4 for grp in groups]), f32([grp.vlo for grp in groups]), max([grp.width for grp in groups], default=_PAD),
+        f32([grp.b4 for grp in groups]), f32([grp.vlo for grp in groups]),
+        f64([grp.vlin for grp in groups]),
+        i64([np.concatenate([[0], np.cumsum([len(grp.vlin) for grp in groups])])[:-1]]), max([grp.width for grp in groups], default=_PAD),
         max([int(grp.n3.max()) for grp in groups], default=0) + 1,
     ))
 
@@ -717,19 +741,20 @@ def fold_rows_min(p, fz, out, inside):
     a row's values; ``inside[b]`` False (and ``out[b]`` not set) where the row lies outside
     some group's box, which its caller evaluates densely. Returns the number of such rows.
 
-    The components run in the order of their cells' output bounds (``vlo``), lowest first,
-    and stop at the first whose bound is at least the smallest value so far: no later one
-    can be lower (each value is at least its cell's bound), so the minimum is the one every
-    component gives. A far obstacle's component then costs one comparison (about 3 in 4
-    of the components of wd's cluttered worlds, 1 in 2 of sc4's, at uniform rows)."""
+    The components run in the order of their bounds at the row (the larger of the cell's
+    constant ``vlo`` and its linear ``vlin`` at the row), lowest first, and stop at the first
+    bound that reaches the smallest value so far: no later component can be lower, so the
+    minimum is the one evaluating every component gives. A far obstacle's component then
+    costs a few multiply-adds (on the quick fields at uniform rows, 80 % of the component
+    evaluations of wd's cluttered worlds, of at most 5 in 6, and 54-62 % of sc4's)."""
     (G, _, dim_ptr, dims, glo, ghi, gwidth, gk, gstride, n_cells, x_base, comp_ptr, n1, n2, n3,
-     o1, o2, o3, a1, b2, b3, ow, w4u, b4, vlo, width, width3) = fz.args
+     o1, o2, o3, a1, b2, b3, ow, w4u, b4, vlo, vlin, lin_base, width, width3) = fz.args
     f = np.zeros(width, dtype=np.float32)  # features (q, 1, u1, u2); padded reads see zeros
     g = np.zeros(width, dtype=np.float32)
     z3 = np.zeros(width3, dtype=np.float32)  # layer-3 pre-activations
     M = comp_ptr[G]
     cells = np.empty(G, dtype=np.int64)
-    key = np.empty(M, dtype=np.float32)  # the components' bounds, ascending
+    key = np.empty(M)  # the components' bounds at the row, ascending
     ent = np.empty(M, dtype=np.int64)  # their per-cell entries
     grp = np.empty(M, dtype=np.int64)  # their groups
     n_out = 0
@@ -754,9 +779,15 @@ def fold_rows_min(p, fz, out, inside):
             continue
         m = 0  # insertion sort by bound (a handful of components)
         for gi in range(G):
+            d0 = dim_ptr[gi]
+            r = dim_ptr[gi + 1] - d0
             for comp in range(comp_ptr[gi + 1] - comp_ptr[gi]):
                 x = x_base[gi] + comp * n_cells[gi] + cells[gi]
-                v = vlo[x]
+                at = lin_base[gi] + (x - x_base[gi]) * (r + 1)
+                v = vlin[at + r]  # the cell's linear bound at the row, or its constant one
+                for i in range(r):
+                    v += vlin[at + i] * p[b, dims[d0 + i]]
+                v = max(v, np.float64(vlo[x]))
                 t = m
                 while t > 0 and key[t - 1] > v:
                     key[t], ent[t], grp[t] = key[t - 1], ent[t - 1], grp[t - 1]
