@@ -19,12 +19,13 @@ component, keeps only the neurons whose sign the bounds cannot decide:
 
 What is left per cell is a small network on the features ``f = (q, 1, u1, u2)`` (``u1, u2``
 the undecided neurons of layers 1 and 2). The same bounds, carried through the output
-layer, give each cell a lower bound of the component's value (``vlo``), with which the
-small-batch kernel (:func:`fold_rows_min`) skips components that cannot be a row's minimum. Gains in multiply-adds per row (dense / folded)
-of the trained quick networks, one random obstacle, default budget of 1296 cells: sc3's
-sphere network 44.5x (10^3 cells), its self network 24.9x; wd 40.9x and 12.3x; sc4 11.6x
-and 7.7x (6^4 cells); mr's self network 141x (36^2 cells per robot), but its obstacle
-network only 3.8x (7.3x on 8^4 cells, at 95 MB and a 2.7 s build). With the value kernel
+layer, give each cell lower bounds of the component's value (``vlo``, ``vlin``), with which
+the small-batch kernel (:func:`fold_rows_min`) skips components that cannot be a row's
+minimum. Gains in multiply-adds per row (dense / folded) of the trained quick networks,
+one random obstacle, default budget of 1296 cells: sc3's sphere network 44.5x (10^3
+cells), its self network 24.9x; wd 40.9x and 12.3x; sc4 11.6x and 7.7x (6^4 cells); mr's
+self network 141x (36^2 cells per robot), but its obstacle network only 3.8x (7.3x on 8^4
+cells, at 95 MB and a 2.7 s build). With the value kernel
 below that is still 1.9x faster than the dense BLAS products (10^5 values 33 against 55-60
 ms), so the field folds networks from a gain of 2.5 (``NeuralSCDF(fold_min_gain=2.5)``; the
 gain is first estimated on 48 cells, so a network below it is never built). The interval
@@ -724,7 +725,8 @@ def pack_groups(groups: list[FoldedGroup], dense: tuple[bool, bool]) -> ArgsBox:
         f32([grp.b3 for grp in groups]), offsets("ow"), f32([grp.w4u for grp in groups]),
         f32([grp.b4 for grp in groups]), f32([grp.vlo for grp in groups]),
         f64([grp.vlin for grp in groups]),
-        i64([np.concatenate([[0], np.cumsum([len(grp.vlin) for grp in groups])])[:-1]]), max([grp.width for grp in groups], default=_PAD),
+        i64([np.concatenate([[0], np.cumsum([len(grp.vlin) for grp in groups])])[:-1]]),
+        max([grp.width for grp in groups], default=_PAD),
         max([int(grp.n3.max()) for grp in groups], default=0) + 1,
     ))
 
