@@ -117,6 +117,7 @@ benchmark:
     corner_fraction: 0.5     # a cut leaves the corner by this fraction of its longer segment
     corner_min_excess: 0.05  # corners straighter than this (excess / chord) are not tried
     corner_full: true        # try dropping each corner (its neighbours joined) before cutting it
+    corridor_gap: 1.0e-3     # PBRM*'s pulled corridor path certified within this relative gap (else a conic program)
     compiled_query: true     # a query in one compiled call (learned field, fastest checker; false: op by op)
     fold_field: true         # query-time field values through the networks folded over cells (built per world)
 

@@ -716,8 +716,8 @@ def test_corridor_straight_certificate_is_the_program_optimum():
 
 
 @pytest.mark.parametrize("pull", [{}, {"pull_check": 10, "pull_relax": 1.0},
-                                  {"pull_check": 1, "pull_relax": 1.6}],
-                         ids=["default", "gauss-seidel", "relaxed-1.6"])
+                                  {"pull_check": 1, "pull_relax": 1.6}, {"pull_tol": 1e-3}],
+                         ids=["default", "gauss-seidel", "relaxed-1.6", "gap-1e-3"])
 def test_corridor_pull_is_certified_optimal(pull):
     """The string-pulled path (``pull``, the default) is returned only with a dual bound
     within ``pull_tol`` of its length: that bound never exceeds cvxpy's optimum, the length
@@ -725,10 +725,13 @@ def test_corridor_pull_is_certified_optimal(pull):
     planner prunes its own (non-consecutive balls overlap less): most certify, the others
     are solved by the conic program (the sweeps stall where the optimum passes a point
     common to three balls). The same with plain Gauss-Seidel sweeps and with strongly
-    over-relaxed ones (the certificate does not depend on how the points got there)."""
+    over-relaxed ones (the certificate does not depend on how the points got there), and
+    with the looser gap of the planner's settings (``corridor_gap``): certified within it,
+    never shorter than the optimum."""
     from nscdf.plan.pbrm import _BALL, _prune_corridor
 
     rng = np.random.default_rng(21)
+    gap = pull.get("pull_tol", 1e-6)
     pulled, cvx = CorridorSolver(straight=False, **pull), CorridorSolver("cvxpy", straight=False)
     statuses = []
     for start, goal, c, r, lower, upper in corridor_cases(rng, 40, 4, 25):
@@ -741,9 +744,9 @@ def test_corridor_pull_is_certified_optimal(pull):
         assert np.all(np.linalg.norm(x - c[:-1], axis=1) <= r[:-1])
         assert np.all(np.linalg.norm(x - c[1:], axis=1) <= r[1:])
         assert np.all((x >= lower) & (x <= upper))
-        assert abs(a.length - b.length) <= 1e-6 * (1.0 + b.length)
+        assert -1e-6 * (1.0 + b.length) <= a.length - b.length <= gap * (1.0 + b.length)
         if a.status == "certified":
-            assert a.bound <= a.length and a.length - a.bound <= 1e-6 * a.length
+            assert a.bound <= a.length and a.length - a.bound <= gap * a.length
             assert a.bound <= b.length * (1 + 1e-7)  # cvxpy's own tolerance
             assert a.n_lenses == 0
         else:

@@ -170,6 +170,8 @@ def test_invalid_inputs(sc3, sc3_pbrm, sc3_queries):
     ({"corner_fraction": 1.0}, r"corner_fraction must lie in \(0, 1\), got 1.0"),
     ({"corner_min_excess": float("nan")}, "corner_min_excess must be a finite number >= 0"),
     ({"corner_full": 1}, "corner_full must be a boolean, got 1"),
+    ({"corridor_gap": 0.0}, r"corridor_gap must lie in \(0, 1\), got 0.0"),
+    ({"corridor_gap": float("nan")}, r"corridor_gap must lie in \(0, 1\)"),
 ])
 def test_planner_settings_reject_bad_options(options, match):
     """Every planner setting is validated where it is made (params.yaml's benchmark.pbrm

@@ -167,6 +167,13 @@ class PlannerSettings:
         corner_full: first try the segment between the corner's two neighbours (the corner
             dropped, as a shortcut would), then the two cuts. Default True since
             2026-12-23.
+        corridor_gap: PBRM*'s string-pulled corridor path is returned when its length is
+            certified within this fraction of the corridor program's optimum (the dual bound
+            of :class:`~nscdf.plan.corridor.CorridorSolver`, ``pull_tol``), else the conic
+            program solves the corridor. Default 1e-3 (the solver's own default is 1e-6):
+            fewer corridors left to the conic program (the optimize phase's mean 74 -> 16
+            us on sc3 paper queries, 126 -> 36 on sc4 paper) for mean path lengths within
+            0.02 % after the corner cuts (docs/design.md, "Corridor gap"). In (0, 1).
         compiled_query: PBRM/PBRM* answer a query in one compiled call when the field is
             the learned one and ``hybrid_checker`` is ``"fastest"`` or ``"compiled"``:
             the same results as the op-by-op query (:mod:`nscdf.plan._fused`), which False
@@ -203,6 +210,7 @@ class PlannerSettings:
     corner_fraction: float = 0.5
     corner_min_excess: float = 0.05
     corner_full: bool = True
+    corridor_gap: float = 1e-3
     compiled_query: bool = True
     fold_field: bool = True
 
@@ -231,6 +239,10 @@ class PlannerSettings:
                 raise ValueError(f"{what} must be a number of seconds >= 0, got {v!r}")
         check_corner_cut(self.corner_cuts, self.corner_fraction, self.corner_min_excess,
                          self.corner_full)
+        g = self.corridor_gap
+        if isinstance(g, bool) or not (isinstance(g, (int, float, np.integer, np.floating))
+                                       and 0.0 < g < 1.0):
+            raise ValueError(f"corridor_gap must lie in (0, 1), got {g!r}")
         r = self.resolution
         if isinstance(r, bool) or not (isinstance(r, (int, float, np.integer, np.floating))
                                        and 0 < r <= DEFAULT_RESOLUTION):
@@ -355,7 +367,8 @@ class _PBRMBackend:
             corner_cuts=p.settings.corner_cuts if self.star and p.settings.hybrid else 0,
             corner_fraction=p.settings.corner_fraction,
             corner_min_excess=p.settings.corner_min_excess,
-            corner_full=p.settings.corner_full, resolution=p.settings.resolution,
+            corner_full=p.settings.corner_full, corridor_gap=float(p.settings.corridor_gap),
+            resolution=p.settings.resolution,
             path_corner_cut=(self._path_corner_cut if p.settings.hybrid
                              and p.settings.hybrid_checker in _SEGMENT_CHECKERS else None),
             rrt_bridge_time=p.settings.rrt_bridge_time, lazy_links=p.settings.lazy_links,

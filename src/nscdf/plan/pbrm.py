@@ -120,6 +120,9 @@ class PBRMPlanner:
         star: False for PBRM (centre path), True for PBRM* (corridor program).
         search: ``"apsp"`` (precomputed all-pairs table, default) or ``"astar"``.
         corridor_backend: ``"clarabel"`` (default) or ``"cvxpy"`` for PBRM*.
+        corridor_gap: the relative optimality gap within which the string-pulled corridor
+            path must be certified (:class:`~nscdf.plan.corridor.CorridorSolver`'s
+            ``pull_tol``); a corridor it does not certify goes to the conic program.
         trace_eps: sphere-tracing failure radius.
         trace_max_steps: sphere-tracing step limit.
         segment_checker: optional ``(a (S, D), b (S, D)) -> (S,) bool`` proving straight
@@ -201,6 +204,7 @@ class PBRMPlanner:
         star: bool = False,
         search: str = "apsp",
         corridor_backend: str = "clarabel",
+        corridor_gap: float = 1e-6,
         trace_eps: float = 1e-4,
         trace_max_steps: int = 2000,
         segment_checker=None,
@@ -272,7 +276,7 @@ class PBRMPlanner:
         self.trace_max_steps = int(trace_max_steps)
         self.graph = RoadmapGraph(roadmap)
         self.search = search if (search == "astar" or self.graph.has_apsp) else "astar"
-        self.corridor = CorridorSolver(corridor_backend)
+        self.corridor = CorridorSolver(corridor_backend, pull_tol=corridor_gap)
         self._centres = roadmap.centres
         self._radii = roadmap.radii
         self._alive = np.ones(roadmap.n_balls, dtype=bool)  # False: invalidated ball
