@@ -188,6 +188,18 @@ def test_planner_settings_options_and_overrides_do_not_touch_the_callers_object(
     assert p.settings.n_balls == 20 and base.n_balls == 30
 
 
+def test_corridor_gap_reaches_pbrm_stars_corridor_solver(sc3, sc3_pbrm, sc3_queries):
+    """``corridor_gap`` is the pull tolerance of the planner's corridor solver (and so of
+    its one-call query, which reads it there); the queries still succeed, re-checked."""
+    p = make_planner("pbrm_star", sc3, SC3_WORLD, roadmap=sc3_pbrm.roadmap, corridor_gap=2e-3)
+    assert p._backend.impl.corridor.pull_tol == 2e-3
+    default = make_planner("pbrm_star", sc3, SC3_WORLD, roadmap=sc3_pbrm.roadmap)
+    assert default._backend.impl.corridor.pull_tol == PlannerSettings().corridor_gap == 1e-3
+    for a, b in sc3_queries:
+        r = p.plan(a, b)
+        assert r.success and r.fcl_collision_free, r.message
+
+
 def test_bench_plan_rejects_an_unknown_planner_option_before_any_work():
     from nscdf.bench.plan_bench import run_plan_benchmark
 
