@@ -24,6 +24,8 @@ stages:
       mr-self: {system: mr, family: self}
       wd-box: {system: wd, family: box}
       wd-self: {system: wd, family: self}
+      ws-box: {system: ws, family: box}
+      ws-self: {system: ws, family: self}
     do:
       cmd: python stages/generate.py system=${item.system} family=${item.family}
       deps:
@@ -74,7 +76,7 @@ stages:
             cache: false
 
   validate:
-    foreach: [sc3, sc4, mr, wd]
+    foreach: [sc3, sc4, mr, wd, ws]
     do:
       cmd: python stages/validate.py system=${item}
       deps:
@@ -104,6 +106,7 @@ stages:
       - results/sc4/validation.json
       - results/mr/validation.json
       - results/wd/validation.json
+      - results/ws/validation.json
     outs:
       - results/tables/validation.md:
           cache: false

@@ -5,7 +5,7 @@ scale: quick
 seed: 0
 
 systems:
-  ids: [sc3, sc4, mr, wd, arm6]
+  ids: [sc3, sc4, mr, wd, arm6, ws]
   # obstacle sampling ranges (SI units): centre at horizontal distance rho from the base
   # axis, height z; sphere radius r, box full edges d; mr: base offset p of robot b
   obstacles:
@@ -14,6 +14,7 @@ systems:
     mr: {p: [0.30, 1.10]}
     wd: {rho: [0.25, 0.60], z: [0.0, 0.6], d: [0.05, 0.25]}
     arm6: {rho: [0.25, 0.60], z: [0.0, 0.6], d: [0.05, 0.25]}
+    ws: {rho: [0.25, 0.60], z: [0.0, 0.6], d: [0.05, 0.25]}    # arm6's proxy: the same boxes
 
 systems_stage:
   n_configs: 4
@@ -32,6 +33,7 @@ scales:
         mr: {n_obstacles: 512, n_samples: 256, grid: 16,
              self: {n_obstacles: 128, n_samples: 1024, grid: 64}}
         wd: {n_obstacles: 2048, n_samples: 128, grid: 32}
+        ws: {n_obstacles: 2048, n_samples: 128, grid: 32}
     train: {max_epochs: 300, max_epochs_self: 1000}  # early stopping (patience 30) usually ends first
     benchmark: {n_worlds: 2, n_queries: 5}
     validate: {n_obstacles: 10, grid: 16}
@@ -45,6 +47,7 @@ scales:
         mr: {n_obstacles: 512, n_samples: 16384, grid: 32,
              self: {n_obstacles: 512, n_samples: 2048, grid: 128}}
         wd: {n_obstacles: 4096, n_samples: 2048, grid: 32}
+        ws: {n_obstacles: 4096, n_samples: 2048, grid: 32}
     train: {max_epochs: 2000, max_epochs_self: 2000}
     benchmark: {n_worlds: 10, n_queries: 10}
     validate: {n_obstacles: 10, grid: 32}
@@ -89,6 +92,7 @@ train:
     mr: raw
     wd: raw
     arm6: raw
+    ws: raw
   device: ""            # "" = cuda if available, else cpu
   num_threads: 0        # 0 = torch default
 

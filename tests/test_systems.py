@@ -15,9 +15,9 @@ from nscdf.systems.urdf import load_robot
 ALL = systems.names()
 
 
-def test_registry_lists_the_five_systems():
-    assert ALL == ["sc3", "sc4", "mr", "wd", "arm6"]
-    with pytest.raises(ValueError, match="valid systems: sc3, sc4, mr, wd, arm6"):
+def test_registry_lists_the_systems():
+    assert ALL == ["sc3", "sc4", "mr", "wd", "arm6", "ws"]
+    with pytest.raises(ValueError, match="valid systems: sc3, sc4, mr, wd, arm6, ws"):
         systems.get("sc5")
 
 

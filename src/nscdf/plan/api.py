@@ -83,7 +83,9 @@ from nscdf.plan.roadmap import (
     build_roadmap,
     connect_components,
 )
+from nscdf.plan.wrist import WristBackend, proxy_world
 from nscdf.systems.registry import FreeSpaceError, System
+from nscdf.systems.registry import get as get_system
 from nscdf.world import World
 
 logger = logging.getLogger(__name__)
@@ -558,13 +560,19 @@ class Planner:
         self.roadmap = roadmap
         self._backend = None
         self.field = None
+        self.proxy: str | None = None  # the system whose field and roadmap PBRM plans in
         if name.startswith("pbrm"):
+            proxy = get_system(system.proxy) if system.proxy is not None else None
             if field is None:
                 from nscdf.plan.clearance_field import ClearanceField
 
-                field = ClearanceField(system, world)
-            if int(field.dim) != system.dof:
-                raise ValueError(f"field dimension {field.dim} != system {system.id} dof {system.dof}")
+                field = (ClearanceField(proxy, proxy_world(system, world)) if proxy is not None
+                         else ClearanceField(system, world))
+            if proxy is not None and int(field.dim) == proxy.dof:
+                self.proxy = proxy.id  # hybrid planning through the proxy (nscdf.plan.wrist)
+            elif int(field.dim) != system.dof:
+                raise ValueError(f"field dimension {field.dim} != system {system.id} dof {system.dof}"
+                                 + (f" or its proxy {proxy.id}'s {proxy.dof}" if proxy else ""))
             self.field = field
         self.label = name if name.startswith("pbrm") else f"{name}_{settings.checker}"
         self.build_info: dict = {}
@@ -593,7 +601,7 @@ class Planner:
                 raise FreeSpaceError(
                     f"none of {FREE_PROBE} uniformly sampled configurations of {self.system.id} is "
                     f"collision-free in this world (obstacles or self-collision): no roadmap to build")
-        self._backend = PLANNERS[self.name](self)
+        self._backend = WristBackend(self) if self.proxy else PLANNERS[self.name](self)
         self.build_info = self._backend.build()
         return self.build_info
 

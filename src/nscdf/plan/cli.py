@@ -55,13 +55,23 @@ def _has_models(models_dir: Path) -> bool:
 def load_field(kind: str | None, system, world: World, models_dir: str | Path | None = None):
     """The distance field ``kind`` (``"clearance"``, ``"learned"`` or None = auto).
 
+    For a system with a proxy (arm6: ws) the field is the proxy's, in the proxy's world with
+    the same obstacles (learned: the proxy's models, by default ``results/<proxy>/models``),
+    and the PBRM planners plan through it (:mod:`nscdf.plan.wrist`).
+
     Returns:
-        ``(field, name)``.
+        ``(field, name)``; the name of a proxy's field says whose, e.g. ``"learned (ws)"``.
 
     Raises:
         ValueError: ``learned`` requested but the models or ``nscdf.learn.load_world_field``
             are unavailable (with the command that produces them).
     """
+    if system.proxy is not None:  # a field of the proxy: hybrid planning (nscdf.plan.wrist)
+        from nscdf.plan.wrist import proxy_world
+
+        proxy = get(system.proxy)
+        field, name = load_field(kind, proxy, proxy_world(system, world), models_dir)
+        return field, f"{name} ({proxy.id})"
     models = Path(models_dir) if models_dir is not None else default_models_dir(system.id)
     if kind not in (None, *FIELDS):
         raise ValueError(f"unknown field {kind!r}; valid: {', '.join(FIELDS)}")
@@ -106,7 +116,7 @@ def planner_option(text: str) -> tuple[str, object]:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--system", required=True, help="system id (sc3, sc4, mr, wd, arm6)")
+    p.add_argument("--system", required=True, help="system id (sc3, sc4, mr, wd, arm6, ws)")
     p.add_argument("--world", required=True, type=Path, help="world JSON (World.to_json)")
     p.add_argument("--start", required=True, help="start, comma-separated planned coordinates")
     p.add_argument("--goal", required=True, help="goal, comma-separated planned coordinates")

@@ -52,6 +52,7 @@ DEFAULT_OBSTACLE_RANGES: dict[str, dict[str, list[float]]] = {
     "mr": {"p": [0.30, 1.10]},
     "wd": {"rho": [0.25, 0.60], "z": [0.0, 0.6], "d": [0.05, 0.25]},
     "arm6": {"rho": [0.25, 0.60], "z": [0.0, 0.6], "d": [0.05, 0.25]},
+    "ws": {"rho": [0.25, 0.60], "z": [0.0, 0.6], "d": [0.05, 0.25]},
 }
 
 
@@ -60,7 +61,7 @@ class System:
     """One planning system: a robot model, its planned joints and its obstacle family.
 
     Attributes:
-        id: registry name (``sc3``, ``sc4``, ``mr``, ``wd``, ``arm6``).
+        id: registry name (``sc3``, ``sc4``, ``mr``, ``wd``, ``arm6``, ``ws``).
         description: one line.
         joint_names: names of the D planned coordinates.
         lower, upper: (D,) limits in planned coordinates.
@@ -74,6 +75,14 @@ class System:
             The self-collision network then learns one robot over ``len(group)``
             coordinates and the field takes its minimum over the groups. Tested against
             the exact checker (``tests/test_systems.py``).
+        proxy: None, or the id of a system over this one's first ``proxy.dof`` planned
+            coordinates whose robot contains this one's for every value of the others, so
+            that a configuration free for the proxy at ``q[:proxy.dof]`` is free here for
+            every value of ``q[proxy.dof:]`` (arm6: ``ws``, the arm with its wrist and tool
+            bounded by one sphere; tested against python-fcl in
+            ``tests/test_wrist_hybrid.py``). The hybrid planner of :mod:`nscdf.plan.wrist`
+            plans in the proxy's coordinates with the proxy's field and moves the other
+            coordinates freely inside its balls.
     """
 
     id: str
@@ -90,6 +99,7 @@ class System:
     max_obstacles: int | None = None
     tool_link: str = "tool"
     self_groups: tuple[tuple[int, ...], ...] | None = None
+    proxy: str | None = None
 
     @property
     def dof(self) -> int:
@@ -406,6 +416,21 @@ def _build() -> dict[str, System]:
         irb / "irb1100_sphere_tool.srdf",
         _identity,
         obstacle_ranges=DEFAULT_OBSTACLE_RANGES["arm6"],
+        proxy="ws",
+    )
+    ws = ASSETS / "irb1100_wrist_sphere"
+    out["ws"] = System(
+        "ws",
+        "ABB IRB 1100-4/0.58, axes 1-3, wrist and tool bounded by one sphere (arm6's proxy), boxes",
+        ("a1", "a2", "a3"),
+        a6_lo[:3],
+        a6_hi[:3],
+        "box",
+        ws / "irb1100_wrist_sphere.urdf",
+        ws / "irb1100_wrist_sphere.srdf",
+        _identity,
+        obstacle_ranges=DEFAULT_OBSTACLE_RANGES["ws"],
+        tool_link="wrist_bound",
     )
     return out
 

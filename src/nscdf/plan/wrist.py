@@ -1,0 +1,231 @@
+"""Hybrid planning through a proxy robot (paper Section 5, "Hybrid path planning").
+
+A system with a ``proxy`` (:attr:`nscdf.systems.System.proxy`; arm6, whose proxy ``ws`` is
+the IRB 1100's axes 1-3 with the wrist and the tool bounded by one sphere) is planned in the
+proxy's coordinates ``q[:k]`` with the proxy's distance field and roadmap, and the other
+coordinates ``q[k:]`` (arm6's wrist) move freely: a proxy configuration that is free is free
+for the full robot at every wrist value, so every ball and every checked piece of the proxy's
+path holds whatever the wrist does along it. The paper learns the field of that proxy and
+falls back on a conventional collision detector for the query ends it does not certify
+(a tool inside a picking box, where the bounding sphere collides and the tool does not).
+
+:class:`WristHybridPlanner`, one query:
+
+1. each end ``e`` whose proxy configuration ``e[:k]`` is free for the proxy (its compiled
+   exact-equivalent checker) is passed to the proxy planner as it is (a ball of the proxy
+   field, or the proxy planner's own checked links);
+2. any other end is linked by a straight segment of the full robot, checked by its compiled
+   checker at the planner's resolution, from ``e`` to a point of one of the nearest proxy
+   roadmap vertices (``k_neighbors`` by distance to their ball's surface, nearest first:
+   the point at :data:`~nscdf.plan.pbrm.HYBRID_ENTRY` of the radius from the centre toward
+   the end, or a radius-0 vertex itself) with the wrist held at ``e``'s value; the proxy
+   planner then starts (or ends) at that point;
+3. the proxy planner (PBRM or PBRM*, with its corner cuts) plans between the two proxy ends;
+4. its path is lifted: the wrist goes from the start's to the goal's values linearly in the
+   proxy path's arc length. For a fixed proxy path that is the shortest wrist motion
+   (length ``sqrt(L_proxy^2 + |w_goal - w_start|^2)``), so a PBRM* path stays optimal in its
+   corridor of cylinders (proxy balls times the wrist's whole range).
+
+The result is a :class:`~nscdf.plan.PlanResult` of the full system; its corridor fields are
+None, since the corridor is the proxy's (:attr:`WristHybridPlanner.last_proxy_result` holds
+the proxy planner's own result, corridor included). The :class:`~nscdf.plan.api.Planner`
+re-checks the whole path with python-fcl at the full system's resolution, and repairs a
+rejected path by invalidating the proxy roadmap's balls that contain the colliding states'
+proxy configurations (:meth:`WristHybridPlanner.invalidate`).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from nscdf.collision import CompiledChecker
+from nscdf.plan._kernels import nearest_keys, surface_targets
+from nscdf.plan.pbrm import HYBRID_ENTRY
+from nscdf.plan.result import PlanResult, failure
+from nscdf.systems.registry import System, get
+from nscdf.world import World
+
+__all__ = ["WristHybridPlanner", "lift_path", "proxy_world"]
+
+
+def proxy_world(system: System, world: World) -> World:
+    """The world of ``system``'s proxy with the same obstacles (ValueError without a proxy)."""
+    if system.proxy is None:
+        raise ValueError(f"system {system.id} has no proxy (System.proxy)")
+    proxy = get(system.proxy)
+    if proxy.family != system.family:
+        raise ValueError(f"proxy {proxy.id} has obstacle family {proxy.family}, "
+                         f"system {system.id} {system.family}")
+    return World(proxy.id, [o.to_dict() for o in world.obstacles])
+
+
+def lift_path(proxy_path: np.ndarray, w_start: np.ndarray, w_goal: np.ndarray) -> np.ndarray:
+    """(K, k) proxy path -> (max(K, 2), k + m) path whose last ``m`` coordinates go from
+    ``w_start`` to ``w_goal`` linearly in the proxy path's arc length (evenly over the
+    waypoints where that length is 0)."""
+    p = np.asarray(proxy_path, dtype=float)
+    w_start, w_goal = np.asarray(w_start, dtype=float), np.asarray(w_goal, dtype=float)
+    if p.ndim != 2 or len(p) == 0:
+        raise ValueError(f"proxy path must be (K, k) with K >= 1, got shape {p.shape}")
+    if len(p) == 1:
+        p = np.vstack([p, p])
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    t = s / s[-1] if s[-1] > 0 else np.linspace(0.0, 1.0, len(p))
+    w = w_start + t[:, None] * (w_goal - w_start)
+    w[-1] = w_goal  # the ends exactly, not up to rounding
+    return np.hstack([p, w])
+
+
+class WristHybridPlanner:
+    """PBRM / PBRM* of a system with a proxy, through a planner of the proxy (see the module
+    docstring).
+
+    Args:
+        system: the full system (``system.proxy`` set).
+        world: its world.
+        proxy_planner: a built :class:`~nscdf.plan.api.Planner` (``pbrm``, ``pbrm_star`` or
+            ``pbrm_star_shortcut``) of the proxy system in :func:`proxy_world`.
+        resolution: motion-validation resolution of the checked end links (planned units).
+        k_neighbors: proxy roadmap vertices tried per linked end.
+    """
+
+    def __init__(self, system: System, world: World, proxy_planner, resolution: float,
+                 k_neighbors: int) -> None:
+        if system.proxy is None or proxy_planner.system.id != system.proxy:
+            raise ValueError(f"proxy planner of {proxy_planner.system.id} does not plan "
+                             f"system {system.id}'s proxy {system.proxy}")
+        self.system, self.world = system, world
+        self.proxy_planner = proxy_planner
+        self.k = proxy_planner.system.dof
+        self.k_neighbors = int(k_neighbors)
+        self.name = proxy_planner.name
+        self._inner = proxy_planner._backend.impl  # the proxy's PBRMPlanner
+        self._proxy_check = CompiledChecker(proxy_planner.system, n_threads=1)
+        self._proxy_world = proxy_planner.world
+        self.segment_checker = CompiledChecker(system, n_threads=1).segments_validator(
+            world, resolution)
+        self.last_proxy_result: PlanResult | None = None
+        q = np.ascontiguousarray(((system.lower + system.upper) / 2)[None], dtype=float)
+        self.segment_checker(q, q, True)  # the first call's dispatch is offline work
+        self._proxy_check.in_collision(q[:, : self.k], self._proxy_world)
+
+    def invalidate(self, points: np.ndarray) -> int:
+        """Roadmap repair (:meth:`nscdf.plan.PBRMPlanner.invalidate`) at the proxy
+        configurations of colliding full configurations: where the full robot collides, its
+        proxy does too, so a proxy ball containing such a point is wrong."""
+        pts = np.asarray(points, dtype=float).reshape(-1, self.system.dof)
+        return self._inner.invalidate(pts[:, : self.k])
+
+    def _link(self, end: np.ndarray) -> tuple[np.ndarray | None, int]:
+        """A proxy point reached from ``end`` by a checked straight segment of the full
+        robot (wrist held), nearest proxy vertex surface first; ``(None, n)`` if none of
+        the ``k_neighbors`` candidates is reachable (``n``: segments checked)."""
+        inner = self._inner
+        c, r, alive = inner._centres, inner._radii, inner._alive
+        if not len(c):
+            return None, 0
+        e3 = np.ascontiguousarray(end[: self.k])
+        dist = np.linalg.norm(c - e3, axis=1)
+        key = np.where(alive, dist - r, np.inf)
+        near = nearest_keys(key, min(self.k_neighbors, len(c)))
+        near = near[np.isfinite(key[near])]
+        if not len(near):
+            return None, 0
+        _, targets = surface_targets(e3, c, np.maximum(r, 0.0), dist, near, HYBRID_ENTRY)
+        a = np.repeat(end[None], len(near), axis=0)
+        b = np.hstack([targets, a[:, self.k:]])
+        ok = self.segment_checker(a, b, True)
+        if not ok.any():
+            return None, len(near)
+        i = int(np.argmax(ok))
+        return targets[i], i + 1
+
+    def plan(self, start: np.ndarray, goal: np.ndarray, checked_ends: bool = False) -> PlanResult:
+        """Answer one query of the full system (``start``, ``goal``: (D,) and free; the
+        :class:`~nscdf.plan.api.Planner` checks them). With ``checked_ends`` both ends are
+        linked by checked segments of the full robot even where the proxy is free (the
+        repair of a rejected path)."""
+        t0 = time.perf_counter()
+        start = np.asarray(start, dtype=float)
+        goal = np.asarray(goal, dtype=float)
+        ends = np.stack([start, goal])
+        proxy_ends = ends[:, : self.k].copy()
+        free = (~self._proxy_check.in_collision(proxy_ends, self._proxy_world)
+                if not checked_ends else np.zeros(2, dtype=bool))
+        linked = [False, False]
+        n_checks = 2
+        for i, what in enumerate(("start", "goal")):
+            if free[i]:
+                continue
+            point, n = self._link(ends[i])
+            n_checks += n
+            if point is None:
+                return failure(self.name, self.system.dof, (time.perf_counter() - t0) * 1e3,
+                               f"{what}: no checked segment of {self.system.id} reaches one of "
+                               f"the {self.k_neighbors} nearest vertices of the "
+                               f"{self.proxy_planner.system.id} roadmap",
+                               n_collision_checks=n_checks)
+            proxy_ends[i] = point
+            linked[i] = True
+        t_link = time.perf_counter()
+        try:
+            res = self._inner.plan(proxy_ends[0], proxy_ends[1])
+        except ValueError as exc:
+            return failure(self.name, self.system.dof, (time.perf_counter() - t0) * 1e3,
+                           f"{self.proxy_planner.system.id} planner: {exc}",
+                           n_collision_checks=n_checks)
+        self.last_proxy_result = res
+        n_checks += int(res.n_collision_checks)
+        if not res.success:
+            return failure(self.name, self.system.dof, (time.perf_counter() - t0) * 1e3,
+                           f"{self.proxy_planner.system.id} planner: {res.message}",
+                           n_collision_checks=n_checks,
+                           phases_ms={"connect": (t_link - t0) * 1e3 + res.phases_ms.get("connect", 0.0)})
+        path = lift_path(res.path, start[self.k:], goal[self.k:])
+        parts = [start[None]] if linked[0] else []
+        parts.append(path)
+        if linked[1]:
+            parts.append(goal[None])
+        path = np.vstack(parts)
+        keep = np.r_[True, np.any(np.diff(path, axis=0) != 0.0, axis=1)]
+        path = path[keep]
+        if len(path) == 1:
+            path = np.vstack([path, path])
+        length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+        t1 = time.perf_counter()
+        phases = dict(res.phases_ms)
+        phases["connect"] = phases.get("connect", 0.0) + (t_link - t0) * 1e3
+        phases["lift"] = (t1 - t_link) * 1e3 - res.time_ms
+        return PlanResult(success=True, path=path, length=length, time_ms=(t1 - t0) * 1e3,
+                          phases_ms=phases, planner=self.name, n_collision_checks=n_checks)
+
+
+class WristBackend:
+    """The :class:`~nscdf.plan.api.Planner` backend of PBRM / PBRM* for a system with a
+    proxy and a field of the proxy (``field.dim == proxy.dof``)."""
+
+    uses_field = True
+    uses_checker = False
+
+    def __init__(self, p) -> None:
+        from nscdf.plan.api import Planner  # (api imports this module lazily)
+
+        self.p = p
+        proxy = get(p.system.proxy)
+        self.proxy_planner = Planner(p.name, proxy, proxy_world(p.system, p.world), field=p.field,
+                                     roadmap=p.roadmap, settings=p.settings, build=False)
+        self.impl: WristHybridPlanner | None = None
+
+    def build(self) -> dict:
+        t0 = time.perf_counter()
+        info = self.proxy_planner.build()
+        self.p.roadmap = self.proxy_planner.roadmap
+        self.impl = WristHybridPlanner(self.p.system, self.p.world, self.proxy_planner,
+                                       resolution=self.p.settings.resolution,
+                                       k_neighbors=self.p.settings.k_neighbors)
+        return {**info, "build_s": time.perf_counter() - t0, "proxy": self.proxy_planner.system.id}
+
+    def plan(self, start: np.ndarray, goal: np.ndarray) -> PlanResult:
+        return self.impl.plan(start, goal)

@@ -1,0 +1,169 @@
+"""arm6 through its proxy ws (the arm with wrist and tool bounded by one sphere): the bound
+the hybrid planner rests on, and the planner itself (nscdf.plan.wrist)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nscdf import World, systems
+from nscdf.collision import CompiledChecker, ExactChecker
+from nscdf.plan.api import Planner, PlannerSettings, verify_path
+from nscdf.plan.clearance_field import ClearanceField
+from nscdf.plan.wrist import WristHybridPlanner, lift_path, proxy_world
+
+A6, WS = systems.get("arm6"), systems.get("ws")
+
+
+def test_ws_is_arm6s_arm_with_its_wrist_centre():
+    assert A6.proxy == "ws" and WS.proxy is None
+    np.testing.assert_array_equal(WS.lower, A6.lower[:3])
+    np.testing.assert_array_equal(WS.upper, A6.upper[:3])
+    q = np.random.default_rng(0).uniform(A6.lower, A6.upper, size=(50, 6))
+    Ta, Tw = A6.fk(q), WS.fk(q[:, :3])
+    la, lw = A6.model.links, WS.model.links
+    for name in ("base_link", "link1", "link2", "link3"):  # the same arm
+        np.testing.assert_allclose(Tw[:, lw.index(name)], Ta[:, la.index(name)], atol=1e-12)
+    # the sphere sits at the wrist centre (link5's origin) whatever the wrist does
+    np.testing.assert_allclose(Tw[:, lw.index("wrist_bound"), :3, 3],
+                               Ta[:, la.index("link5"), :3, 3], atol=1e-12)
+
+
+def test_ws_free_means_arm6_free_for_every_wrist_value():
+    """python-fcl on both robots: every arm6 collision (obstacle or self) at random
+    configurations is a ws collision at their first three joints."""
+    rng = np.random.default_rng(1)
+    G = A6.sample_obstacles(60, rng)
+    q = rng.uniform(A6.lower, A6.upper, size=(1500, 6))
+    ea, ew = ExactChecker(A6), ExactChecker(WS)
+    ca, cw = ea.collide_obstacles(q, G), ew.collide_obstacles(q[:, :3], G)
+    assert ca.sum() > 1000  # enough arm6 collisions for the implication to be tested
+    assert not (ca & ~cw).any()
+    assert (cw & ~ca).any()  # the sphere is conservative, not the same robot
+    sa, sw = ea.collide_self(q), ew.collide_self(q[:, :3])
+    assert sa.sum() > 20
+    assert not (sa & ~sw).any()
+
+
+def test_proxy_world_keeps_the_obstacles_and_refuses_systems_without_a_proxy():
+    w = World("arm6", [{"family": "box", "g": [0.4, 0.1, 0.3, 0.1, 0.1, 0.1]}])
+    pw = proxy_world(A6, w)
+    assert pw.system == "ws" and pw.geometry("box").tolist() == w.geometry("box").tolist()
+    with pytest.raises(ValueError, match="sc3 has no proxy"):
+        proxy_world(systems.get("sc3"), World("sc3", []))
+
+
+def test_lift_path_moves_the_wrist_linearly_in_arc_length():
+    p = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [3.0, 1.0, 0.0]])
+    out = lift_path(p, np.array([0.0, 1.0, 2.0]), np.array([4.0, 1.0, -2.0]))
+    assert out.shape == (3, 6)
+    np.testing.assert_array_equal(out[:, :3], p)
+    np.testing.assert_allclose(out[:, 3], [0.0, 3.0, 4.0])  # 3/4 of the length at the corner
+    np.testing.assert_allclose(out[:, 5], [2.0, -1.0, -2.0])
+    still = lift_path(p[:1], np.zeros(3), np.ones(3))  # the arm still: the wrist moves alone
+    np.testing.assert_array_equal(still, [[0, 0, 0, 0, 0, 0], [0, 0, 0, 1, 1, 1]])
+    with pytest.raises(ValueError, match="proxy path"):
+        lift_path(np.zeros((0, 3)), np.zeros(3), np.zeros(3))
+
+
+@pytest.fixture(scope="module")
+def hybrid():
+    """arm6 in a world with one box, PBRM* through ws's certified clearance field."""
+    world = World("arm6", [{"family": "box", "g": [0.45, 0.0, 0.25, 0.12, 0.25, 0.12]}])
+    settings = PlannerSettings(n_balls=40, hybrid_vertices=60, bridge_time=0.0, rrt_time=0.0,
+                               fold_field=False, seed=0)
+    return world, Planner("pbrm_star", A6, world, settings=settings)
+
+
+def test_arm6_plans_through_ws_by_default(hybrid):
+    _world, planner = hybrid
+    assert planner.proxy == "ws" and isinstance(planner.field, ClearanceField)
+    assert planner.field.dim == 3 and planner.roadmap.dim == 3
+    assert isinstance(planner._backend.impl, WristHybridPlanner)
+    assert planner.build_info["proxy"] == "ws"
+
+
+def _free_pairs(world, n, rng, ws_colliding: bool):
+    """arm6-free configurations whose ws projection collides (or is free)."""
+    chk_a, chk_w = CompiledChecker(A6), CompiledChecker(WS)
+    pw = proxy_world(A6, world)
+    out = []
+    while len(out) < n:
+        q = A6.sample_free(400, world, rng)
+        hit = chk_w.in_collision(q[:, :3], pw)
+        assert not chk_a.in_collision(q, world).any()
+        out.extend(q[hit == ws_colliding])
+    return np.array(out[:n])
+
+
+def test_hybrid_queries_are_arm6_paths_checked_by_python_fcl(hybrid):
+    world, planner = hybrid
+    rng = np.random.default_rng(3)
+    linked = _free_pairs(world, 3, rng, ws_colliding=True)  # need a checked arm6 link
+    plain = _free_pairs(world, 3, rng, ws_colliding=False)
+    n_linked = 0
+    for start, goal in [(linked[0], plain[0]), (plain[1], linked[1]), (linked[2], plain[2])]:
+        r = planner.plan(start, goal)
+        if not r.success:  # a link may find no free segment; it must say so
+            assert "no checked segment" in r.message or "planner" in r.message
+            continue
+        assert r.path.shape[1] == 6 and r.fcl_collision_free is True
+        np.testing.assert_array_equal(r.path[0], start)
+        np.testing.assert_array_equal(r.path[-1], goal)
+        assert (r.path >= A6.lower - 1e-12).all() and (r.path <= A6.upper + 1e-12).all()
+        assert verify_path(planner.exact, world, r.path, planner.settings.resolution)
+        proxy = planner._backend.impl.last_proxy_result
+        assert proxy.success and proxy.path.shape[1] == 3
+        if CompiledChecker(WS).in_collision(start[None, :3], proxy_world(A6, world))[0]:
+            # linked start: the wrist is held along the checked segment into the roadmap
+            n_linked += 1
+            np.testing.assert_array_equal(r.path[1, 3:], start[3:])
+            np.testing.assert_array_equal(r.path[1, :3], proxy.path[0])
+        assert r.length == pytest.approx(np.linalg.norm(np.diff(r.path, axis=0), axis=1).sum())
+        assert r.length >= np.linalg.norm(goal - start) - 1e-9
+    assert n_linked >= 1
+
+
+def test_a_field_of_neither_dimension_is_refused():
+    world = World("arm6", [])
+    with pytest.raises(ValueError, match="field dimension 4 != system arm6 dof 6 or its proxy ws's 3"):
+        Planner("pbrm", A6, world, field=ClearanceField(systems.get("sc4"), World("sc4", [])),
+                build=False)
+
+
+def test_arm6_fields_are_ws_fields():
+    from nscdf.plan.cli import load_field
+
+    world = World("arm6", [{"family": "box", "g": [0.4, 0.1, 0.3, 0.1, 0.1, 0.1]}])
+    field, name = load_field("clearance", A6, world)
+    assert name == "clearance (ws)" and isinstance(field, ClearanceField) and field.dim == 3
+    with pytest.raises(ValueError, match="results/ws/models|no \\*.safetensors"):
+        load_field("learned", A6, world, models_dir="/nonexistent/models")
+
+
+def test_rejected_hybrid_paths_are_repaired_in_the_proxy_roadmap():
+    """A ws field that misses a box of the world: python-fcl rejects arm6 paths through it,
+    and the repair drops the ws balls holding the colliding states' first three joints."""
+    from nscdf.bench.worlds import make_queries
+
+    known = {"family": "box", "g": [0.45, 0.30, 0.25, 0.12, 0.12, 0.12]}
+    hidden = {"family": "box", "g": [0.40, -0.25, 0.35, 0.25, 0.25, 0.25]}
+    world = World("arm6", [known, hidden])
+    wrong = ClearanceField(WS, World("ws", [known]))
+    queries = make_queries(A6, world, 10, np.random.default_rng(11))
+    opts = {"field": wrong, "n_balls": 60, "seed": 3, "hybrid": False, "fold_field": False}
+    plain = Planner("pbrm", A6, world, max_repairs=0, **opts)
+    fixed = Planner("pbrm", A6, world, roadmap=plain.roadmap, max_repairs=20, **opts)
+    rejected_plain = rejected_fixed = repaired = 0
+    for a, b in queries:
+        r0 = plain.plan(a, b)
+        rejected_plain += bool(r0.success and r0.fcl_collision_free is False)
+        r1 = fixed.plan(a, b)
+        rejected_fixed += bool(r1.success and r1.fcl_collision_free is False)
+        repaired += "repair" in r1.phases_ms
+        if r1.success and r1.fcl_collision_free:
+            assert verify_path(ExactChecker(A6), world, r1.path, 0.01)
+    assert rejected_plain > 0 and repaired > 0
+    assert rejected_fixed < rejected_plain
+    inner = fixed._backend.impl._inner
+    assert inner._alive.sum() < plain.roadmap.n_balls  # ws balls were invalidated
