@@ -116,14 +116,16 @@ stages:
           cache: false
 
   roadmap:
-    foreach: &settings
-      sc3-paper: {system: sc3, setting: paper}
-      sc3-cluttered: {system: sc3, setting: cluttered}
-      sc4-paper: {system: sc4, setting: paper}
-      sc4-cluttered: {system: sc4, setting: cluttered}
-      mr-paper: {system: mr, setting: paper}
-      wd-paper: {system: wd, setting: paper}
-      wd-cluttered: {system: wd, setting: cluttered}
+    foreach: &settings  # models: whose trained field the system plans with (arm6: its proxy ws)
+      sc3-paper: {system: sc3, setting: paper, models: sc3}
+      sc3-cluttered: {system: sc3, setting: cluttered, models: sc3}
+      sc4-paper: {system: sc4, setting: paper, models: sc4}
+      sc4-cluttered: {system: sc4, setting: cluttered, models: sc4}
+      mr-paper: {system: mr, setting: paper, models: mr}
+      wd-paper: {system: wd, setting: paper, models: wd}
+      wd-cluttered: {system: wd, setting: cluttered, models: wd}
+      arm6-paper: {system: arm6, setting: paper, models: ws}
+      arm6-cluttered: {system: arm6, setting: cluttered, models: ws}
     do:
       cmd: python stages/roadmap.py system=${item.system} setting=${item.setting}
       deps:
@@ -137,7 +139,7 @@ stages:
         - src/nscdf/learn/folded.py
         - src/nscdf/learn/world_field.py
         - src/nscdf/learn/model.py
-        - results/${item.system}/models
+        - results/${item.models}/models
       params:
         - seed
         - scale
@@ -164,7 +166,7 @@ stages:
         - src/nscdf/learn/folded.py
         - src/nscdf/learn/world_field.py
         - src/nscdf/learn/model.py
-        - results/${item.system}/models
+        - results/${item.models}/models
         - results/${item.system}/roadmaps/${item.setting}
       params:
         - seed
@@ -191,6 +193,8 @@ stages:
       - results/mr/runs/paper
       - results/wd/runs/paper
       - results/wd/runs/cluttered
+      - results/arm6/runs/paper
+      - results/arm6/runs/cluttered
     outs:
       - results/tables/benchmark_paper.md:
           cache: false

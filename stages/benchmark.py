@@ -13,6 +13,7 @@ from omegaconf import OmegaConf
 from nscdf.bench.plan_bench import format_table, run_plan_benchmark
 from nscdf.config import load_params, split_stage_args
 from nscdf.io import atomic_write_json
+from nscdf.plan.cli import default_models_dir
 
 
 def main(argv: list[str]) -> None:
@@ -25,7 +26,7 @@ def main(argv: list[str]) -> None:
         system, n_worlds=int(sc.n_worlds), n_queries=int(sc.n_queries), setting=setting,
         planners=list(b.planners), checkers=list(b.checkers), prm_star_time=float(b.prm_star_time),
         n_balls=int(b.n_balls), prm_vertices=int(b.prm_vertices), k_neighbors=int(b.k_neighbors),
-        field=str(b.field), models_dir=Path(f"results/{system}/models"), seed=int(cfg.seed),
+        field=str(b.field), models_dir=default_models_dir(system), seed=int(cfg.seed),
         n_obstacles=int(b.cluttered_obstacles), mcap_dir=Path(f"results/{system}/runs/{setting}"),
         metadata_params=OmegaConf.to_container(cfg, resolve=True),
         roadmap_dir=Path(f"results/{system}/roadmaps/{setting}"),

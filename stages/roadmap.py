@@ -11,6 +11,7 @@ from omegaconf import OmegaConf
 
 from nscdf.bench.plan_bench import build_roadmaps
 from nscdf.config import load_params, split_stage_args
+from nscdf.plan.cli import default_models_dir
 
 
 def main(argv: list[str]) -> None:
@@ -20,7 +21,7 @@ def main(argv: list[str]) -> None:
     b = cfg.benchmark
     sc = cfg.scales[cfg.scale].benchmark
     build_roadmaps(system, n_worlds=int(sc.n_worlds), setting=setting, seed=int(cfg.seed),
-                   n_balls=int(b.n_balls), field=str(b.field), models_dir=Path(f"results/{system}/models"),
+                   n_balls=int(b.n_balls), field=str(b.field), models_dir=default_models_dir(system),
                    out_dir=Path(f"results/{system}/roadmaps/{setting}"), n_obstacles=int(b.cluttered_obstacles),
                    planner_options=OmegaConf.to_container(b.pbrm, resolve=True))
 

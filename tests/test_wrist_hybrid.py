@@ -66,6 +66,30 @@ def test_lift_path_moves_the_wrist_linearly_in_arc_length():
         lift_path(np.zeros((0, 3)), np.zeros(3), np.zeros(3))
 
 
+@pytest.mark.parametrize("linked", [(False, False), (True, False), (False, True), (True, True)])
+def test_the_compiled_lift_joins_the_linked_ends_to_the_lifted_path(linked):
+    from nscdf.plan.wrist import _lift_join
+
+    rng = np.random.default_rng(4)
+    p = rng.normal(size=(7, 3))
+    p[3] = p[2]  # a repeated point is dropped
+    start, goal = rng.normal(size=6), rng.normal(size=6)
+    if not linked[0]:
+        start[:3] = p[0]
+    if not linked[1]:
+        goal[:3] = p[-1]
+    path, length = _lift_join(p, start, goal, *linked)
+    want = np.vstack([start[None]] * linked[0] + [lift_path(p, start[3:], goal[3:])]
+                     + [goal[None]] * linked[1])
+    want = want[np.r_[True, np.any(np.diff(want, axis=0) != 0, axis=1)]]
+    np.testing.assert_allclose(path, want, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(path[0], start)
+    np.testing.assert_array_equal(path[-1], goal)
+    assert length == pytest.approx(np.linalg.norm(np.diff(want, axis=0), axis=1).sum())
+    still, zero = _lift_join(np.zeros((1, 3)), np.zeros(6), np.zeros(6), False, False)
+    assert still.shape == (2, 6) and zero == 0.0
+
+
 @pytest.fixture(scope="module")
 def hybrid():
     """arm6 in a world with one box, PBRM* through ws's certified clearance field."""
@@ -132,8 +156,12 @@ def test_a_field_of_neither_dimension_is_refused():
 
 
 def test_arm6_fields_are_ws_fields():
-    from nscdf.plan.cli import load_field
+    from pathlib import Path
 
+    from nscdf.plan.cli import default_models_dir, load_field
+
+    assert default_models_dir("arm6") == Path("results/ws/models")
+    assert default_models_dir("wd") == Path("results/wd/models")
     world = World("arm6", [{"family": "box", "g": [0.4, 0.1, 0.3, 0.1, 0.1, 0.1]}])
     field, name = load_field("clearance", A6, world)
     assert name == "clearance (ws)" and isinstance(field, ClearanceField) and field.dim == 3

@@ -45,7 +45,9 @@ def _vector(text: str, what: str) -> np.ndarray:
 
 
 def default_models_dir(system_id: str) -> Path:
-    return Path("results") / system_id / "models"
+    """``results/<id>/models``, the train stage's output; for a system with a proxy (arm6)
+    the proxy's, whose field it plans with."""
+    return Path("results") / (get(system_id).proxy or system_id) / "models"
 
 
 def _has_models(models_dir: Path) -> bool:

@@ -36,9 +36,11 @@ proxy configurations (:meth:`WristHybridPlanner.invalidate`).
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
+from numba import njit
 
 from nscdf.collision import CompiledChecker
 from nscdf.plan._kernels import nearest_keys, surface_targets
@@ -78,6 +80,61 @@ def lift_path(proxy_path: np.ndarray, w_start: np.ndarray, w_goal: np.ndarray) -
     return np.hstack([p, w])
 
 
+@njit(cache=True, nogil=True)
+def _lift_join(p, start, goal, linked_start, linked_goal):
+    """The full path of a query: ``start`` (if linked), ``p`` lifted from ``start``'s to
+    ``goal``'s trailing coordinates (as :func:`lift_path`), ``goal`` (if linked), with
+    repeated consecutive points dropped (at least two rows); returns ``(path, length)``."""
+    n, k = p.shape
+    d = start.shape[0]
+    m = max(n, 2)
+    s = np.zeros(m)
+    for i in range(1, m):
+        a = p[min(i, n - 1)]
+        b = p[min(i - 1, n - 1)]
+        acc = 0.0
+        for j in range(k):
+            acc += (a[j] - b[j]) ** 2
+        s[i] = s[i - 1] + math.sqrt(acc)
+    rows = np.empty((m + 2, d))
+    r = 0
+    if linked_start:
+        rows[0] = start
+        r = 1
+    for i in range(m):
+        t = s[i] / s[m - 1] if s[m - 1] > 0.0 else i / (m - 1)
+        q = p[min(i, n - 1)]
+        for j in range(k):
+            rows[r, j] = q[j]
+        for j in range(k, d):
+            rows[r, j] = goal[j] if i == m - 1 else start[j] + t * (goal[j] - start[j])
+        r += 1
+    if linked_goal:
+        rows[r] = goal
+        r += 1
+    out = np.empty((r, d))
+    out[0] = rows[0]
+    c = 1
+    length = 0.0
+    for i in range(1, r):
+        acc = 0.0
+        same = True
+        for j in range(d):
+            dj = rows[i, j] - out[c - 1, j]
+            acc += dj * dj
+            if dj != 0.0:
+                same = False
+        if same:
+            continue
+        out[c] = rows[i]
+        length += math.sqrt(acc)
+        c += 1
+    if c == 1:  # the arm and the wrist still: a zero-length path of two points
+        out[1] = out[0]
+        c = 2
+    return out[:c].copy(), length
+
+
 class WristHybridPlanner:
     """PBRM / PBRM* of a system with a proxy, through a planner of the proxy (see the module
     docstring).
@@ -102,14 +159,15 @@ class WristHybridPlanner:
         self.k_neighbors = int(k_neighbors)
         self.name = proxy_planner.name
         self._inner = proxy_planner._backend.impl  # the proxy's PBRMPlanner
-        self._proxy_check = CompiledChecker(proxy_planner.system, n_threads=1)
-        self._proxy_world = proxy_planner.world
+        self._proxy_free = CompiledChecker(proxy_planner.system, n_threads=1).segments_validator(
+            proxy_planner.world, resolution)
         self.segment_checker = CompiledChecker(system, n_threads=1).segments_validator(
             world, resolution)
         self.last_proxy_result: PlanResult | None = None
         q = np.ascontiguousarray(((system.lower + system.upper) / 2)[None], dtype=float)
-        self.segment_checker(q, q, True)  # the first call's dispatch is offline work
-        self._proxy_check.in_collision(q[:, : self.k], self._proxy_world)
+        self.segment_checker(q, q, True)  # the first calls' dispatch is offline work
+        self._proxy_free(q[:, : self.k].copy(), q[:, : self.k].copy())
+        _lift_join(q[:, : self.k].copy(), q[0], q[0], True, True)
 
     def invalidate(self, points: np.ndarray) -> int:
         """Roadmap repair (:meth:`nscdf.plan.PBRMPlanner.invalidate`) at the proxy
@@ -152,8 +210,9 @@ class WristHybridPlanner:
         goal = np.asarray(goal, dtype=float)
         ends = np.stack([start, goal])
         proxy_ends = ends[:, : self.k].copy()
-        free = (~self._proxy_check.in_collision(proxy_ends, self._proxy_world)
-                if not checked_ends else np.zeros(2, dtype=bool))
+        # each proxy end free for the proxy's compiled checker (a one-state segment)
+        free = (self._proxy_free(proxy_ends, proxy_ends) if not checked_ends
+                else np.zeros(2, dtype=bool))
         linked = [False, False]
         n_checks = 2
         for i, what in enumerate(("start", "goal")):
@@ -183,22 +242,13 @@ class WristHybridPlanner:
                            f"{self.proxy_planner.system.id} planner: {res.message}",
                            n_collision_checks=n_checks,
                            phases_ms={"connect": (t_link - t0) * 1e3 + res.phases_ms.get("connect", 0.0)})
-        path = lift_path(res.path, start[self.k:], goal[self.k:])
-        parts = [start[None]] if linked[0] else []
-        parts.append(path)
-        if linked[1]:
-            parts.append(goal[None])
-        path = np.vstack(parts)
-        keep = np.r_[True, np.any(np.diff(path, axis=0) != 0.0, axis=1)]
-        path = path[keep]
-        if len(path) == 1:
-            path = np.vstack([path, path])
-        length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+        path, length = _lift_join(np.ascontiguousarray(res.path, dtype=float), start, goal,
+                                  linked[0], linked[1])
         t1 = time.perf_counter()
         phases = dict(res.phases_ms)
         phases["connect"] = phases.get("connect", 0.0) + (t_link - t0) * 1e3
         phases["lift"] = (t1 - t_link) * 1e3 - res.time_ms
-        return PlanResult(success=True, path=path, length=length, time_ms=(t1 - t0) * 1e3,
+        return PlanResult(success=True, path=path, length=float(length), time_ms=(t1 - t0) * 1e3,
                           phases_ms=phases, planner=self.name, n_collision_checks=n_checks)
 
 
