@@ -352,7 +352,7 @@ def test_cli_bench_cluttered_mr_rejected(capsys):
     assert "mr" in capsys.readouterr().err
 
 
-def test_rejected_pbrm_paths_are_repaired(sc3):
+def test_rejected_pbrm_paths_are_repaired(sc3, repair_counts):
     # a wrong field: it knows the first sphere only, the world has a second, large one
     hidden = {"family": "sphere", "g": [0.35, -0.25, 0.25, 0.10]}
     world = World("sc3", [SC3_WORLD.obstacles[0].to_dict(), hidden])
@@ -361,17 +361,8 @@ def test_rejected_pbrm_paths_are_repaired(sc3):
     rm = make_planner("pbrm", sc3, world, field=wrong, n_balls=80, seed=3, hybrid=False).roadmap
     plain = make_planner("pbrm", sc3, world, field=wrong, roadmap=rm, max_repairs=0, hybrid=False)
     fixed = make_planner("pbrm", sc3, world, field=wrong, roadmap=rm, max_repairs=20, hybrid=False)
-    rejected_plain = rejected_fixed = repaired = 0
-    for a, b in queries:
-        r0 = plain.plan(a, b)
-        rejected_plain += bool(r0.success and r0.fcl_collision_free is False)
-        r1 = fixed.plan(a, b)
-        rejected_fixed += bool(r1.success and r1.fcl_collision_free is False)
-        if "repair" in r1.phases_ms:
-            repaired += 1
-            assert r1.phases_ms["repair"] > 0 and r1.time_ms > r1.phases_ms["repair"]
-        if r1.success and r1.fcl_collision_free:
-            assert verify_path(ExactChecker(sc3), world, r1.path, 0.01)
+    rejected_plain, rejected_fixed, repaired = repair_counts(plain, fixed, queries,
+                                                            ExactChecker(sc3), world)
     assert rejected_plain > 0 and repaired > 0
     assert rejected_fixed < rejected_plain
     assert fixed._backend.impl._alive.sum() < rm.n_balls  # balls were invalidated

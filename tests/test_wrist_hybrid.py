@@ -169,7 +169,7 @@ def test_arm6_fields_are_ws_fields():
         load_field("learned", A6, world, models_dir="/nonexistent/models")
 
 
-def test_rejected_hybrid_paths_are_repaired_in_the_proxy_roadmap():
+def test_rejected_hybrid_paths_are_repaired_in_the_proxy_roadmap(repair_counts):
     """A ws field that misses a box of the world: python-fcl rejects arm6 paths through it,
     and the repair drops the ws balls holding the colliding states' first three joints."""
     from nscdf.bench.worlds import make_queries
@@ -182,15 +182,8 @@ def test_rejected_hybrid_paths_are_repaired_in_the_proxy_roadmap():
     opts = {"field": wrong, "n_balls": 60, "seed": 3, "hybrid": False, "fold_field": False}
     plain = Planner("pbrm", A6, world, max_repairs=0, **opts)
     fixed = Planner("pbrm", A6, world, roadmap=plain.roadmap, max_repairs=20, **opts)
-    rejected_plain = rejected_fixed = repaired = 0
-    for a, b in queries:
-        r0 = plain.plan(a, b)
-        rejected_plain += bool(r0.success and r0.fcl_collision_free is False)
-        r1 = fixed.plan(a, b)
-        rejected_fixed += bool(r1.success and r1.fcl_collision_free is False)
-        repaired += "repair" in r1.phases_ms
-        if r1.success and r1.fcl_collision_free:
-            assert verify_path(ExactChecker(A6), world, r1.path, 0.01)
+    rejected_plain, rejected_fixed, repaired = repair_counts(plain, fixed, queries,
+                                                            ExactChecker(A6), world)
     assert rejected_plain > 0 and repaired > 0
     assert rejected_fixed < rejected_plain
     inner = fixed._backend.impl._inner
