@@ -148,6 +148,36 @@ def test_hybrid_queries_are_arm6_paths_checked_by_python_fcl(hybrid):
     assert n_linked >= 1
 
 
+def test_an_end_the_proxy_cannot_link_is_linked_by_the_full_robot(hybrid):
+    """An end whose ws configuration is free but which ws's planner cannot link (every ws
+    segment tried sweeps the sphere through the box): the arm6 segment with the wrist held
+    links it, and the query succeeds with a path python-fcl accepts."""
+    world, planner = hybrid
+    hyb = planner._backend.impl
+    inner = hyb._inner
+    rng = np.random.default_rng(5)
+    q = A6.sample_free(4000, world, rng)
+    q = q[~CompiledChecker(WS).in_collision(q[:, :3], proxy_world(A6, world))]
+    goal = q[0]
+    assert inner.plan(goal[:3], q[1, :3]).success
+    found = None
+    for e in q[1:600]:
+        r = inner.plan(e[:3], goal[:3])
+        if not r.success and r.message.startswith("start could not") and hyb._link(e)[0] is not None:
+            found = e
+            break
+    assert found is not None, "no end the ws planner cannot link among 600"
+    r = planner.plan(found, goal)
+    assert r.success, r.message
+    assert r.fcl_collision_free is True
+    assert verify_path(planner.exact, world, r.path, planner.settings.resolution)
+    np.testing.assert_array_equal(r.path[0], found)
+    np.testing.assert_array_equal(r.path[1, 3:], found[3:])  # the wrist held along the link
+    proxy = hyb.last_proxy_result
+    np.testing.assert_array_equal(r.path[1, :3], proxy.path[0])
+    assert not np.array_equal(proxy.path[0], found[:3])
+
+
 def test_a_field_of_neither_dimension_is_refused():
     world = World("arm6", [])
     with pytest.raises(ValueError, match="field dimension 4 != system arm6 dof 6 or its proxy ws's 3"):

@@ -526,9 +526,15 @@ class Planner:
         system: the robot system.
         world: a world of that system.
         field: distance field of PBRM/PBRM* (default: a new ClearanceField); ignored by
-            the OMPL planners.
+            the OMPL planners. For a system with a proxy (:attr:`System.proxy
+            <nscdf.systems.System.proxy>`, arm6's ``ws``), a field of the proxy's dimension
+            (the default: the proxy's ClearanceField) plans through the proxy
+            (:class:`~nscdf.plan.wrist.WristHybridPlanner`: the proxy's roadmap, the other
+            joints lifted onto its path; :attr:`proxy` names the proxy), a field of the
+            system's own dimension plans in all its joints.
         roadmap: a prebuilt PBRM roadmap (e.g. :meth:`Roadmap.load`) to use instead of
-            building one; it must belong to this field and world.
+            building one; it must belong to this field and world (the proxy's, when planning
+            through a proxy).
         settings: :class:`PlannerSettings`; keyword arguments override its fields.
         build: build the offline part now (default); else call :meth:`build` later.
 
@@ -537,6 +543,7 @@ class Planner:
         build_info: offline statistics, ``build_s`` = offline time in seconds.
         exact: the python-fcl checker used for inputs and path verification.
         last_verify_ms: duration of the last exact path re-check.
+        proxy: the proxy system's id when PBRM/PBRM* plan through it, else None.
     """
 
     def __init__(

@@ -21,6 +21,9 @@ falls back on a conventional collision detector for the query ends it does not c
    the end, or a radius-0 vertex itself) with the wrist held at ``e``'s value; the proxy
    planner then starts (or ends) at that point;
 3. the proxy planner (PBRM or PBRM*, with its corner cuts) plans between the two proxy ends;
+   if it fails while an end of step 1 was passed as it is (the proxy's own links all sweep
+   the sphere through an obstacle), that end is linked as in step 2 and the proxy planner
+   asked once more;
 4. its path is lifted: the wrist goes from the start's to the goal's values linearly in the
    proxy path's arc length. For a fixed proxy path that is the shortest wrist motion
    (length ``sqrt(L_proxy^2 + |w_goal - w_start|^2)``), so a PBRM* path stays optimal in its
@@ -231,12 +234,27 @@ class WristHybridPlanner:
         t_link = time.perf_counter()
         try:
             res = self._inner.plan(proxy_ends[0], proxy_ends[1])
+            n_checks += int(res.n_collision_checks)
+            if not res.success and not all(linked):
+                # the proxy could not link an end it found free (its sphere sweeps through an
+                # obstacle on every segment tried): the full robot's checked links, wrist
+                # held, reach more of the proxy roadmap; one more proxy query if they do
+                retry = proxy_ends.copy()
+                for i in range(2):
+                    if not linked[i]:
+                        point, n = self._link(ends[i])
+                        n_checks += n
+                        if point is not None:
+                            retry[i], linked[i] = point, True
+                if not np.array_equal(retry, proxy_ends):
+                    t_link = time.perf_counter()  # the first answer and the links: connect
+                    res = self._inner.plan(retry[0], retry[1])
+                    n_checks += int(res.n_collision_checks)
         except ValueError as exc:
             return failure(self.name, self.system.dof, (time.perf_counter() - t0) * 1e3,
                            f"{self.proxy_planner.system.id} planner: {exc}",
                            n_collision_checks=n_checks)
         self.last_proxy_result = res
-        n_checks += int(res.n_collision_checks)
         if not res.success:
             return failure(self.name, self.system.dof, (time.perf_counter() - t0) * 1e3,
                            f"{self.proxy_planner.system.id} planner: {res.message}",
