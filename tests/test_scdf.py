@@ -288,3 +288,34 @@ def test_mr_self_family_is_one_robot_over_its_two_joints():
     q = df[["q0", "q1"]].to_numpy().astype(float)
     np.testing.assert_array_equal(df["in_collision"].to_numpy(), ex.collide_self(lab.space.embed(q)))
     assert np.all((df["sdf"].to_numpy() < 0) == df["in_collision"].to_numpy())
+
+
+@pytest.mark.parametrize("system_id", ["sc3", "sc4", "mr", "wd", "ws"])
+def test_the_labeller_cross_checks_its_compiled_checker_with_python_fcl(system_id):
+    """Before labelling, each process's compiled checker is compared with python-fcl on
+    seeded configurations (with collisions among them): the real one passes for both
+    families; one whose obstacle verdicts are all "free" (what a corrupt numba cache did to
+    mr's dataset) or whose self verdicts are flipped is refused with a message naming it."""
+    from nscdf.collision import CompiledChecker
+    from nscdf.scdf.labelling import SystemLabeller, families
+
+    obstacle, _ = families(system_id)
+    for fam in (obstacle, "self"):
+        SystemLabeller(system_id, fam, 8).checker  # noqa: B018 (cross-checked on creation)
+
+    class AllFree(CompiledChecker):
+        def collide_obstacles(self, q, G):
+            return np.zeros((len(q), len(G)), dtype=bool)
+
+    class Flipped(CompiledChecker):
+        def collide_self(self, q):
+            return ~super().collide_self(q)
+
+    from nscdf.systems import get
+
+    lab = SystemLabeller(system_id, obstacle, 8)
+    with pytest.raises(RuntimeError, match=f"system {system_id}, family {obstacle}: the compiled "
+                                           "checker disagrees with python-fcl on [1-9]"):
+        lab.cross_check(AllFree(get(system_id), n_threads=1))
+    with pytest.raises(RuntimeError, match="corrupt numba cache"):
+        SystemLabeller(system_id, "self", 8).cross_check(Flipped(get(system_id), n_threads=1))

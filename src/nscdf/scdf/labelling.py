@@ -29,7 +29,11 @@ import numpy as np
 from nscdf.scdf.numerical import grid_points
 from nscdf.systems import get
 
-__all__ = ["FamilySpace", "SystemLabeller", "families", "family_space"]
+__all__ = ["CROSS_CHECK", "FamilySpace", "SystemLabeller", "families", "family_space"]
+
+#: (configurations, obstacles) of :meth:`SystemLabeller.cross_check`, and its seed
+CROSS_CHECK = (256, 4)
+CROSS_CHECK_SEED = 20261224
 
 
 def families(system_id: str) -> list[str]:
@@ -128,8 +132,39 @@ class SystemLabeller:
             if rest is not None and checker.collide_self(rest[None])[0]:
                 raise RuntimeError(f"system {self.system_id}: the rest configuration {rest} of "
                                    f"the other self_groups self-collides")
+            self.cross_check(checker)
             self._checker = checker
         return self._checker
+
+    def cross_check(self, checker) -> None:
+        """Compare ``checker``'s verdicts with python-fcl's (:class:`~nscdf.collision.
+        ExactChecker`) on :data:`CROSS_CHECK` seeded random configurations (against as
+        many sampled obstacles of the family, or self-collision) before it labels anything
+        in this process; RuntimeError naming the disagreement otherwise. The compiled
+        checker is tested equal to python-fcl, so a disagreement means its machine code is
+        not the one of its sources (a corrupt numba cache: a ``dvc repro`` once labelled
+        mr's obstacle dataset with another robot's kernel, without a single colliding row)."""
+        from nscdf.collision import ExactChecker
+
+        s = get(self.system_id)
+        n_q, n_obs = CROSS_CHECK
+        rng = np.random.default_rng(CROSS_CHECK_SEED)
+        q = self.space.embed(rng.uniform(self.lower, self.upper, size=(n_q, self.dof)))
+        exact = ExactChecker(s)
+        if self.family == "self":
+            got, want = checker.collide_self(q), exact.collide_self(q)
+        else:
+            G = s.sample_obstacles(n_obs, rng, self.obstacle_ranges)
+            got, want = checker.collide_obstacles(q, G), exact.collide_obstacles(q, G)
+        got, want = np.asarray(got, dtype=bool), np.asarray(want, dtype=bool)
+        bad = int(np.count_nonzero(got != want))
+        if got.shape != want.shape or bad:
+            raise RuntimeError(
+                f"system {self.system_id}, family {self.family}: the compiled checker disagrees "
+                f"with python-fcl on {bad} of {want.size} seeded verdicts ({int(got.sum())} "
+                f"against {int(want.sum())} in collision); its compiled code is not that of its "
+                f"sources (a corrupt numba cache? delete the package's __pycache__/*.nbi and "
+                f"*.nbc files and run again)")
 
     @property
     def grid_q(self) -> np.ndarray:
