@@ -98,10 +98,12 @@ def test_processes_compiling_overloads_at_once_keep_the_cache_consistent(tmp_pat
         for p in tmp_path.glob("ready-*"):
             p.unlink()
         procs = [subprocess.Popen([sys.executable, "-c", _WORKER, str(tmp_path), t,
-                                   str(len(_TYPES))], env=env, stdout=subprocess.PIPE, text=True)
+                                   str(len(_TYPES))], env=env, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True)
                  for t in _TYPES]
-        want = [p.communicate(timeout=240)[0].strip() for p in procs]
-        assert all(p.returncode == 0 for p in procs)
+        runs = [p.communicate(timeout=240) for p in procs]
+        assert all(p.returncode == 0 for p in procs), [err for _, err in runs]
+        want = [out.strip() for out, _ in runs]
         (index,) = (tmp_path / "cache").rglob("*.nbi")
         with open(index, "rb") as fh:
             pickle.load(fh)  # numba's version
@@ -110,9 +112,12 @@ def test_processes_compiling_overloads_at_once_keep_the_cache_consistent(tmp_pat
         assert len(set(overloads.values())) == len(_TYPES)
         check = ("import nscdf, sys, numpy as np; sys.path.insert(0, sys.argv[1]); import mod; "
                  f"print([str(mod.f(np.arange(5).astype(t))) for t in {_TYPES!r}]); "
-                 "print(sum(mod.f.stats.cache_misses.values()), sum(mod.f.stats.cache_hits.values())))")
-        out = subprocess.run([sys.executable, "-c", check, str(tmp_path)], env=env, text=True,
-                             capture_output=True, check=True).stdout.splitlines()
+                 "s = mod.f.stats; "
+                 "print(sum(s.cache_misses.values()), sum(s.cache_hits.values()))")
+        done = subprocess.run([sys.executable, "-c", check, str(tmp_path)], env=env, text=True,
+                              capture_output=True, timeout=240, check=False)
+        assert done.returncode == 0, done.stderr
+        out = done.stdout.splitlines()
         assert out[0] == str(want) and want[0] == "35.0"
         assert out[1] == f"0 {len(_TYPES)}"  # every overload loaded, none compiled
         if rnd == 0:  # the second round starts from an index that lists other processes' work
