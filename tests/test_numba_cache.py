@@ -86,8 +86,8 @@ def test_processes_compiling_overloads_at_once_keep_the_cache_consistent(tmp_pat
     the same moment could drop each other's index entries and leave an index naming one
     overload's key for a data file holding another's code (seen in this project: a dataset
     labelled by the wrong checker code). With ``nscdf`` imported, six processes compiling
-    six overloads at once leave an index with all six, each named by its key's digest, and a
-    fresh process loads each from the cache (nothing compiled) with the right result."""
+    six overloads at once leave an index with all six in distinct data files, and a fresh
+    process loads each from the cache (nothing compiled) with the right result."""
     import pickle
     import subprocess
     import sys
@@ -120,7 +120,7 @@ def test_processes_compiling_overloads_at_once_keep_the_cache_consistent(tmp_pat
         out = done.stdout.splitlines()
         assert out[0] == str(want) and want[0] == "35.0"
         assert out[1] == f"0 {len(_TYPES)}"  # every overload loaded, none compiled
-        if rnd == 0:  # the second round starts from an index that lists other processes' work
+        if rnd == 0:  # a second race, from an empty cache again
             for p in (tmp_path / "cache").rglob("*.nb?"):
                 p.unlink()
 
