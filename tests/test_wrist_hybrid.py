@@ -218,3 +218,86 @@ def test_rejected_hybrid_paths_are_repaired_in_the_proxy_roadmap(repair_counts):
     assert rejected_fixed < rejected_plain
     inner = fixed._backend.impl._inner
     assert inner._alive.sum() < plain.roadmap.n_balls  # ws balls were invalidated
+
+
+def test_one_call_wrist_query_answers_as_the_python_steps():
+    """With a learned ws field (numba small batches) the proxy planner has a one-call query,
+    and so the arm6 query is one compiled call too (``fused_wrist_query``: links, ws query,
+    the retry of step 3, lift): path, length, messages, collision-check counts, phases and
+    the ws result are those of the Python steps over the op-by-op ws query."""
+    from dataclasses import replace
+
+    import torch
+
+    from nscdf.bench.worlds import make_queries
+    from nscdf.learn.field import NeuralSCDF
+    from nscdf.learn.model import SCDFNet
+    from nscdf.plan.query import RoadmapGraph
+
+    world = World("arm6", [{"family": "box", "g": [0.45, 0.0, 0.25, 0.12, 0.25, 0.12]}])
+    torch.manual_seed(2)
+    obs = SCDFNet(3, 6, 128, mean=np.r_[0.0, 0.3, 0.0, 0.4, 0.0, 0.3, 0.15, 0.15, 0.15],
+                  std=np.r_[1.5, 1.0, 1.0, 0.3, 0.3, 0.3, 0.1, 0.1, 0.1])
+    slf = SCDFNet(3, 0, 32, mean=np.zeros(3), std=np.ones(3))
+    g = np.asarray(world.obstacles[0].g, dtype=float)[None]
+    pts = WS.sample_uniform(4000, np.random.default_rng(5))
+    with torch.no_grad():  # lift the random networks: positive on about 70 % of the box
+        obs.net[-1].weight *= 10.0
+        obs.net[-1].bias -= float(np.quantile(NeuralSCDF(obs, g, None)(pts), 0.3))
+        slf.net[-1].bias += 10.0
+    field = NeuralSCDF(obs, g, slf, margin=0.05)
+    kw = {"n_balls": 40, "seed": 1, "hybrid_vertices": 30, "bridge_time": 0.0, "rrt_time": 0.0,
+          "max_repairs": 2, "fold_field": False}
+    rng = np.random.default_rng(7)
+    queries = [tuple(q) for q in make_queries(A6, world, 12, rng)]
+    ends = _free_pairs(world, 8, rng, ws_colliding=True)  # ends the arm6 links must reach
+    queries += [(ends[i], queries[i][1]) for i in range(4)] + [
+        (queries[i][0], ends[4 + i]) for i in range(4)]
+    for name in ("pbrm_star", "pbrm"):
+        fused = Planner(name, A6, world, field=field, **kw)
+        plain = Planner(name, A6, world, field=field, roadmap=fused.roadmap,
+                        compiled_query=False, **kw)
+        hf, hp = fused._backend.impl, plain._backend.impl
+        assert hf._fused_entry is not None and hp._fused is None
+        answered = []
+        one_call = hf._plan_fused
+        hf._plan_fused = lambda *a, f=one_call, seen=answered: seen.append(f(*a)) or seen[-1]
+        for a, b in queries:
+            for checked in (False, True):
+                if checked:
+                    r1, r2 = hf.plan(a, b, checked_ends=True), hp.plan(a, b, checked_ends=True)
+                else:
+                    r1, r2 = fused.plan(a, b), plain.plan(a, b)
+                assert (r1.success, r1.message, r1.n_collision_checks) == (
+                    r2.success, r2.message, r2.n_collision_checks)
+                assert r1.fcl_collision_free == r2.fcl_collision_free
+                assert set(r1.phases_ms) == set(r2.phases_ms)
+                if r1.success:
+                    np.testing.assert_array_equal(r1.path, r2.path)
+                    assert r1.length == r2.length
+                    p1, p2 = hf.last_proxy_result, hp.last_proxy_result
+                    np.testing.assert_array_equal(p1.path, p2.path)
+                    np.testing.assert_array_equal(p1.corridor_centres, p2.corridor_centres)
+                    assert p1.n_collision_checks == p2.n_collision_checks
+                    assert r1.time_ms >= sum(v for k, v in r1.phases_ms.items() if k != "repair")
+        n_one = sum(r is not None for r in answered)
+        assert n_one >= len(queries), (name, n_one, len(answered))  # most answers in one call
+        assert hf._inner._alive.sum() == hp._inner._alive.sum()
+        # a ws roadmap without edges: ends the roadmap keeps apart fail in the one call as
+        # in the Python steps, after step 3 linked the ends ws found free by arm6 segments
+        e = fused.roadmap.edges.reshape(-1, 2)
+        bare = replace(fused.roadmap, edges=e[:0], edge_kinds=fused.roadmap.edge_kinds[:0],
+                       chain_ptr=None, chain_centres=None, chain_radii=None)
+        for inner in (hf._inner, hp._inner):
+            inner.graph = RoadmapGraph(bare)
+            inner._fused = inner._fused_arguments()
+        answered.clear()
+        failed = 0
+        for a, b in queries:
+            r1, r2 = hf.plan(a, b), hp.plan(a, b)
+            assert (r1.success, r1.message, r1.n_collision_checks, set(r1.phases_ms)) == (
+                r2.success, r2.message, r2.n_collision_checks, set(r2.phases_ms))
+            if r1.success:
+                np.testing.assert_array_equal(r1.path, r2.path)
+            failed += r1.message == "ws planner: no path between start and goal in the roadmap"
+        assert failed >= 3 and sum(r is not None for r in answered) >= failed

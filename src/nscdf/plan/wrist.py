@@ -45,9 +45,12 @@ import time
 import numpy as np
 from numba import njit
 
+from nscdf._boxed import box_args, compiled_entry
 from nscdf.collision import CompiledChecker
+from nscdf.collision.compiled import _rows_inside, _segments_kernel
+from nscdf.plan._fused import NO_PATH, _now, fused_query, monotonic_clock
 from nscdf.plan._kernels import nearest_keys, surface_targets
-from nscdf.plan.pbrm import HYBRID_ENTRY
+from nscdf.plan.pbrm import HYBRID_ENTRY, _plain_vector
 from nscdf.plan.result import PlanResult, failure
 from nscdf.systems.registry import System, get
 from nscdf.world import World
@@ -138,6 +141,195 @@ def _lift_join(p, start, goal, linked_start, linked_goal):
     return out[:c].copy(), length
 
 
+#: codes of :func:`fused_wrist_query` besides 0 (answered) and :data:`~nscdf.plan._fused.NO_PATH`
+_PYTHON = 1  # the query goes through WristHybridPlanner's Python steps from the start
+_START_UNLINKED, _GOAL_UNLINKED = 4, 5  # no checked segment links that end
+_LINK_CALL = 3  # _link_ends: a row or verdict that the Python steps must handle
+
+
+@njit(cache=True, nogil=True)
+def _link_ends(ends, modes, proxy_ends, linked, k, k_near, entry, centres, radii, alive,
+               proxy_checker, checker):
+    """Steps 1 and 2 of the module docstring for both query ends in compiled code, the same
+    arithmetic as :meth:`WristHybridPlanner._link` and the same verdicts as its validators.
+
+    Args:
+        ends: (2, D) full configurations.
+        modes: per end, 0: ``ends[i, :k]`` is passed as it is if the proxy's checker finds
+            it free (a one-state segment), else linked; 1: linked; 2: left as it is
+            (``proxy_ends[i]`` and ``linked[i]`` not touched).
+        proxy_ends, linked: (2, k) and (2,) outputs.
+        k, k_near, entry: the proxy's dimension, the candidates per linked end, the entry
+            fraction of :func:`~nscdf.plan._kernels.surface_targets`.
+        centres, radii, alive: the proxy roadmap.
+        proxy_checker, checker: the compiled checkers' kernel bundles
+            (:meth:`~nscdf.collision.CompiledChecker.kernel_bundle`) of the proxy's world
+            and the full system's.
+
+    Returns:
+        ``(code, segments checked)``: 0 done; 1 or 2 (end 0 or 1) no candidate segment
+        free (the other end may be unfinished); :data:`_LINK_CALL` a row outside the
+        checkers' limits or a checker error (the Python steps name it).
+    """
+    pres, pfm, pflo, pfhi, pG, pfam, pmodel, pmov, pfix, perr, plo, phi = proxy_checker
+    res, fm, flo, fhi, G, fam, model, mov, fix, err, lo, hi = checker
+    d = ends.shape[1]
+    m = centres.shape[0]
+    n_checks = 0
+    one = np.empty((1, k))
+    free1 = np.zeros(1, dtype=np.bool_)
+    dist = np.empty(m)
+    key = np.empty(m)
+    for i in range(2):
+        if modes[i] == 2:
+            continue
+        for j in range(k):
+            proxy_ends[i, j] = ends[i, j]
+            one[0, j] = ends[i, j]
+        linked[i] = False
+        if modes[i] == 0:
+            if not _rows_inside(one, one, plo, phi):
+                return _LINK_CALL, n_checks
+            free1[0] = False
+            _segments_kernel(one, one, pres, True, pfm, pflo, pfhi, pG, pfam, pmodel, pmov,
+                             pfix, perr, free1)
+            if perr[0]:
+                return _LINK_CALL, n_checks
+            if free1[0]:
+                continue
+        for c in range(m):  # WristHybridPlanner._link
+            acc = 0.0
+            for j in range(k):
+                x = centres[c, j] - one[0, j]
+                acc += x * x
+            dist[c] = math.sqrt(acc)
+            key[c] = dist[c] - radii[c] if alive[c] else np.inf
+        near = nearest_keys(key, min(k_near, m))
+        n = near.shape[0]
+        if n == 0:
+            return 1 + i, n_checks
+        _, targets = surface_targets(one[0], centres, np.maximum(radii, 0.0), dist, near, entry)
+        a = np.empty((n, d))
+        b = np.empty((n, d))
+        for s in range(n):
+            for j in range(d):
+                a[s, j] = ends[i, j]
+                b[s, j] = targets[s, j] if j < k else ends[i, j]
+        if not _rows_inside(a, b, lo, hi):
+            return _LINK_CALL, n_checks
+        free = np.zeros(n, dtype=np.bool_)
+        _segments_kernel(a, b, res, True, fm, flo, fhi, G, fam, model, mov, fix, err, free)
+        if err[0]:
+            return _LINK_CALL, n_checks
+        found = -1
+        for s in range(n):
+            if free[s]:
+                found = s
+                break
+        if found < 0:
+            return 1 + i, n_checks + n
+        n_checks += found + 1
+        for j in range(k):
+            proxy_ends[i, j] = targets[found, j]
+        linked[i] = True
+    return 0, n_checks
+
+
+@njit(cache=True, nogil=True)
+def fused_wrist_query(start, goal, checked, star, wrist, inner):
+    """:meth:`WristHybridPlanner.plan` in one compiled call: the ends' links
+    (:func:`_link_ends`), the proxy's one-call query (:func:`~nscdf.plan._fused.fused_query`,
+    again with the full robot's links where it fails as in step 3) and the lift
+    (:func:`_lift_join`); the same steps and arithmetic as the Python ones, without a
+    Python call between them.
+
+    Args:
+        start, goal: (D,) float64 full configurations.
+        checked: link both ends by checked segments (``checked_ends``).
+        star: the proxy planner's PBRM* (its ``star``).
+        wrist: boxed ``(k, k_near, entry, centres, radii, alive, proxy_checker, checker,
+            lower, upper, clock)`` (:func:`_link_ends`; the full system's limits;
+            :func:`~nscdf.plan._fused.monotonic_clock`).
+        inner: the proxy planner's boxed arguments of ``fused_query``.
+
+    Returns:
+        ``(code, path, length, proxy path, proxy length, corridor centres, corridor radii,
+        collision checks, proxy collision checks, times (7,))``: code 0 answered (times:
+        start, links done, the proxy query's five), :data:`~nscdf.plan._fused.NO_PATH`
+        the proxy planner's failure, :data:`_START_UNLINKED` / :data:`_GOAL_UNLINKED` an end
+        no checked segment links, :data:`_PYTHON` anything else (the Python steps answer it
+        from the start).
+    """
+    k, k_near, entry, centres, radii, alive, proxy_checker, checker, lower, upper, clock = wrist.args
+    clock, clock_buf, clock_id = clock
+    times = np.zeros(7)
+    times[0] = _now(clock, clock_buf, clock_id)
+    d = lower.shape[0]
+    empty = np.zeros((0, d))
+    empty_k = np.zeros((0, k))
+    empty_r = np.zeros(0)
+    if start.shape[0] != d or goal.shape[0] != d:
+        return _PYTHON, empty, 0.0, empty_k, 0.0, empty_k, empty_r, 0, 0, times
+    ends = np.empty((2, d))
+    for j in range(d):
+        xs, xg = start[j], goal[j]
+        if not (math.isfinite(xs) and math.isfinite(xg) and lower[j] <= xs <= upper[j]
+                and lower[j] <= xg <= upper[j]):
+            return _PYTHON, empty, 0.0, empty_k, 0.0, empty_k, empty_r, 0, 0, times
+        ends[0, j] = xs
+        ends[1, j] = xg
+    modes = np.full(2, 1 if checked else 0, dtype=np.int64)
+    proxy_ends = np.empty((2, k))
+    linked = np.zeros(2, dtype=np.bool_)
+    code, n_links = _link_ends(ends, modes, proxy_ends, linked, k, k_near, entry, centres,
+                               radii, alive, proxy_checker, checker)
+    n_checks = 2 + n_links
+    if code == _LINK_CALL:
+        return _PYTHON, empty, 0.0, empty_k, 0.0, empty_k, empty_r, 0, 0, times
+    if code:
+        return 3 + code, empty, 0.0, empty_k, 0.0, empty_k, empty_r, n_checks, 0, times
+    times[1] = _now(clock, clock_buf, clock_id)
+    icode, ipath, ilen, cc, cr, inc, it = fused_query(proxy_ends[0].copy(), proxy_ends[1].copy(),
+                                                      False, star, inner)
+    n_checks += inc
+    if icode == NO_PATH and not (linked[0] and linked[1]):
+        # step 3: the proxy could not link an end it found free; the full robot's links
+        retry = proxy_ends.copy()
+        again = linked.copy()
+        for i in range(2):
+            if not linked[i]:
+                modes[i] = 1
+                modes[1 - i] = 2
+                code, n_links = _link_ends(ends, modes, retry, again, k, k_near, entry,
+                                           centres, radii, alive, proxy_checker, checker)
+                n_checks += n_links
+                if code == _LINK_CALL:
+                    return _PYTHON, empty, 0.0, empty_k, 0.0, empty_k, empty_r, 0, 0, times
+                if code:  # not linked: that end stays as it was
+                    for j in range(k):
+                        retry[i, j] = proxy_ends[i, j]
+                    again[i] = False
+        changed = False
+        for i in range(2):
+            for j in range(k):
+                if retry[i, j] != proxy_ends[i, j]:
+                    changed = True
+        if changed:
+            linked = again
+            times[1] = _now(clock, clock_buf, clock_id)  # the first answer and the links: connect
+            icode, ipath, ilen, cc, cr, inc, it = fused_query(retry[0].copy(), retry[1].copy(),
+                                                              False, star, inner)
+            n_checks += inc
+    for j in range(5):
+        times[2 + j] = it[j]
+    if icode == NO_PATH:
+        return NO_PATH, empty, 0.0, empty_k, 0.0, empty_k, empty_r, n_checks, inc, times
+    if icode:
+        return _PYTHON, empty, 0.0, empty_k, 0.0, empty_k, empty_r, 0, 0, times
+    path, length = _lift_join(ipath, start, goal, linked[0], linked[1])
+    return 0, path, length, ipath, ilen, cc, cr, n_checks, inc, times
+
+
 class WristHybridPlanner:
     """PBRM / PBRM* of a system with a proxy, through a planner of the proxy (see the module
     docstring).
@@ -171,6 +363,24 @@ class WristHybridPlanner:
         self.segment_checker(q, q, True)  # the first calls' dispatch is offline work
         self._proxy_free(q[:, : self.k].copy(), q[:, : self.k].copy())
         _lift_join(q[:, : self.k].copy(), q[0], q[0], True, True)
+        # the query in one compiled call (fused_wrist_query) where the proxy planner has one
+        self._fused = None
+        self._fused_entry = None
+        inner = self._inner
+        proxy_bundle = CompiledChecker(proxy_planner.system, n_threads=1).kernel_bundle(
+            proxy_planner.world, resolution)
+        bundle = CompiledChecker(system, n_threads=1).kernel_bundle(world, resolution)
+        clock = monotonic_clock()
+        if (proxy_bundle is not None and bundle is not None and clock is not None
+                and inner._fused is not None and not inner.rrt_bridge_time > 0):
+            self._fused = box_args((
+                self.k, self.k_neighbors, HYBRID_ENTRY, inner._centres, inner._radii,
+                inner._alive, proxy_bundle, bundle,
+                np.ascontiguousarray(system.lower, dtype=float),
+                np.ascontiguousarray(system.upper, dtype=float), clock))
+            args = (q[0].copy(), q[0].copy(), False, inner.star, self._fused, inner._fused)
+            fused_wrist_query(*args)  # compiled (or loaded) here, offline
+            self._fused_entry = compiled_entry(fused_wrist_query, args)
 
     def invalidate(self, points: np.ndarray) -> int:
         """Roadmap repair (:meth:`nscdf.plan.PBRMPlanner.invalidate`) at the proxy
@@ -209,6 +419,11 @@ class WristHybridPlanner:
         linked by checked segments of the full robot even where the proxy is free (the
         repair of a rejected path)."""
         t0 = time.perf_counter()
+        if (self._fused_entry is not None and self._inner._fused is not None
+                and _plain_vector(start) and _plain_vector(goal)):
+            done = self._plan_fused(start, goal, bool(checked_ends), t0)
+            if done is not None:
+                return done
         start = np.asarray(start, dtype=float)
         goal = np.asarray(goal, dtype=float)
         ends = np.stack([start, goal])
@@ -268,6 +483,48 @@ class WristHybridPlanner:
         phases["lift"] = (t1 - t_link) * 1e3 - res.time_ms
         return PlanResult(success=True, path=path, length=float(length), time_ms=(t1 - t0) * 1e3,
                           phases_ms=phases, planner=self.name, n_collision_checks=n_checks)
+
+
+    def _plan_fused(self, start: np.ndarray, goal: np.ndarray, checked: bool,
+                    t0: float) -> PlanResult | None:
+        """:meth:`plan` in one compiled call (:func:`fused_wrist_query`); None when the
+        call leaves the query to the Python steps."""
+        inner = self._inner
+        (code, path, length, ipath, ilen, cc, cr, n_checks, inner_checks,
+         t) = self._fused_entry(start, goal, checked, inner.star, self._fused, inner._fused)
+        if code == _PYTHON:
+            return None
+        t1 = time.perf_counter()
+        proxy = self.proxy_planner.system.id
+        if code in (_START_UNLINKED, _GOAL_UNLINKED):
+            what = "start" if code == _START_UNLINKED else "goal"
+            return failure(self.name, self.system.dof, (t1 - t0) * 1e3,
+                           f"{what}: no checked segment of {self.system.id} reaches one of "
+                           f"the {self.k_neighbors} nearest vertices of the {proxy} roadmap",
+                           n_collision_checks=int(n_checks))
+        t_link, ti0, ti1, ti2, ti3, ti4 = t[1:].tolist()
+        connect = (t_link - t0 + ti1 - ti0) * 1e3
+        if code == NO_PATH:
+            self.last_proxy_result = failure(
+                inner.name, self.k, (ti2 - ti0) * 1e3,
+                "no path between start and goal in the roadmap",
+                phases_ms={"connect": (ti1 - ti0) * 1e3, "search": (ti2 - ti1) * 1e3},
+                n_collision_checks=int(inner_checks))
+            return failure(self.name, self.system.dof, (t1 - t0) * 1e3,
+                           f"{proxy} planner: no path between start and goal in the roadmap",
+                           n_collision_checks=int(n_checks), phases_ms={"connect": connect})
+        star = inner.star
+        shortcut = star and bool(inner.hybrid_shortcut or inner.corner_cuts)
+        inner_phases = {"connect": (ti1 - ti0) * 1e3, "search": (ti2 - ti1) * 1e3,
+                        "optimize": (ti3 - ti2) * 1e3 if star else 0.0,
+                        "shortcut": (ti4 - ti3) * 1e3 if shortcut else 0.0}
+        self.last_proxy_result = PlanResult(
+            success=True, path=ipath, length=float(ilen), time_ms=(ti4 - ti0) * 1e3,
+            phases_ms=inner_phases, planner=inner.name, corridor_centres=cc,
+            corridor_radii=cr, n_collision_checks=int(inner_checks))
+        phases = {**inner_phases, "connect": connect, "lift": (t1 - ti4) * 1e3}
+        return PlanResult(success=True, path=path, length=float(length), time_ms=(t1 - t0) * 1e3,
+                          phases_ms=phases, planner=self.name, n_collision_checks=int(n_checks))
 
 
 class WristBackend:
