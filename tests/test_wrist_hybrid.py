@@ -283,6 +283,7 @@ def test_one_call_wrist_query_answers_as_the_python_steps():
         n_one = sum(r is not None for r in answered)
         assert n_one >= len(queries), (name, n_one, len(answered))  # most answers in one call
         assert hf._inner._alive.sum() == hp._inner._alive.sum()
+        assert hf._inner._alive.sum() < fused.roadmap.n_balls  # repairs rebuilt ws's tables
         # a ws roadmap without edges: ends the roadmap keeps apart fail in the one call as
         # in the Python steps, after step 3 linked the ends ws found free by arm6 segments
         e = fused.roadmap.edges.reshape(-1, 2)
