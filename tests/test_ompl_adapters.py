@@ -176,6 +176,40 @@ def test_bad_inputs_raise_value_error(cls, prm2):
         plan(START2, np.array([0.5, 0.5]))
 
 
+def test_query_ends_are_checked_in_one_call_of_the_segment_form():
+    """With a segment form, a query's start and goal are checked as two one-state segments
+    in one call (the batch checker is not called; a bound compiled checker answers that in
+    microseconds); a colliding end is still named, for PRM and PRM*."""
+    states, motions = [], []
+
+    def valid(q):
+        states.append(q.copy())
+        return discs_valid(q)
+
+    def seg(a, b):
+        motions.append((a.copy(), b.copy()))
+        return discs_segments_valid(a, b)
+
+    prm = PRMBaseline(LO2, HI2, valid, segment_valid=seg)
+    prm.build(n_vertices=120, seed=5)
+    star = PRMStarBaseline(LO2, HI2, valid, seed=2, segment_valid=seg)
+    for plan, own_states in ((prm.plan, False), (lambda a, b: star.plan(a, b, time_limit=0.05), True)):
+        states.clear()
+        motions.clear()
+        r = plan(START2, GOAL2)
+        assert r.success
+        assert bool(states) == own_states  # OMPL's PRM* samples and checks states itself
+        a, b = motions[0]
+        np.testing.assert_array_equal(a, [START2, GOAL2])
+        np.testing.assert_array_equal(b, a)
+        states.clear()
+        with pytest.raises(ValueError, match="start in collision"):
+            plan(np.zeros(2), GOAL2)
+        with pytest.raises(ValueError, match="goal in collision"):
+            plan(START2, np.array([0.5, 0.5]))
+        assert not states
+
+
 def test_bad_construction_raises_value_error():
     with pytest.raises(ValueError, match="upper must exceed lower"):
         PRMBaseline(np.array([0.0, 1.0]), np.array([1.0, 1.0]), discs_valid)

@@ -602,19 +602,16 @@ def test_hybrid_checker_is_set_up_offline_not_in_the_first_query(sc3, sc3_pbrm, 
 
 
 @pytest.mark.parametrize("folded", [False, True])
-def test_one_call_query_answers_as_the_op_by_op_query(sc3, folded):
+def test_one_call_query_answers_as_the_op_by_op_query(sc3, folded, same_answer, drop_edges):
     """PBRM and PBRM* with a learned field (numba small batches; dense, or through the
     folded cells as ``fold_field`` makes them for a field with a box) and the compiled
     hybrid checker answer a query in one compiled call (nscdf.plan._fused): path, length,
     corridor, collision-check count and repairs are those of the op-by-op query, including
     queries it leaves to that query (its fall-backs) and after repairs rebuilt the tables."""
-    from dataclasses import replace
-
     import torch
 
     from nscdf.learn.field import NeuralSCDF
     from nscdf.learn.model import SCDFNet
-    from nscdf.plan.query import RoadmapGraph
 
     torch.manual_seed(0)
     obs = SCDFNet(3, 4, 128, mean=np.r_[0.0, 0.0, 0.9, 0.3, 0.2, 0.3, 0.08],
@@ -652,16 +649,10 @@ def test_one_call_query_answers_as_the_op_by_op_query(sc3, folded):
                         a, b, checked_ends=True)
                 else:  # the user's query: exact re-check and repairs
                     r1, r2 = fused.plan(a, b), plain.plan(a, b)
-                assert (r1.success, r1.message, r1.n_collision_checks) == (
-                    r2.success, r2.message, r2.n_collision_checks)
-                assert r1.fcl_collision_free == r2.fcl_collision_free
-                assert set(r1.phases_ms) == set(r2.phases_ms)
+                same_answer(r1, r2)
                 if r1.success:
-                    np.testing.assert_array_equal(r1.path, r2.path)
-                    assert r1.length == r2.length
                     np.testing.assert_array_equal(r1.corridor_centres, r2.corridor_centres)
                     np.testing.assert_array_equal(r1.corridor_radii, r2.corridor_radii)
-                    assert r1.time_ms >= sum(v for k, v in r1.phases_ms.items() if k != "repair")
         n_one = sum(r is not None for r in answered)
         assert n_one >= 8, (name, n_one, len(answered))  # most queries in one call
         # the call checks start and goal itself: a bad one is named as op by op; inputs it
@@ -692,20 +683,12 @@ def test_one_call_query_answers_as_the_op_by_op_query(sc3, folded):
         assert impl._alive.sum() < rm.n_balls  # repairs rebuilt the tables on the way
         # a roadmap without edges: linked ends it keeps apart fail in the one call as
         # they do op by op
-        e = rm.edges.reshape(-1, 2)
-        bare = replace(rm, edges=e[:0], edge_kinds=rm.edge_kinds[:0], chain_ptr=None,
-                       chain_centres=None, chain_radii=None)
-        for p in (impl, plain._backend.impl):
-            p.graph = RoadmapGraph(bare)
-            p._fused = p._fused_arguments()
+        drop_edges(rm, impl, plain._backend.impl)
         answered.clear()
         failed = 0
         for a, b in queries:
             r1, r2 = impl.plan(a, b), plain._backend.impl.plan(a, b)
-            assert (r1.success, r1.message, r1.n_collision_checks, set(r1.phases_ms)) == (
-                r2.success, r2.message, r2.n_collision_checks, set(r2.phases_ms))
-            if r1.success:
-                np.testing.assert_array_equal(r1.path, r2.path)
+            same_answer(r1, r2)
             failed += r1.message == "no path between start and goal in the roadmap"
         assert failed >= 3 and sum(r is not None for r in answered) >= failed
     assert left["pbrm_star"] >= 1  # and some left to the op-by-op query (conic runs, ...)

@@ -220,19 +220,16 @@ def test_rejected_hybrid_paths_are_repaired_in_the_proxy_roadmap(repair_counts):
     assert inner._alive.sum() < plain.roadmap.n_balls  # ws balls were invalidated
 
 
-def test_one_call_wrist_query_answers_as_the_python_steps():
+def test_one_call_wrist_query_answers_as_the_python_steps(same_answer, drop_edges):
     """With a learned ws field (numba small batches) the proxy planner has a one-call query,
     and so the arm6 query is one compiled call too (``fused_wrist_query``: links, ws query,
     the retry of step 3, lift): path, length, messages, collision-check counts, phases and
     the ws result are those of the Python steps over the op-by-op ws query."""
-    from dataclasses import replace
-
     import torch
 
     from nscdf.bench.worlds import make_queries
     from nscdf.learn.field import NeuralSCDF
     from nscdf.learn.model import SCDFNet
-    from nscdf.plan.query import RoadmapGraph
 
     world = World("arm6", [{"family": "box", "g": [0.45, 0.0, 0.25, 0.12, 0.25, 0.12]}])
     torch.manual_seed(2)
@@ -268,37 +265,23 @@ def test_one_call_wrist_query_answers_as_the_python_steps():
                     r1, r2 = hf.plan(a, b, checked_ends=True), hp.plan(a, b, checked_ends=True)
                 else:
                     r1, r2 = fused.plan(a, b), plain.plan(a, b)
-                assert (r1.success, r1.message, r1.n_collision_checks) == (
-                    r2.success, r2.message, r2.n_collision_checks)
-                assert r1.fcl_collision_free == r2.fcl_collision_free
-                assert set(r1.phases_ms) == set(r2.phases_ms)
+                same_answer(r1, r2)
                 if r1.success:
-                    np.testing.assert_array_equal(r1.path, r2.path)
-                    assert r1.length == r2.length
                     p1, p2 = hf.last_proxy_result, hp.last_proxy_result
                     np.testing.assert_array_equal(p1.path, p2.path)
                     np.testing.assert_array_equal(p1.corridor_centres, p2.corridor_centres)
                     assert p1.n_collision_checks == p2.n_collision_checks
-                    assert r1.time_ms >= sum(v for k, v in r1.phases_ms.items() if k != "repair")
         n_one = sum(r is not None for r in answered)
         assert n_one >= len(queries), (name, n_one, len(answered))  # most answers in one call
         assert hf._inner._alive.sum() == hp._inner._alive.sum()
         assert hf._inner._alive.sum() < fused.roadmap.n_balls  # repairs rebuilt ws's tables
         # a ws roadmap without edges: ends the roadmap keeps apart fail in the one call as
         # in the Python steps, after step 3 linked the ends ws found free by arm6 segments
-        e = fused.roadmap.edges.reshape(-1, 2)
-        bare = replace(fused.roadmap, edges=e[:0], edge_kinds=fused.roadmap.edge_kinds[:0],
-                       chain_ptr=None, chain_centres=None, chain_radii=None)
-        for inner in (hf._inner, hp._inner):
-            inner.graph = RoadmapGraph(bare)
-            inner._fused = inner._fused_arguments()
+        drop_edges(fused.roadmap, hf._inner, hp._inner)
         answered.clear()
         failed = 0
         for a, b in queries:
             r1, r2 = hf.plan(a, b), hp.plan(a, b)
-            assert (r1.success, r1.message, r1.n_collision_checks, set(r1.phases_ms)) == (
-                r2.success, r2.message, r2.n_collision_checks, set(r2.phases_ms))
-            if r1.success:
-                np.testing.assert_array_equal(r1.path, r2.path)
+            same_answer(r1, r2)
             failed += r1.message == "ws planner: no path between start and goal in the roadmap"
         assert failed >= 3 and sum(r is not None for r in answered) >= failed

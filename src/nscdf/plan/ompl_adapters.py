@@ -306,8 +306,7 @@ class _Space:
             raise ValueError(f"segment_valid returned shape {out.shape} for {len(a)} motions")
         return out
 
-    def check_query_state(self, name: str, q) -> np.ndarray:
-        """Validate a start/goal: shape (D,), finite, inside limits, collision-free."""
+    def _check_shape_and_limits(self, name: str, q) -> np.ndarray:
         q = np.asarray(q, dtype=float)
         if q.shape != (self.dim,):
             raise ValueError(f"{name} must have shape ({self.dim},), got {q.shape}")
@@ -316,9 +315,28 @@ class _Space:
         outside = np.flatnonzero((q < self.lower) | (q > self.upper))
         if outside.size:
             raise ValueError(f"{name} is outside the joint limits at joints {outside.tolist()}")
-        if not self.valid(q[None])[0]:
-            raise ValueError(f"{name} in collision: {q.tolist()}")
         return q
+
+    def check_query(self, start, goal) -> tuple[np.ndarray, np.ndarray]:
+        """Validate a start and a goal: shape (D,), finite, inside limits, collision-free,
+        both ends' collisions in one checker call: the segment form's
+        (two one-state segments; a bound compiled checker answers them in microseconds,
+        where its batch ``in_collision`` pays its input checks and set-up per call, about
+        0.1 ms) when there is one, else ``is_valid`` on both states at once."""
+        start = self._check_shape_and_limits("start", start)
+        goal = self._check_shape_and_limits("goal", goal)
+        q = np.stack([start, goal])
+        if self.segment_valid is not None:
+            self.n_checks += 2
+            ok = np.asarray(self.segment_valid(q, q.copy()), dtype=bool).reshape(-1)
+            if ok.shape != (2,):
+                raise ValueError(f"segment_valid returned shape {ok.shape} for 2 segments")
+        else:
+            ok = self.valid(q)
+        for name, q_, free in (("start", start, ok[0]), ("goal", goal, ok[1])):
+            if not free:
+                raise ValueError(f"{name} in collision: {q_.tolist()}")
+        return start, goal
 
 
 def _ms(t0: float) -> float:
@@ -541,8 +559,7 @@ class PRMBaseline(_Baseline):
             raise RuntimeError("call build() before plan()")
         t0 = time.perf_counter()
         checks0 = self._space.n_checks
-        start = self._space.check_query_state("start", start)
-        goal = self._space.check_query_state("goal", goal)
+        start, goal = self._space.check_query(start, goal)
         phases = {"validate": _ms(t0)}
 
         def fail(msg: str) -> PlanResult:
@@ -629,8 +646,7 @@ class PRMBaseline(_Baseline):
             raise RuntimeError("call build() before plan_ompl_solve()")
         t0 = time.perf_counter()
         checks0 = self._space.n_checks
-        start = self._space.check_query_state("start", start)
-        goal = self._space.check_query_state("goal", goal)
+        start, goal = self._space.check_query(start, goal)
         phases = {"validate": _ms(t0)}
         t1 = time.perf_counter()
         self._planner.clearQuery()
@@ -694,8 +710,7 @@ class PRMStarBaseline(_Baseline):
             raise ValueError("time_limit must be a positive number of seconds")
         t0 = time.perf_counter()
         checks0 = self._space.n_checks
-        start = self._space.check_query_state("start", start)
-        goal = self._space.check_query_state("goal", goal)
+        start, goal = self._space.check_query(start, goal)
         phases = {"validate": _ms(t0)}
 
         t1 = time.perf_counter()
