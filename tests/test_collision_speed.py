@@ -265,6 +265,13 @@ def test_compiled_segments_equal_densified_exact_checks(sid):
     np.testing.assert_array_equal(valid(a, b), want)
     np.testing.assert_array_equal(valid(a, b, first_only=True), first)
     np.testing.assert_array_equal(valid(a[:20].tolist(), a[:20].tolist()), one)
+    # arrays the compiled entry point does not take as they are: the checked path, the same
+    ro = b.copy()
+    ro.flags.writeable = False
+    np.testing.assert_array_equal(valid(np.asfortranarray(a), ro), want)
+    np.testing.assert_array_equal(valid(a[::2], b[::2]), want[::2])
+    with pytest.raises(ValueError, match=f"expects shape \\(B, {s.dof}\\)"):
+        valid(a[:, :-1].copy(), b[:, :-1].copy())
     bad = a[:3].copy()
     bad[1, 0] = s.upper[0] + 0.1
     with pytest.raises(ValueError, match="outside its limits"):

@@ -53,6 +53,7 @@ import os
 import numpy as np
 from numba import njit
 
+from nscdf._boxed import box_args, compiled_entry
 from nscdf.collision.batched import _pool, check_obstacle_vectors
 from nscdf.collision.bounds import link_capsule, motion_coefficients
 from nscdf.collision.primitives import VERTICAL_TOL
@@ -1038,6 +1039,32 @@ def _segments_kernel(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robo
                  _seg_workspace(M, rows, D))
 
 
+@njit(cache=True, nogil=True)
+def _segments_bound(A, Bq, first_only, bound):
+    """:func:`_segments_kernel` with one world's arguments boxed once
+    (:func:`nscdf._boxed.box_args` of :meth:`CompiledChecker.kernel_bundle`'s tuple; from
+    Python, typing and unboxing the 33 arrays of a model tuple on every call took about
+    11 us): ``(code, free)``, code 0 checked, 1 a row outside the limits with the
+    checker's tolerance or of another dimension (not checked), 2 the kernel's error flag
+    set."""
+    res, fmask, flo, fhi, G, family, M, robot, fixed_hit, err, lo, hi = bound.args
+    free = np.zeros(A.shape[0], dtype=np.bool_)
+    if A.shape[1] != lo.shape[0] or not _rows_inside(A, Bq, lo, hi):
+        return 1, free
+    _segments_kernel(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robot, fixed_hit,
+                     err, free)
+    return (2 if err[0] else 0), free
+
+
+def _plain_rows(x) -> bool:
+    """Whether ``x`` has the exact type of :func:`_segments_bound`'s entry point: a 2-D
+    float64 array, C-contiguous, aligned and writeable."""
+    if type(x) is not np.ndarray or x.dtype != np.float64 or x.ndim != 2:
+        return False
+    f = x.flags
+    return f.c_contiguous and f.aligned and f.writeable
+
+
 @njit(**_JIT)
 def _segments_ws(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robot, fixed_hit, err, free, sw):
     """:func:`_segments_kernel` with its scratch ``sw`` (:func:`_seg_workspace`; a segment
@@ -1518,17 +1545,25 @@ class CompiledChecker:
         if bound is None:
             return lambda a, b, first_only=False: self.segments_valid(a, b, world, resolution, first_only)
         G, err, fixed, (fmask, flo, fhi), (lo, hi), res = bound
-        dof, family, model, moving = self.system.dof, self._family, self._model, self._moving_links
+        boxed = box_args((res, fmask, flo, fhi, G, self._family, self._model,
+                          self._moving_links, fixed, err, lo, hi))
+        entry = []  # the compiled overload's entry point (past numba's dispatch), once known
 
         def valid(a, b, first_only: bool = False) -> np.ndarray:
-            if (type(a) is not np.ndarray or type(b) is not np.ndarray or a.dtype != np.float64
-                    or b.dtype != np.float64 or a.ndim != 2 or a.shape != b.shape
-                    or a.shape[1] != dof or not _rows_inside(a, b, lo, hi)):
+            if not (_plain_rows(a) and _plain_rows(b) and a.shape == b.shape):
                 return self.segments_valid(a, b, world, resolution, first_only)
-            free = np.zeros(len(a), dtype=np.bool_)
-            _segments_kernel(a, b, res, bool(first_only), fmask, flo, fhi, G, family, model,
-                             moving, fixed, err, free)
-            self._raise_on(err)
+            args = (a, b, bool(first_only), boxed)
+            if entry:
+                code, free = entry[0](*args)
+            else:
+                code, free = _segments_bound(*args)
+                e = compiled_entry(_segments_bound, args)
+                if e is not None:
+                    entry.append(e)
+            if code == 1:  # outside the limits or of another dimension: named there
+                return self.segments_valid(a, b, world, resolution, first_only)
+            if code == 2:
+                self._raise_on(err)
             return free
 
         return valid
