@@ -318,14 +318,23 @@ class _Space:
         return q
 
     def check_query(self, start, goal) -> tuple[np.ndarray, np.ndarray]:
-        """Validate a start and a goal: shape (D,), finite, inside limits, collision-free,
-        both ends' collisions in one checker call: the segment form's
-        (two one-state segments; a bound compiled checker answers them in microseconds,
-        where its batch ``in_collision`` pays its input checks and set-up per call, about
-        0.1 ms) when there is one, else ``is_valid`` on both states at once."""
-        start = self._check_shape_and_limits("start", start)
-        goal = self._check_shape_and_limits("goal", goal)
-        q = np.stack([start, goal])
+        """Validate a start and a goal: shape (D,), finite, inside limits, collision-free.
+        Two (D,) arrays are checked in one pass (the messages come from the per-end checks
+        when something is wrong), and both ends' collisions in one checker call: the segment
+        form's (two one-state segments; a bound compiled checker answers them in
+        microseconds, where its batch ``in_collision`` pays its input checks and set-up per
+        call, about 0.1 ms) when there is one, else ``is_valid`` on both states at once."""
+        q = np.empty((2, self.dim))
+        if not (type(start) is np.ndarray and type(goal) is np.ndarray
+                and start.shape == goal.shape == (self.dim,)):
+            q[0] = self._check_shape_and_limits("start", start)
+            q[1] = self._check_shape_and_limits("goal", goal)
+        else:
+            q[0], q[1] = start, goal
+            if not ((q >= self.lower) & (q <= self.upper)).all():  # NaN fails both
+                self._check_shape_and_limits("start", q[0])  # names the problem
+                self._check_shape_and_limits("goal", q[1])
+        start, goal = q[0], q[1]
         if self.segment_valid is not None:
             self.n_checks += 2
             ok = np.asarray(self.segment_valid(q, q.copy()), dtype=bool).reshape(-1)
