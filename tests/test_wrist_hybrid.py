@@ -220,6 +220,7 @@ def test_rejected_hybrid_paths_are_repaired_in_the_proxy_roadmap(repair_counts):
     assert inner._alive.sum() < plain.roadmap.n_balls  # ws balls were invalidated
 
 
+@pytest.mark.slow  # on empty numba caches its ws field, ws query and arm6 call compile for 4-7 min
 def test_one_call_wrist_query_answers_as_the_python_steps(same_answer, drop_edges):
     """With a learned ws field (numba small batches) the proxy planner has a one-call query,
     and so the arm6 query is one compiled call too (``fused_wrist_query``: links, ws query,
