@@ -4,6 +4,7 @@ the Appendix E corridor program. Everything is seeded and runs on exact analytic
 from __future__ import annotations
 
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -859,6 +860,7 @@ def test_query_kernels_match_numpy():
 
     from nscdf.plan._kernels import (
         ball_scan,
+        ball_scan_into,
         best_pair,
         checked_runs,
         distinct_consecutive,
@@ -883,6 +885,14 @@ def test_query_kernels_match_numpy():
         np.testing.assert_allclose(dist, np.linalg.norm(c - q, axis=1), rtol=1e-12)
         want = np.flatnonzero((np.linalg.norm(c - q, axis=1) < r + rad - 1e-6) & alive & (rad > 0))
         np.testing.assert_array_equal(links, want)
+        # each ball's squared distance summed in coordinate order, as ball by ball: same bits
+        seq = [math.sqrt(sum((x * x for x in c[i] - q), np.float64(0.0))) for i in range(m)]
+        np.testing.assert_array_equal(dist, np.array(seq, dtype=float))
+        into_d, into_l = np.full(m, np.nan), np.full(m, -1, dtype=np.int64)  # the rows a caller keeps
+        n = ball_scan_into(np.ascontiguousarray(c.T), rad, alive, q, r, 1e-6, into_d, into_l)
+        np.testing.assert_array_equal(into_d, dist)
+        np.testing.assert_array_equal(into_l[:n], links)
+        assert (into_l[n:] == -1).all()
         ids = rng.choice(m, min(m, k), replace=False) if m else np.zeros(0, dtype=np.int64)
         a, b = surface_targets(q, c, rad, dist, ids, 0.9)  # hybrid ends' checked segments
         u = (q - c[ids]) / np.maximum(dist[ids], 1e-12)[:, None]

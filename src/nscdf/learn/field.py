@@ -62,7 +62,7 @@ from nscdf.learn.folded import (
 )
 from nscdf.learn.margin import MarginCalibration, calibrate_margin
 from nscdf.learn.model import SCDFNet, yaw_features
-from nscdf.plan._kernels import ball_scan, nearest_keys
+from nscdf.plan._kernels import ball_scan_into, nearest_keys
 
 __all__ = ["MarginCalibration", "NeuralSCDF", "SignedDistanceField", "calibrate_margin"]
 
@@ -759,11 +759,12 @@ def _nb_lazy_links(ends, fv, table, cand, n_cand, deferred, w, bound, centres, r
 
 
 @njit(cache=True, nogil=True)
-def _nb_connect(ends, lower, upper, centres, radii, alive, k, tol, checked, trace, margin, eps,
-                max_steps, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two, fz):
+def _nb_connect(ends, lower, upper, centres, centres_t, radii, alive, k, tol, checked, trace,
+                margin, eps, max_steps, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two, fz):
     """The connect step of a PBRM query (:meth:`NeuralSCDF.connect_ends`) in one call:
     the field at both ends, their effective radii (field - margin, capped by the joint
-    box), the roadmap balls each end's ball intersects (:func:`nscdf.plan._kernels.ball_scan`)
+    box), the roadmap balls each end's ball intersects (:func:`nscdf.plan._kernels.ball_scan_into`
+    over ``centres_t``, the (D, m) transpose of ``centres``)
     and, for an end that intersects none, its ``k`` nearest candidates: for an end of
     positive radius the live centres, whose segments are sphere traced (:func:`_nb_trace`,
     both ends in one batch, unless ``trace`` is False: the caller's lazy search then traces
@@ -786,7 +787,7 @@ def _nb_connect(ends, lower, upper, centres, radii, alive, k, tol, checked, trac
         for j in range(d):
             r = min(r, ends[i, j] - lower[j], upper[j] - ends[i, j])
         r_end[i] = r
-    dist = np.zeros((2, m))
+    dist = np.empty((2, m))
     links = np.zeros((2, m), dtype=np.int64)
     n_links = np.full(2, -1, dtype=np.int64)
     kk = min(k, m)
@@ -796,11 +797,10 @@ def _nb_connect(ends, lower, upper, centres, radii, alive, k, tol, checked, trac
     hybrid = np.empty(2, dtype=np.bool_)
     for i in range(2):
         hybrid[i] = checked or not r_end[i] > 0
-        di, li = ball_scan(centres, radii, alive, ends[i], 0.0 if hybrid[i] else r_end[i], tol)
-        dist[i] = di
-        n_links[i] = li.shape[0]
-        links[i, : li.shape[0]] = li
-        if li.shape[0] == 0 and kk > 0:
+        di = dist[i]
+        n_links[i] = ball_scan_into(centres_t, radii, alive, ends[i],
+                                    0.0 if hybrid[i] else r_end[i], tol, di, links[i])
+        if n_links[i] == 0 and kk > 0:
             key = np.empty(m)
             for j in range(m):
                 if not alive[j]:
@@ -1156,6 +1156,7 @@ class NeuralSCDF:
         max_steps: int,
         checked: bool = False,
         trace: bool = True,
+        centres_t: np.ndarray | None = None,
     ) -> tuple | None:
         """Compiled connect step of a PBRM query (the optional fast path of
         :meth:`nscdf.plan.PBRMPlanner.plan`): field values and effective radii of the two
@@ -1173,6 +1174,8 @@ class NeuralSCDF:
             checked: both ends are hybrid (linked by the caller's conventional checker).
             trace: trace the candidates' segments; False leaves ``free`` empty (the
                 planner's lazy link search traces the few it needs).
+            centres_t: ``centres`` transposed, (D, m) in C order, if the caller keeps it
+                (the planner does: its roadmap is fixed); made here otherwise.
 
         Returns:
             ``(values, radii, dist, links, n_links, tried, n_tried, free, n_evals)`` as
@@ -1184,9 +1187,11 @@ class NeuralSCDF:
         ends = np.ascontiguousarray(ends, dtype=np.float64)
         if ends.shape != (2, self.dim):
             raise ValueError(f"ends must have shape (2, {self.dim}), got {ends.shape}")
+        if centres_t is None:
+            centres_t = np.ascontiguousarray(np.asarray(centres).T)
         return _nb_connect(
             ends, np.ascontiguousarray(lower, dtype=np.float64),
-            np.ascontiguousarray(upper, dtype=np.float64), centres, radii, alive, int(k),
+            np.ascontiguousarray(upper, dtype=np.float64), centres, centres_t, radii, alive, int(k),
             float(tol), bool(checked), bool(trace), self.margin, float(eps), int(max_steps),
             *self._kernel_nets, self._kernel_fold,
         )

@@ -113,13 +113,14 @@ def fused_query(start, goal, checked, star, static):
             ``(margin, shrink, lens_tol, pull_tol, pull_sweeps, pull_check, pull_relax,
             hybrid_short, corner_passes, corner_fraction, corner_min_excess, corner_full,
             k, tol, entry, ball, segment, eps, max_steps, torch_threshold, step_fraction, chain_eps,
-            max_balls, lower, upper, centres, radii, alive, table, pred, cover, adj_ptr,
+            max_balls, lower, upper, centres, centres_t, radii, alive, table, pred, cover, adj_ptr,
             adj_v, adj_e, edge_alive, chain_ptr, chain_c, chain_r, checker, clock, nets)``:
             PBRM* shortens its checked path pieces (``hybrid_shortcut``) and cuts its
             corners (``corner_cuts`` passes, 0: none; ``corner_full``: a corner is dropped
             first where it can be); neighbours, overlap tolerance,
             ``HYBRID_ENTRY`` and the join codes; sphere tracing and the batch size from which the field's
-            wrappers leave numba; ``trace_chains``' defaults; limits, roadmap, all-pairs
+            wrappers leave numba; ``trace_chains``' defaults; limits, roadmap (with its
+            centres transposed, (D, m), for :func:`~nscdf.plan._kernels.ball_scan_into`), all-pairs
             distances and predecessors; the stored chains (``optimise_corridor``); the
             compiled checker's bound world
             (:meth:`nscdf.collision.CompiledChecker.kernel_bundle`); :func:`monotonic_clock`;
@@ -136,7 +137,7 @@ def fused_query(start, goal, checked, star, static):
     (margin, shrink, lens_tol, pull_tol, pull_sweeps, pull_check, pull_relax, hybrid_short,
      corner_passes, corner_frac, corner_min, corner_full, k, tol, entry, ball,
      segment, eps, max_steps, torch_threshold, step_fraction, chain_eps, max_balls, lower, upper, centres,
-     radii, alive, table, pred, cover, adj_ptr, adj_v, adj_e, edge_alive, chain_ptr, chain_c,
+     centres_t, radii, alive, table, pred, cover, adj_ptr, adj_v, adj_e, edge_alive, chain_ptr, chain_c,
      chain_r, checker, clock, nets) = static.args
     res, fmask, flo, fhi, G, family, model, moving, fixed_hit, err, lo_tol, hi_tol = checker
     clock, clock_buf, clock_id = clock
@@ -161,7 +162,7 @@ def fused_query(start, goal, checked, star, static):
     if m == 0 or 2 * k >= torch_threshold:
         return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
     fv, r_ends, dist, links, n_links, tried, n_tried, _, _ = _nb_connect(
-        ends, lower, upper, centres, radii, alive, k, tol, checked, False, margin, eps,
+        ends, lower, upper, centres, centres_t, radii, alive, k, tol, checked, False, margin, eps,
         max_steps, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42,
         two, fz)
     n_checks = 2
@@ -434,3 +435,42 @@ def fused_query(start, goal, checked, star, static):
         n_checks += n_c
     times[4] = _now(clock, clock_buf, clock_id)
     return 0, path, length, cc, cr, n_checks, times
+
+
+@njit(cache=True, nogil=True)
+def fused_query_packed(start, goal, checked, star, static):
+    """:func:`fused_query` for a caller in Python: its four arrays in one.
+
+    Returns:
+        ``(code, buf, length, K, n, collision checks)``: ``buf`` holds the path (K, D), the
+        corridor centres (n, D), their radii (n,) and the five times, in that order, flat
+        (float64). numba boxes each returned array on its own, about 1 us apiece: four of
+        them took 4.5-5 us against 1.4-1.9 us for one (session script), which is part of
+        a query's time (it ends with the answer in Python).
+    """
+    code, path, length, cc, cr, n_checks, times = fused_query(start, goal, checked, star, static)
+    K, D = path.shape
+    n, Dc = cc.shape
+    buf = np.empty(K * D + n * Dc + n + 5)
+    p = 0
+    for i in range(K):
+        for j in range(D):
+            buf[p] = path[i, j]
+            p += 1
+    for i in range(n):
+        for j in range(Dc):
+            buf[p] = cc[i, j]
+            p += 1
+    for i in range(n):
+        buf[p] = cr[i]
+        p += 1
+    for i in range(5):
+        buf[p + i] = times[i]
+    return code, buf, length, K, n, n_checks
+
+
+def unpack(buf: np.ndarray, K: int, n: int, dim: int) -> tuple:
+    """``(path (K, dim), corridor centres (n, dim), radii (n,), times (5,))``: views of
+    :func:`fused_query_packed`'s buffer."""
+    a, b = K * dim, (K + n) * dim
+    return (buf[:a].reshape(K, dim), buf[a:b].reshape(n, dim), buf[b : b + n], buf[b + n :])

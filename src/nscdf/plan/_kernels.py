@@ -18,27 +18,46 @@ from numba import njit
 
 
 @njit(cache=True, nogil=True)
+def ball_scan_into(centres_t, radii, alive, q, r, tol, dist, links):
+    """:func:`ball_scan` into ``dist`` (m,) and ``links`` (m,) (the first entries; returns
+    their number), from the centres transposed: ``centres_t`` (D, m), C order. The squared
+    distances then accumulate coordinate by coordinate over contiguous rows, which LLVM
+    vectorises across the balls (each ball's sum in the same order as before, so the same
+    bits), and the square roots run as one vectorised loop: wd's 750 roadmap vertices in
+    1.6 us against 3.0-4.9 us for the former loop, ball by ball with its square root and
+    test (in compiled code, warm; session script)."""
+    d, m = centres_t.shape
+    for i in range(m):
+        dist[i] = 0.0
+    for k in range(d):
+        qk = q[k]
+        for i in range(m):
+            x = centres_t[k, i] - qk
+            dist[i] += x * x
+    for i in range(m):
+        dist[i] = np.sqrt(dist[i])
+    n = 0
+    for i in range(m):
+        if alive[i] and radii[i] > 0 and dist[i] < r + radii[i] - tol:
+            links[n] = i
+            n += 1
+    return n
+
+
+@njit(cache=True, nogil=True)
 def ball_scan(centres, radii, alive, q, r, tol):
     """Distances from ``q`` to every centre, and the live balls of positive radius that
-    intersect ``B(q, r)`` (``|c_i - q| < r + r_i - tol``), in index order.
+    intersect ``B(q, r)`` (``|c_i - q| < r + r_i - tol``), in index order
+    (:func:`ball_scan_into` of the transposed centres, which a caller scanning one roadmap
+    many times keeps).
 
     Returns:
         ``(dist (m,), links (L,) int64)``.
     """
-    m, d = centres.shape
+    m = centres.shape[0]
     dist = np.empty(m)
     links = np.empty(m, dtype=np.int64)
-    n = 0
-    for i in range(m):
-        s = 0.0
-        for k in range(d):
-            x = centres[i, k] - q[k]
-            s += x * x
-        di = np.sqrt(s)
-        dist[i] = di
-        if alive[i] and radii[i] > 0 and di < r + radii[i] - tol:
-            links[n] = i
-            n += 1
+    n = ball_scan_into(np.ascontiguousarray(centres.T), radii, alive, q, r, tol, dist, links)
     return dist, links[:n]
 
 

@@ -278,6 +278,7 @@ class PBRMPlanner:
         self.search = search if (search == "astar" or self.graph.has_apsp) else "astar"
         self.corridor = CorridorSolver(corridor_backend, pull_tol=corridor_gap)
         self._centres = roadmap.centres
+        self._centres_t = np.ascontiguousarray(self._centres.T)  # the connect step's scans
         self._radii = roadmap.radii
         self._alive = np.ones(roadmap.n_balls, dtype=bool)  # False: invalidated ball
         self._edge_alive = np.ones(len(roadmap.edges.reshape(-1, 2)), dtype=bool)
@@ -307,9 +308,10 @@ class PBRMPlanner:
             return None
         nets = kernel_args()
         # (imported here: nscdf.learn.field imports this package)
-        from nscdf.plan._fused import fused_query, make_static, monotonic_clock
+        from nscdf.plan._fused import fused_query_packed, make_static, monotonic_clock, unpack
 
-        self._fused_query = fused_query
+        self._fused_query = fused_query_packed
+        self._fused_unpack = unpack
         self._fused_entry = None  # its entry point, found after the first call
         clock = monotonic_clock()
         if nets is None or clock is None:
@@ -324,7 +326,8 @@ class PBRMPlanner:
             self.corner_full,
             self.k_neighbors, OVERLAP_TOL, HYBRID_ENTRY, _BALL, _SEGMENT,
             self.trace_eps, self.trace_max_steps, int(torch_threshold), 0.9, 1e-4, 64,
-            self.lower, self.upper, self._centres, self._radii, self._alive, self.graph.dist,
+            self.lower, self.upper, self._centres, self._centres_t, self._radii, self._alive,
+            self.graph.dist,
             self.graph.pred, self.cover_segments, *adj, self._edge_alive, *chains,
             tuple(self._fused_checker), clock, tuple(nets)))
 
@@ -335,13 +338,17 @@ class PBRMPlanner:
         op-by-op query (which names a bad input)."""
         args = (start, goal, checked, star, self._fused)
         if self._fused_entry is not None:  # the compiled overload, past numba's dispatch
-            code, path, length, c, r, n_checks, t = self._fused_entry(*args)
+            code, buf, length, K, n, n_checks = self._fused_entry(*args)
         else:
-            code, path, length, c, r, n_checks, t = self._fused_query(*args)
+            code, buf, length, K, n, n_checks = self._fused_query(*args)
             self._fused_entry = compiled_entry(self._fused_query, args)
+        path, c, r, t = self._fused_unpack(buf, K, n, self.dim)
+        # the query's time ends here, with its answer in Python (as the OMPL baselines'):
+        # the phases are read inside the call; returning and unpacking cost 2-3 us
+        t_end = time.perf_counter()
         if code == 2 and not self.rrt_bridge_time > 0:  # what the op-by-op query returns
             t1, t2 = float(t[1]), float(t[2])
-            return failure("pbrm_star" if star else "pbrm", self.dim, (t2 - t0) * 1e3,
+            return failure("pbrm_star" if star else "pbrm", self.dim, (t_end - t0) * 1e3,
                            "no path between start and goal in the roadmap",
                            phases_ms={"connect": (t1 - t0) * 1e3, "search": (t2 - t1) * 1e3},
                            n_collision_checks=int(n_checks))
@@ -353,7 +360,7 @@ class PBRMPlanner:
                   "shortcut": (t4 - t3) * 1e3 if star and (self.hybrid_shortcut or self.corner_cuts)
                   else 0.0}
         return PlanResult(
-            success=True, path=path, length=float(length), time_ms=(t4 - t0) * 1e3,
+            success=True, path=path, length=float(length), time_ms=(t_end - t0) * 1e3,
             phases_ms=phases, planner="pbrm_star" if star else "pbrm", corridor_centres=c,
             corridor_radii=r, n_collision_checks=int(n_checks),
         )
@@ -385,7 +392,8 @@ class PBRMPlanner:
             if self._connect_ends is not None:  # both ends at the largest ball's centre
                 self._connect_ends(np.vstack([c, c]), self.lower, self.upper, self._centres,
                                    self._radii, self._alive, self.k_neighbors, OVERLAP_TOL,
-                                   self.trace_eps, self.trace_max_steps)
+                                   self.trace_eps, self.trace_max_steps,
+                                   centres_t=self._centres_t)
             if self._trace_links_compiled is not None:  # the lazy search's tracer
                 self._trace_links_compiled(c, self.field(c), np.zeros(1, dtype=np.int64),
                                            np.array([i]), self._centres, self._radii,
@@ -677,7 +685,7 @@ class PBRMPlanner:
             fused = self._connect_ends(
                 ends, self.lower, self.upper, self._centres, self._radii, self._alive,
                 self.k_neighbors, OVERLAP_TOL, self.trace_eps, self.trace_max_steps,
-                checked=checked_ends, trace=not lazy)
+                checked=checked_ends, trace=not lazy, centres_t=self._centres_t)
         if fused is not None:
             fv, r_ends = fused[0].tolist(), fused[1].tolist()
         else:
