@@ -344,7 +344,8 @@ class PBRMPlanner:
             self._fused_entry = compiled_entry(self._fused_query, args)
         path, c, r, t = self._fused_unpack(buf, K, n, self.dim)
         # the query's time ends here, with its answer in Python (as the OMPL baselines'):
-        # the phases are read inside the call; returning and unpacking cost 2-3 us
+        # the phases are read inside the call; returning and unpacking cost 2-3 us warm
+        # and about 18 us cold, after other work (docs/design.md)
         t_end = time.perf_counter()
         if code == 2 and not self.rrt_bridge_time > 0:  # what the op-by-op query returns
             t1, t2 = float(t[1]), float(t[2])
