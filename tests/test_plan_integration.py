@@ -678,6 +678,19 @@ def test_one_call_query_answers_as_the_op_by_op_query(sc3, folded, same_answer, 
             assert (r1.success, r1.n_collision_checks) == (r2.success, r2.n_collision_checks)
             if r1.success:
                 np.testing.assert_array_equal(r1.path, r2.path)
+        # the answer is copied out of the planner's buffer (a later query leaves it as it
+        # was); a buffer too short for it grows and the query is answered again
+        solved = [(a, b) for a, b in queries if impl.plan(a, b).success][:2]
+        first = impl.plan(*solved[0])
+        kept = first.path.copy(), first.corridor_centres.copy(), first.corridor_radii.copy()
+        impl._fused_out = np.empty(2)
+        n_before = len(answered)
+        again = impl.plan(*solved[1])
+        assert answered[n_before] is not None and impl._fused_out.size > 2  # grown
+        same_answer(again, plain._backend.impl.plan(*solved[1]))
+        for x, y in zip((first.path, first.corridor_centres, first.corridor_radii), kept):
+            np.testing.assert_array_equal(x, y)
+            assert not np.shares_memory(x, impl._fused_out)
         left[name] = len(answered) - n_one
         assert impl._alive.sum() == plain._backend.impl._alive.sum()
         assert impl._alive.sum() < rm.n_balls  # repairs rebuilt the tables on the way

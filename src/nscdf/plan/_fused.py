@@ -46,6 +46,7 @@ from nscdf.plan.corner import _corner_cut_kernel
 FALLBACK = 1  # the code of a query the planner answers op by op
 NO_PATH = 2  # linked ends that the roadmap keeps apart (times: start, connect, search)
 BAD_INPUT = 3  # a start or goal of the wrong shape, not finite or outside the limits
+GROW = 4  # the caller's buffer cannot hold the answer (:func:`fused_query_into`)
 
 
 @intrinsic
@@ -438,39 +439,45 @@ def fused_query(start, goal, checked, star, static):
 
 
 @njit(cache=True, nogil=True)
-def fused_query_packed(start, goal, checked, star, static):
-    """:func:`fused_query` for a caller in Python: its four arrays in one.
+def fused_query_into(start, goal, checked, star, io):
+    """:func:`fused_query` for a caller in Python: its arrays written into the caller's
+    buffer, its numbers returned.
+
+    numba boxes each array it returns (a memory-info object, the array object): with the
+    caches as the benchmark leaves them (a query after python-fcl's re-check of a path), the
+    time from the call's last clock reading to the answer in Python fell from 14-18 us
+    (one packed array returned and sliced) to 10-12 us (numbers returned, the caller's
+    buffer copied and sliced), wd, paired in one process (docs/design.md).
+
+    Args:
+        start, goal, checked, star: as :func:`fused_query`.
+        io: :class:`FusedStatic` of ``(static, out)``: :func:`fused_query`'s fixed
+            arguments and a float64 buffer.
 
     Returns:
-        ``(code, buf, length, K, n, collision checks)``: ``buf`` holds the path (K, D), the
-        corridor centres (n, D), their radii (n,) and the five times, in that order, flat
-        (float64). numba boxes each returned array on its own, about 1 us apiece: four of
-        them took 4.5-5 us against 1.4-1.9 us for one (session script), which is part of
-        a query's time (it ends with the answer in Python).
+        ``(code, length, K, n, collision checks, t0, t1, t2, t3, t4)`` (code and times as
+        :func:`fused_query`'s); ``out`` then holds the path (K, D), the corridor centres
+        (n, D) and their radii (n,), flat, in that order. Code :data:`GROW` (nothing
+        written) when ``out`` is shorter than ``K D + n (D + 1)``: the caller makes a
+        larger one and asks again.
     """
+    static, out = io.args
     code, path, length, cc, cr, n_checks, times = fused_query(start, goal, checked, star, static)
     K, D = path.shape
     n, Dc = cc.shape
-    buf = np.empty(K * D + n * Dc + n + 5)
-    p = 0
-    for i in range(K):
-        for j in range(D):
-            buf[p] = path[i, j]
+    if K * D + n * Dc + n > out.shape[0]:
+        code = GROW
+    else:
+        p = 0
+        for i in range(K):
+            for j in range(D):
+                out[p] = path[i, j]
+                p += 1
+        for i in range(n):
+            for j in range(Dc):
+                out[p] = cc[i, j]
+                p += 1
+        for i in range(n):
+            out[p] = cr[i]
             p += 1
-    for i in range(n):
-        for j in range(Dc):
-            buf[p] = cc[i, j]
-            p += 1
-    for i in range(n):
-        buf[p] = cr[i]
-        p += 1
-    for i in range(5):
-        buf[p + i] = times[i]
-    return code, buf, length, K, n, n_checks
-
-
-def unpack(buf: np.ndarray, K: int, n: int, dim: int) -> tuple:
-    """``(path (K, dim), corridor centres (n, dim), radii (n,), times (5,))``: views of
-    :func:`fused_query_packed`'s buffer."""
-    a, b = K * dim, (K + n) * dim
-    return (buf[:a].reshape(K, dim), buf[a:b].reshape(n, dim), buf[b : b + n], buf[b + n :])
+    return code, length, K, n, n_checks, times[0], times[1], times[2], times[3], times[4]

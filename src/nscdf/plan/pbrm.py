@@ -308,11 +308,14 @@ class PBRMPlanner:
             return None
         nets = kernel_args()
         # (imported here: nscdf.learn.field imports this package)
-        from nscdf.plan._fused import fused_query_packed, make_static, monotonic_clock, unpack
+        from nscdf.plan._fused import GROW, fused_query_into, make_static, monotonic_clock
 
-        self._fused_query = fused_query_packed
-        self._fused_unpack = unpack
+        self._fused_query, self._fused_grow, self._make_static = fused_query_into, GROW, make_static
         self._fused_entry = None  # its entry point, found after the first call
+        # (these arguments, the answer's buffer, their box), made on first use
+        self._fused_io: tuple | None = None
+        if getattr(self, "_fused_out", None) is None:  # path and corridor: 1,024 rows in 3-D
+            self._fused_out = np.empty(4096)
         clock = monotonic_clock()
         if nets is None or clock is None:
             return None
@@ -336,26 +339,33 @@ class PBRMPlanner:
         """The query in one compiled call (:mod:`nscdf.plan._fused`), which also checks
         ``start`` and ``goal`` ((D,) float64 arrays); None when the call leaves it to the
         op-by-op query (which names a bad input)."""
-        args = (start, goal, checked, star, self._fused)
+        io, out = self._fused_io, self._fused_out
+        if io is None or io[0] is not self._fused or io[1] is not out:  # (a repair, a new buffer)
+            io = self._fused_io = (self._fused, out, self._make_static((self._fused, out)))
+        args = (start, goal, checked, star, io[2])
         if self._fused_entry is not None:  # the compiled overload, past numba's dispatch
-            code, buf, length, K, n, n_checks = self._fused_entry(*args)
+            code, length, K, n, n_checks, _, t1, t2, t3, t4 = self._fused_entry(*args)
         else:
-            code, buf, length, K, n, n_checks = self._fused_query(*args)
+            code, length, K, n, n_checks, _, t1, t2, t3, t4 = self._fused_query(*args)
             self._fused_entry = compiled_entry(self._fused_query, args)
-        path, c, r, t = self._fused_unpack(buf, K, n, self.dim)
+        if code == self._fused_grow:  # (answered again: that time counts)
+            self._fused_out = np.empty(2 * (K + n) * (self.dim + 1))
+            return self._plan_fused(start, goal, star, checked, t0)
+        if code == 0:  # the answer, copied out of the planner's buffer
+            a, b = K * self.dim, (K + n) * self.dim
+            out = out[: b + n].copy()
+            path, c, r = out[:a].reshape(K, self.dim), out[a:b].reshape(n, self.dim), out[b:]
         # the query's time ends here, with its answer in Python (as the OMPL baselines'):
-        # the phases are read inside the call; returning and unpacking cost 2-3 us warm
-        # and about 18 us cold, after other work (docs/design.md)
+        # the phases are read inside the call; from its last reading to here takes about
+        # 2 us warm and 10-12 us cold, after other work (docs/design.md)
         t_end = time.perf_counter()
         if code == 2 and not self.rrt_bridge_time > 0:  # what the op-by-op query returns
-            t1, t2 = float(t[1]), float(t[2])
             return failure("pbrm_star" if star else "pbrm", self.dim, (t_end - t0) * 1e3,
                            "no path between start and goal in the roadmap",
                            phases_ms={"connect": (t1 - t0) * 1e3, "search": (t2 - t1) * 1e3},
                            n_collision_checks=int(n_checks))
         if code:
             return None
-        t1, t2, t3, t4 = t[1:].tolist()
         phases = {"connect": (t1 - t0) * 1e3, "search": (t2 - t1) * 1e3,
                   "optimize": (t3 - t2) * 1e3 if star else 0.0,
                   "shortcut": (t4 - t3) * 1e3 if star and (self.hybrid_shortcut or self.corner_cuts)
