@@ -680,8 +680,13 @@ def test_one_call_query_answers_as_the_op_by_op_query(sc3, folded, same_answer, 
                 np.testing.assert_array_equal(r1.path, r2.path)
         # the answer is copied out of the planner's buffer (a later query leaves it as it
         # was); a buffer too short for it grows and the query is answered again
-        solved = [(a, b) for a, b in queries if impl.plan(a, b).success][:2]
-        first = impl.plan(*solved[0])
+        solved = []  # queries the one call answers with a path
+        for a, b in queries:
+            n_before = len(answered)
+            if impl.plan(a, b).success and answered[n_before] is not None:
+                solved.append((a, b))
+        assert len(solved) >= 2
+        first, buf = impl.plan(*solved[0]), impl._fused_out
         kept = first.path.copy(), first.corridor_centres.copy(), first.corridor_radii.copy()
         impl._fused_out = np.empty(2)
         n_before = len(answered)
@@ -690,7 +695,7 @@ def test_one_call_query_answers_as_the_op_by_op_query(sc3, folded, same_answer, 
         same_answer(again, plain._backend.impl.plan(*solved[1]))
         for x, y in zip((first.path, first.corridor_centres, first.corridor_radii), kept):
             np.testing.assert_array_equal(x, y)
-            assert not np.shares_memory(x, impl._fused_out)
+            assert not np.shares_memory(x, buf) and not np.shares_memory(x, impl._fused_out)
         left[name] = len(answered) - n_one
         assert impl._alive.sum() == plain._backend.impl._alive.sum()
         assert impl._alive.sum() < rm.n_balls  # repairs rebuilt the tables on the way
