@@ -53,7 +53,8 @@ import os
 import numpy as np
 from numba import njit
 
-from nscdf._boxed import box_args, compiled_entry
+from nscdf._boxed import box_borrowed, compiled_entry
+from nscdf._stack import empty1, zeros1, zeros2, zeros3
 from nscdf.collision.batched import _pool, check_obstacle_vectors
 from nscdf.collision.bounds import link_capsule, motion_coefficients
 from nscdf.collision.primitives import VERTICAL_TOL
@@ -518,9 +519,10 @@ def _make_kernel(family_id: int, certified: bool):
         motion over the segment (see :func:`_certify`): work an earlier row proves
         unnecessary is skipped.
 
-        The scratch arrays are allocated here, about 2 us per call: passed in by a caller
-        checking many segments they would save that but make every row slower (arguments
-        may alias, so loads are not hoisted; docs/design.md)."""
+        The scratch arrays live in this call's stack frame (:mod:`nscdf._stack`): from the
+        heap they cost about 2 us per call, and passed in by a caller checking many segments
+        they made every row slower (arguments may alias, so loads are not hoisted;
+        docs/design.md)."""
         family = family_id
         (jpar, jchild, jtype, jR, jT, jax, jq, root, lc, lrad, lps, lpe,
          K, pl, pR, pT, S, pbound, _, other, sa, sb, Aq, cq, ce0, ced, crad, cinv, lbc, lbh, pid,
@@ -530,21 +532,22 @@ def _make_kernel(family_id: int, certified: bool):
         N = G.shape[0]
         L = lc.shape[0]
         P = K.shape[0]
-        jv = np.zeros(J)
-        LR = np.zeros((L, 3, 3))
-        Lt = np.zeros((L, 3))
+        jv = zeros1(J, np.float64)
+        LR = zeros3(L, 3, 3, np.float64)
+        Lt = zeros2(L, 3, np.float64)
         for a in range(3):
             LR[root, a, a] = 1.0
-        cw = np.zeros((L, 3))
-        capw = np.zeros((L, 6))
-        W = np.zeros((P, 12))
-        have = np.zeros(P, dtype=np.bool_)
+        cw = zeros2(L, 3, np.float64)
+        capw = zeros2(L, 6, np.float64)
+        W = zeros2(P, 12, np.float64)
+        have = zeros1(P, np.bool_)
         # obstacle columns: centre, bounding radius, half extents (boxes)
-        hits = np.zeros(N, dtype=np.bool_)
-        near = np.zeros(N)
-        cand = np.zeros(N, dtype=np.int64)
-        gx, gy, gz, gr = np.zeros(N), np.zeros(N), np.zeros(N), np.zeros(N)
-        ghx, ghy, ghz = np.zeros(N), np.zeros(N), np.zeros(N)
+        hits = zeros1(N, np.bool_)
+        near = zeros1(N, np.float64)
+        cand = zeros1(N, np.int64)
+        gx, gy, gz, gr = (zeros1(N, np.float64), zeros1(N, np.float64), zeros1(N, np.float64),
+                          zeros1(N, np.float64))
+        ghx, ghy, ghz = zeros1(N, np.float64), zeros1(N, np.float64), zeros1(N, np.float64)
         for n in range(N):
             if family == 0:
                 gx[n], gy[n], gz[n], gr[n] = G[n, 0], G[n, 1], G[n, 2], G[n, 3]
@@ -578,10 +581,10 @@ def _make_kernel(family_id: int, certified: bool):
         ca_cross = ca and family == 2 and N == 1
         U = (NP + (R if family != 2 else R * O)) if ca else 0
         ms = B - 1  # the segment's steps
-        cert = np.zeros((U, B if ca else 0), dtype=np.bool_)
-        cnt = np.zeros(B if ca else 0, dtype=np.int64)
-        capd = np.zeros(L, dtype=np.bool_)  # capsules computed at this row (certified motion)
-        vu = np.empty(U)
+        cert = zeros2(U, B if ca else 0, np.bool_)
+        cnt = zeros1(B if ca else 0, np.int64)
+        capd = zeros1(L, np.bool_)  # capsules computed at this row (certified motion)
+        vu = empty1(U, np.float64)
         if ca:
             for m in range(NP):
                 vu[m] = vpair[m]
@@ -596,8 +599,8 @@ def _make_kernel(family_id: int, certified: bool):
             whole = U if N == 0 or (ca_obs if family != 2 else ca_cross) else -1
         else:
             whole = -1
-        fixw = np.zeros(NW, dtype=np.uint64)  # decided obstacles as mask words
-        hitw = np.zeros(NW, dtype=np.uint64)
+        fixw = zeros1(NW, np.uint64)  # decided obstacles as mask words
+        hitw = zeros1(NW, np.uint64)
         for n in range(N):
             if fixed_hit[n]:
                 fixw[n // 64] |= np.uint64(1) << np.uint64(n % 64)
@@ -1014,6 +1017,16 @@ def _seg_workspace(M, rows, D):
             np.empty(NP), np.empty(L))
 
 
+@njit(inline="always", **_JIT)
+def _seg_workspace_stack(M, rows, D):
+    """:func:`_seg_workspace` in the frame of the function it is inlined into
+    (:mod:`nscdf._stack`: only at a function's top level, never in a loop)."""
+    J, NP, L = M[22].shape[0], M[31].shape[0], M[32].shape[0]
+    return (zeros2(rows, D, np.float64), empty1(rows, np.bool_), zeros2(rows, 1, np.bool_),
+            empty1(rows, np.int64), zeros1(rows, np.bool_), empty1(rows, np.int64),
+            empty1(J, np.float64), empty1(NP, np.float64), empty1(L, np.float64))
+
+
 @njit(**_JIT)
 def _segments_kernel(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robot, fixed_hit, err, free):
     """``free[k]``: every state of segment ``A[k] -> Bq[k]`` at ``t = i / m``, ``i = 0..m``,
@@ -1036,13 +1049,13 @@ def _segments_kernel(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robo
             L2 += (Bq[k, d] - A[k, d]) ** 2
         rows = max(rows, max(1, math.ceil(math.sqrt(L2) / res)) + 1)
     _segments_ws(A, Bq, res, first_only, fmask, flo, fhi, G, family, M, robot, fixed_hit, err, free,
-                 _seg_workspace(M, rows, D))
+                 _seg_workspace_stack(M, rows, D))
 
 
 @njit(cache=True, nogil=True)
 def _segments_bound(A, Bq, first_only, bound):
     """:func:`_segments_kernel` with one world's arguments boxed once
-    (:func:`nscdf._boxed.box_args` of :meth:`CompiledChecker.kernel_bundle`'s tuple; from
+    (:func:`nscdf._boxed.box_borrowed` of :meth:`CompiledChecker.kernel_bundle`'s tuple; from
     Python, typing and unboxing the 33 arrays of a model tuple on every call took about
     11 us): ``(code, free)``, code 0 checked, 1 a row outside the limits with the
     checker's tolerance or of another dimension (not checked), 2 the kernel's error flag
@@ -1168,7 +1181,7 @@ def _shortcut_kernel(P, res, fmask, flo, fhi, G, family, M, robot, fixed_hit, er
         for d in range(D):
             L2 += (P[k + 1, d] - P[k, d]) ** 2
         total += math.sqrt(L2)
-    sw = _seg_workspace(M, math.ceil(total / res) + 2, D)
+    sw = _seg_workspace_stack(M, math.ceil(total / res) + 2, D)
     A = np.empty((max(n - 2, 1), D))
     B = np.empty((max(n - 2, 1), D))
     free = np.zeros(max(n - 2, 1), dtype=np.bool_)
@@ -1545,8 +1558,8 @@ class CompiledChecker:
         if bound is None:
             return lambda a, b, first_only=False: self.segments_valid(a, b, world, resolution, first_only)
         G, err, fixed, (fmask, flo, fhi), (lo, hi), res = bound
-        boxed = box_args((res, fmask, flo, fhi, G, self._family, self._model,
-                          self._moving_links, fixed, err, lo, hi))
+        boxed = box_borrowed((res, fmask, flo, fhi, G, self._family, self._model,
+                              self._moving_links, fixed, err, lo, hi))
         entry = []  # the compiled overload's entry point (past numba's dispatch), once known
 
         def valid(a, b, first_only: bool = False) -> np.ndarray:

@@ -60,7 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from nscdf._boxed import ArgsBox, box_args
+from nscdf._boxed import ArgsBox, box_borrowed
 
 __all__ = ["FoldedComponent", "FoldedGroup", "fold_component", "folded_min", "folded_values", "group_components"]
 
@@ -686,7 +686,7 @@ def _pool(n: int) -> ThreadPoolExecutor:
 
 def pack_groups(groups: list[FoldedGroup], dense: tuple[bool, bool]) -> ArgsBox:
     """The groups as one tuple of flat arrays for :func:`fold_rows_min`, held by the
-    compiled side (:func:`nscdf._boxed.box_args`: a call unboxes one object, not 23
+    compiled side (:func:`nscdf._boxed.box_borrowed`: a call unboxes one object, not 23
     arrays): ``(n_groups,
     dense (2,) bool, dim_ptr, dims, lo, hi, width, k, stride, n_cells, x_base, comp_ptr,
     n1, n2, n3, o1, o2, o3, a1, b2, b3, ow, w4u, b4, vlo, vlin, lin_base, feature width, 1 +
@@ -714,7 +714,7 @@ def pack_groups(groups: list[FoldedGroup], dense: tuple[bool, bool]) -> ArgsBox:
     dim_ptr = np.concatenate([[0], np.cumsum([len(g.dims) for g in grids])])
     x_base = np.concatenate([[0], np.cumsum([len(grp.n1) for grp in groups])])[:-1]
     comp_ptr = np.concatenate([[0], np.cumsum([len(grp.b4) for grp in groups])])
-    return box_args((
+    return box_borrowed((
         len(groups), np.array(dense, dtype=np.bool_), i64([dim_ptr]), i64([g.dims for g in grids]),
         f64([g.lo for g in grids]), f64([g.hi for g in grids]), f64([g.width for g in grids]),
         i64([g.k for g in grids]), i64([g.stride for g in grids]),

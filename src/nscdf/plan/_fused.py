@@ -29,7 +29,7 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-from nscdf._boxed import ArgsBox, box_args
+from nscdf._boxed import ArgsBox, box_borrowed
 from nscdf.collision.compiled import _rows_inside, _segments_kernel, _shortcut_kernel
 from nscdf.learn.field import _nb_chains, _nb_connect, _nb_lazy_links
 from nscdf.plan._kernels import (
@@ -95,7 +95,7 @@ def _now(clock, buf, clock_id):
 FusedStatic = ArgsBox
 
 #: :class:`FusedStatic` of the tuple ``args`` (see :func:`fused_query`)
-make_static = box_args
+make_static = box_borrowed
 
 
 @njit(cache=True, nogil=True)

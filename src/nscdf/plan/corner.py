@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
-from nscdf.collision.compiled import _rows_inside, _seg_workspace, _segments_ws
+from nscdf.collision.compiled import _rows_inside, _seg_workspace_stack, _segments_ws
 from nscdf.plan.result import check_corner_cut, corner_cut
 
 __all__ = ["compiled_corner_cut", "corner_cut_validator"]
@@ -41,7 +41,7 @@ def _corner_cut_kernel(P, passes, frac, min_excess, full, res, fmask, flo, fhi, 
         for d in range(D):
             L2 += (P[i + 1, d] - P[i, d]) ** 2
         longest = max(longest, math.sqrt(L2))
-    sw = _seg_workspace(M, math.ceil(2.0 * longest / res) + 2, D)
+    sw = _seg_workspace_stack(M, math.ceil(2.0 * longest / res) + 2, D)
     for _ in range(passes):
         if n < 3:
             break
