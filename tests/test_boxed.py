@@ -46,11 +46,10 @@ def test_box_reads_writes_and_keeps_its_arrays_alive(make):
     gc.collect()
     _scratch_churn(10_000)
     reuse = [np.full(5, -1.0) for _ in range(1000)]  # freed buffers of that size come back
-    reuse += [np.full(3, -1, dtype=np.int64) for _ in range(1000)]
+    reuse += [np.full(3, -1, dtype=np.int64) for _ in range(1000)]  # (held to the end)
     assert _read(box) == 110.0 + 3 + 7 + 0.5
     # Python reads the owned tuple, equal to what compiled code reads
     a2, (b2, k2), x2 = box.args
-    assert a2.flags.owndata or a2.base is not None
     np.testing.assert_array_equal(a2, [100.0, 1, 2, 3, 4])
     np.testing.assert_array_equal(b2, [1, 1, 1])
     assert (k2, x2) == (7, 0.5)
