@@ -570,9 +570,9 @@ def _make_kernel(family_id: int, certified: bool):
                 blo[n, 0], blo[n, 1], blo[n, 2] = gx[n] - hx, gy[n] - hy, gz[n] - hz
                 bhi[n, 0], bhi[n, 1], bhi[n, 2] = gx[n] + hx, gy[n] + hy, gz[n] + hz
             mleft, mright, m0, minv = _interval_masks(blo, bhi, nb, 1e-9)
-        else:
-            mleft = mright = np.zeros((3, 1, 1), dtype=np.uint64)
-            m0, minv = np.zeros(3), np.ones(3)
+        else:  # unused placeholders, on the stack (four heap arrays per call before)
+            mleft = mright = zeros3(3, 1, 1, np.uint64)
+            m0, minv = zeros1(3, np.float64), zeros1(3, np.float64)
         # certified motion (segments): units are the self pairs, then the links against the
         # obstacles (sphere and box families, without interval masks) or mr's robot pairs
         ca = certified and sidx.shape[0] > 0 and mode == _IN_COLLISION

@@ -51,6 +51,7 @@ import scipy.linalg
 import torch
 from numba import njit
 
+from nscdf._stack import empty1, zeros1
 from nscdf.learn.folded import (
     FoldedGroup,
     empty_pack,
@@ -794,14 +795,14 @@ def _nb_connect(ends, lower, upper, centres, centres_t, radii, alive, k, tol, ch
     tried = np.zeros((2, max(kk, 0)), dtype=np.int64)
     n_tried = np.zeros(2, dtype=np.int64)
     free = np.zeros(0, dtype=np.bool_)
-    hybrid = np.empty(2, dtype=np.bool_)
+    hybrid = zeros1(2, np.bool_)  # scratch on the stack (nscdf._stack)
+    key = empty1(m, np.float64)
     for i in range(2):
         hybrid[i] = checked or not r_end[i] > 0
         di = dist[i]
         n_links[i] = ball_scan_into(centres_t, radii, alive, ends[i],
                                     0.0 if hybrid[i] else r_end[i], tol, di, links[i])
         if n_links[i] == 0 and kk > 0:
-            key = np.empty(m)
             for j in range(m):
                 if not alive[j]:
                     key[j] = np.inf

@@ -30,6 +30,7 @@ from numba import njit, types
 from numba.extending import intrinsic
 
 from nscdf._boxed import ArgsBox, box_borrowed
+from nscdf._stack import empty1, zeros1, zeros2
 from nscdf.collision.compiled import _rows_inside, _segments_kernel, _shortcut_kernel
 from nscdf.learn.field import _nb_chains, _nb_connect, _nb_lazy_links
 from nscdf.plan._kernels import (
@@ -88,6 +89,18 @@ def _now(clock, buf, clock_id):
     return buf[0] + buf[1] * 1e-9
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _times(t):
+    """The five clock readings of :func:`fused_query` as numbers (``t`` is stack memory)."""
+    return t[0], t[1], t[2], t[3], t[4]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _early(code, d, length, n_checks, t):
+    """:func:`fused_query`'s result without a path (``code`` not 0)."""
+    return code, np.zeros((0, d)), length, np.zeros((0, d)), np.zeros(0), n_checks, _times(t)
+
+
 #: a planner's fixed arguments of :func:`fused_query` (one tuple, ``args``), held by the
 #: compiled side: a call unboxes one object (about 0.6 us) instead of each of the 60 arrays
 #: and numbers (about 6 us as one tuple, 15 us as separate arguments); the arrays are
@@ -130,8 +143,8 @@ def fused_query(start, goal, checked, star, static):
 
     Returns:
         ``(code, path, length, corridor centres, corridor radii, collision checks,
-        times (5,))``: code 0 answered (times: start, connect, search, optimize and shortcut
-        ends), 1 answer the query op by op, 2 both ends linked and no roadmap path between
+        times)``, the times a tuple of five clock readings: code 0 answered (times: start,
+        connect, search, optimize and shortcut ends), 1 answer the query op by op, 2 both ends linked and no roadmap path between
         them (the planner's failure unless it bridges components online), 3 a bad start or
         goal (:data:`BAD_INPUT`).
     """
@@ -143,32 +156,31 @@ def fused_query(start, goal, checked, star, static):
     res, fmask, flo, fhi, G, family, model, moving, fixed_hit, err, lo_tol, hi_tol = checker
     clock, clock_buf, clock_id = clock
     a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42, two, fz = nets
-    times = np.zeros(5)
+    # the query's own scratch lives on the stack (nscdf._stack: no allocation, no release)
+    times = zeros1(5, np.float64)
     times[0] = _now(clock, clock_buf, clock_id)
     d = lower.shape[0]
     m = centres.shape[0]
-    empty_c = np.zeros((0, d))
-    empty_r = np.zeros(0)
     if start.shape[0] != d or goal.shape[0] != d:
-        return BAD_INPUT, empty_c, 0.0, empty_c, empty_r, 0, times
-    ends = np.empty((2, d))
+        return _early(BAD_INPUT, d, 0.0, 0, times)
+    ends = zeros2(2, d, np.float64)
     for j in range(d):  # PBRMPlanner._validate: finite, inside the limits (NaN fails)
         xs, xg = start[j], goal[j]
         if not (math.isfinite(xs) and math.isfinite(xg) and lower[j] <= xs <= upper[j]
                 and lower[j] <= xg <= upper[j]):
-            return BAD_INPUT, empty_c, 0.0, empty_c, empty_r, 0, times
+            return _early(BAD_INPUT, d, 0.0, 0, times)
         ends[0, j] = xs
         ends[1, j] = xg
     d_sg = polyline_length(ends)
     if m == 0 or 2 * k >= torch_threshold:
-        return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+        return _early(FALLBACK, d, 0.0, 0, times)
     fv, r_ends, dist, links, n_links, tried, n_tried, _, _ = _nb_connect(
         ends, lower, upper, centres, centres_t, radii, alive, k, tol, checked, False, margin, eps,
         max_steps, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2, w22, b22, w32, b32, w42, b42,
         two, fz)
     n_checks = 2
-    hybrid = np.empty(2, dtype=np.bool_)
-    r_se = np.zeros(2)
+    hybrid = zeros1(2, np.bool_)
+    r_se = zeros1(2, np.float64)
     for i in range(2):
         hybrid[i] = checked or r_ends[i] <= 0
         r_se[i] = 0.0 if hybrid[i] else max(r_ends[i], 0.0)
@@ -176,12 +188,14 @@ def fused_query(start, goal, checked, star, static):
     bound = d_sg if direct else np.inf
     # ---- links: ball intersections, one checked segment of a hybrid end, lazy traced links
     kmax = max(links.shape[1], tried.shape[1], 1)
-    nodes = np.zeros((2, kmax), dtype=np.int64)
-    n_nodes = np.zeros(2, dtype=np.int64)
-    kinds = np.full(2, ball, dtype=np.int64)
-    deferred = np.zeros(2, dtype=np.bool_)
-    has_wpt = np.zeros(2, dtype=np.bool_)
-    wpt = np.zeros((2, d))
+    nodes = zeros2(2, kmax, np.int64)
+    n_nodes = zeros1(2, np.int64)
+    kinds = zeros1(2, np.int64)
+    kinds[0] = kinds[1] = ball
+    deferred = zeros1(2, np.bool_)
+    has_wpt = zeros1(2, np.bool_)
+    wpt = zeros2(2, d, np.float64)
+    frees = zeros2(2, max(tried.shape[1], 1), np.bool_)  # checked segments of hybrid ends
     for i in range(2):
         if n_links[i]:
             n_nodes[i] = n_links[i]
@@ -193,15 +207,15 @@ def fused_query(start, goal, checked, star, static):
             deferred[i] = True
             continue
         if t.shape[0] == 0:
-            return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+            return _early(FALLBACK, d, 0.0, 0, times)
         a, targets = surface_targets(ends[i], centres, radii, dist[i], t, entry)
         if not _rows_inside(a, targets, lo_tol, hi_tol):
-            return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
-        free = np.zeros(t.shape[0], dtype=np.bool_)
+            return _early(FALLBACK, d, 0.0, 0, times)
+        free = frees[i, : t.shape[0]]
         _segments_kernel(a, targets, res, True, fmask, flo, fhi, G, family, model, moving,
                          fixed_hit, err, free)
         if err[0]:
-            return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+            return _early(FALLBACK, d, 0.0, 0, times)
         n_checks += t.shape[0]
         for s in range(t.shape[0]):
             if free[s]:
@@ -211,16 +225,16 @@ def fused_query(start, goal, checked, star, static):
                 wpt[i] = targets[s]
                 break
         if n_nodes[i] == 0:  # the planner's fall-backs (more surfaces, RRT)
-            return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+            return _early(FALLBACK, d, 0.0, 0, times)
     if deferred[0] or deferred[1]:
         kc = 0
         for i in range(2):
             kc = max(kc, n_tried[i] if deferred[i] else n_nodes[i])
         if 2 * kc >= torch_threshold:
-            return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
-        cand = np.zeros((2, kc), dtype=np.int64)
-        w = np.zeros((2, kc))
-        n_cand = np.zeros(2, dtype=np.int64)
+            return _early(FALLBACK, d, 0.0, 0, times)
+        cand = zeros2(2, kc, np.int64)
+        w = zeros2(2, kc, np.float64)
+        n_cand = zeros1(2, np.int64)
         for i in range(2):
             nc = n_tried[i] if deferred[i] else n_nodes[i]
             for j in range(nc):
@@ -243,18 +257,18 @@ def fused_query(start, goal, checked, star, static):
                     n += 1
             n_nodes[i] = n
             if n == 0 and not direct:
-                return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+                return _early(FALLBACK, d, 0.0, 0, times)
     if not direct and (n_nodes[0] == 0 or n_nodes[1] == 0):
-        return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+        return _early(FALLBACK, d, 0.0, 0, times)
     times[1] = _now(clock, clock_buf, clock_id)
     # ---- search over the all-pairs table
     best_cost = bound
-    route = np.zeros(0, dtype=np.int64)
+    route = zeros1(0, np.int64)
     found = direct
     if n_nodes[0] and n_nodes[1]:
         s_nodes, g_nodes = nodes[0, : n_nodes[0]], nodes[1, : n_nodes[1]]
-        s_w = np.empty(n_nodes[0])
-        g_w = np.empty(n_nodes[1])
+        s_w = empty1(n_nodes[0], np.float64)
+        g_w = empty1(n_nodes[1], np.float64)
         for j in range(n_nodes[0]):
             s_w[j] = dist[0, s_nodes[j]]
         for j in range(n_nodes[1]):
@@ -266,7 +280,7 @@ def fused_query(start, goal, checked, star, static):
             found = True
     if not found:  # apart in the roadmap: the planner's bridge, or this failure
         times[2] = _now(clock, clock_buf, clock_id)
-        return NO_PATH, empty_c, np.inf, empty_c, empty_r, n_checks, times
+        return _early(NO_PATH, d, np.inf, n_checks, times)
     times[2] = _now(clock, clock_buf, clock_id)
     cc, cr, joins, node_ids, length = corridor_of(ends[0], ends[1], r_se[0], r_se[1], route,
                                                   centres, radii, kinds[0], kinds[1], ball,
@@ -279,8 +293,8 @@ def fused_query(start, goal, checked, star, static):
         n2 = n + e0 + e1
         c2_ = np.empty((n2, d))
         r2_ = np.empty(n2)
-        j2 = np.empty(n2 - 1, dtype=joins.dtype)
-        id2 = np.empty(n2, dtype=np.int64)
+        j2 = empty1(n2 - 1, np.int8)
+        id2 = empty1(n2, np.int64)
         if e0:
             joins[0] = ball  # the entry ball lies inside the first roadmap ball
         c2_[0] = cc[0]
@@ -318,25 +332,25 @@ def fused_query(start, goal, checked, star, static):
     path = cc
     if not star:
         times[3] = times[4] = _now(clock, clock_buf, clock_id)
-        return 0, path, length, cc, cr, n_checks, times
+        return 0, path, length, cc, cr, n_checks, _times(times)
     # ---- optimize: stored or traced chains over segment joins, pruning, closed forms
     nj = max(cr.shape[0] - 1, 0)
-    traced = np.zeros(nj, dtype=np.int8)
-    extra_ptr = np.zeros(cr.shape[0], dtype=np.int64)
-    extra_c = np.zeros((0, d))
-    extra_r = np.zeros(0)
-    need = np.empty(nj, dtype=np.int64)
+    traced = zeros1(nj, np.int8)
+    extra_ptr = zeros1(cr.shape[0], np.int64)
+    extra_c = zeros2(0, d, np.float64)
+    extra_r = zeros1(0, np.float64)
+    need = empty1(nj, np.int64)
     status, opt, oc, orr, n_need = optimise_corridor(
         cc, cr, joins, node_ids, cover, adj_ptr, adj_v, adj_e, edge_alive, chain_ptr, chain_c,
         chain_r, traced, extra_ptr, extra_c, extra_r, ball, segment, tol, shrink, lower, upper,
         lens_tol, pull_tol, pull_sweeps, pull_check, pull_relax, need)
     if status == 1:  # joins without a stored chain: traced now (trace_chains, one batch)
         if n_need >= torch_threshold:
-            return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
-        a = np.empty((n_need, d))
-        u = np.empty((n_need, d))
-        goal_t = np.empty(n_need)
-        cap = np.empty(n_need)
+            return _early(FALLBACK, d, 0.0, 0, times)
+        a = zeros2(n_need, d, np.float64)
+        u = zeros2(n_need, d, np.float64)
+        goal_t = empty1(n_need, np.float64)
+        cap = empty1(n_need, np.float64)
         for s in range(n_need):
             i = need[s]
             sq = 0.0
@@ -354,7 +368,7 @@ def fused_query(start, goal, checked, star, static):
         ok, tb, rb, nb = _nb_chains(a, u, goal_t, cap, margin, step_fraction, chain_eps,
                                     max_balls, a1, c1, w21, b21, w31, b31, w41, b41, a2, c2,
                                     w22, b22, w32, b32, w42, b42, two, fz)
-        sizes = np.zeros(nj, dtype=np.int64)
+        sizes = zeros1(nj, np.int64)
         total = 0
         for s in range(n_need):
             if ok[s]:
@@ -381,10 +395,10 @@ def fused_query(start, goal, checked, star, static):
             chain_c, chain_r, traced, extra_ptr, extra_c, extra_r, ball, segment, tol, shrink,
             lower, upper, lens_tol, pull_tol, pull_sweeps, pull_check, pull_relax, need)
     if status != 0:  # a run needs the conic program
-        return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+        return _early(FALLBACK, d, 0.0, 0, times)
     opt_len = polyline_length(opt) if opt.shape[0] >= 2 else 0.0
     if not opt_len <= length + 1e-9:  # the planner logs it and keeps the centre path
-        return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+        return _early(FALLBACK, d, 0.0, 0, times)
     path, length, cc, cr = opt, opt_len, oc, orr
     times[3] = _now(clock, clock_buf, clock_id)
     # ---- shortcut: greedy checked shortcuts of the hybrid runs
@@ -401,12 +415,12 @@ def fused_query(start, goal, checked, star, static):
                 continue
             sub = path[s : e + 1]
             if not _rows_inside(sub, sub, lo_tol, hi_tol):
-                return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+                return _early(FALLBACK, d, 0.0, 0, times)
             keep = np.empty(sub.shape[0], dtype=np.int64)
             nk, n_c = _shortcut_kernel(sub, res, fmask, flo, fhi, G, family, model, moving,
                                        fixed_hit, err, keep)
             if err[0]:
-                return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+                return _early(FALLBACK, d, 0.0, 0, times)
             n_short += n_c
             any_run = True
             for v in range(last, s):
@@ -426,16 +440,16 @@ def fused_query(start, goal, checked, star, static):
             n_checks += n_short
     if corner_passes > 0 and path.shape[0] >= 3:  # corner cuts of the whole path
         if not _rows_inside(path, path, lo_tol, hi_tol):
-            return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+            return _early(FALLBACK, d, 0.0, 0, times)
         path, n_c = _corner_cut_kernel(path, corner_passes, corner_frac, corner_min, corner_full,
                                        res, fmask, flo, fhi, G, family, model, moving, fixed_hit,
                                        err)
         if err[0]:
-            return FALLBACK, empty_c, 0.0, empty_c, empty_r, 0, times
+            return _early(FALLBACK, d, 0.0, 0, times)
         length = polyline_length(path)
         n_checks += n_c
     times[4] = _now(clock, clock_buf, clock_id)
-    return 0, path, length, cc, cr, n_checks, times
+    return 0, path, length, cc, cr, n_checks, _times(times)
 
 
 @njit(cache=True, nogil=True)

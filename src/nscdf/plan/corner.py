@@ -15,6 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
+from nscdf._stack import zeros1, zeros2
 from nscdf.collision.compiled import _rows_inside, _seg_workspace_stack, _segments_ws
 from nscdf.plan.result import check_corner_cut, corner_cut
 
@@ -32,9 +33,9 @@ def _corner_cut_kernel(P, passes, frac, min_excess, full, res, fmask, flo, fhi, 
     n, D = P.shape
     cur = P.copy()
     checked = 0
-    A = np.empty((1, D))
-    B = np.empty((1, D))
-    free = np.zeros(1, dtype=np.bool_)
+    A = zeros2(1, D, np.float64)  # scratch on the stack (nscdf._stack)
+    B = zeros2(1, D, np.float64)
+    free = zeros1(1, np.bool_)
     longest = 0.0  # a cut joins two of the path's segments: at most twice the longest
     for i in range(n - 1):
         L2 = 0.0
