@@ -144,9 +144,9 @@ def fused_query(start, goal, checked, star, static):
     Returns:
         ``(code, path, length, corridor centres, corridor radii, collision checks,
         times)``, the times a tuple of five clock readings: code 0 answered (times: start,
-        connect, search, optimize and shortcut ends), 1 answer the query op by op, 2 both ends linked and no roadmap path between
-        them (the planner's failure unless it bridges components online), 3 a bad start or
-        goal (:data:`BAD_INPUT`).
+        connect, search, optimize and shortcut ends), 1 answer the query op by op, 2 both
+        ends linked and no roadmap path between them (the planner's failure unless it
+        bridges components online), 3 a bad start or goal (:data:`BAD_INPUT`).
     """
     (margin, shrink, lens_tol, pull_tol, pull_sweeps, pull_check, pull_relax, hybrid_short,
      corner_passes, corner_frac, corner_min, corner_full, k, tol, entry, ball,
