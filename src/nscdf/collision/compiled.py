@@ -466,8 +466,10 @@ def _pose(i, pl, pR, pT, pid, LR, Lt, W):
 # Along a segment the kernel skips work that an earlier state of the same segment proves
 # unnecessary (conservative advancement): a unit (a self pair, a link against all obstacles,
 # a pair of mr's two robots) whose bounding volumes are ``g`` apart at state ``i`` of ``m``
-# stays apart at every state ``j`` with ``g - v |j - i| / m > 0``, ``v`` the unit's motion
-# bound over the whole segment (:func:`nscdf.collision.bounds.motion_coefficients` times the
+# (for a link against the obstacles, the obstacles that reach its primitives count by the
+# primitives' separations, or their bounding spheres' where those cull) stays apart at
+# every state ``j`` with ``g - v |j - i| / m > 0``, ``v`` the unit's motion bound over the
+# whole segment (:func:`nscdf.collision.bounds.motion_coefficients` times the
 # joint values' change). Those states are marked certified for the unit; a state certified
 # for every unit is free without forward kinematics. The verdicts are those of checking
 # every state: only separations proven with a margin (``_CA_SLACK``) are skipped.
@@ -839,7 +841,10 @@ def _make_kernel(family_id: int, certified: bool):
                         _certify(NP + m, si, gl, vu[NP + m], ms, cert, cnt)
                         continue
                     # pass 2, primitive-major: one primitive's pose in registers against the
-                    # candidate obstacles, a touching primitive decides the obstacle
+                    # candidate obstacles, a touching primitive decides the obstacle (with
+                    # certified motion, the separations also bound the link's gap: every
+                    # primitive against every candidate, culled pairs by their bounds)
+                    n_hit0 = n_hit
                     for i in range(lps[lk], lpe[lk]):
                         if nc == 0:
                             break
@@ -860,7 +865,7 @@ def _make_kernel(family_id: int, certified: bool):
                                 dx, dy, dz = cx - x, cy - y, cz - z
                                 rr = bi + r
                                 if dx * dx + dy * dy + dz * dz > rr * rr + _EPS_CULL:
-                                    s = 1.0
+                                    s = math.sqrt(dx * dx + dy * dy + dz * dz) - rr if ca_obs else 1.0
                                 else:
                                     s = _prim_vs_sphere(ki, cx, cy, cz, r00, r01, r02, r10, r11, r12, r20, r21, r22, s0, s1, s2, x, y, z, r)
                             else:
@@ -869,7 +874,7 @@ def _make_kernel(family_id: int, certified: bool):
                                 dy = max(abs(cy - y) - hy, 0.0)
                                 dz = max(abs(cz - z) - hz, 0.0)
                                 if dx * dx + dy * dy + dz * dz > bi * bi + _EPS_CULL:
-                                    s = 1.0
+                                    s = math.sqrt(dx * dx + dy * dy + dz * dz) - bi if ca_obs else 1.0
                                 else:
                                     s = _prim_vs_aabb(ki, cx, cy, cz, r00, r01, r02, r10, r11, r12, r20, r21, r22, s0, s1, s2, x, y, z, hx, hy, hz)
                                     if math.isnan(s):
@@ -882,11 +887,15 @@ def _make_kernel(family_id: int, certified: bool):
                             else:
                                 cand[keep] = n
                                 keep += 1
+                                if ca_obs:
+                                    gl = min(gl, s)
                         nc = keep
                         if mode == _IN_COLLISION and n_hit:
                             break
                     if mode == _IN_COLLISION and n_hit:
                         break
+                    if ca_obs and n_hit == n_hit0:
+                        _certify(NP + m, si, gl, vu[NP + m], ms, cert, cnt)
                 if mode == _PER_OBSTACLE:
                     for n in range(N):
                         out[b, n] = hits[n]
