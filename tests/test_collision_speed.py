@@ -371,6 +371,38 @@ def test_certified_segment_motion_keeps_every_verdict(sid):
         np.testing.assert_array_equal(chk.segments_valid(a, b, world, 0.02), want)
 
 
+@pytest.mark.parametrize("sid", ["sc4", "wd", "arm6"])
+def test_certified_self_motion_keeps_every_verdict_at_the_self_contact(sid):
+    """Certified motion of the self pairs, which counts a pair whose bounding volumes meet
+    by its primitives' separations: without obstacles, segments that end at their last
+    free state before a self-collision (and the colliding segments themselves) get the
+    verdicts of checking every state."""
+    from nscdf.plan.ompl_adapters import densify
+
+    rng = np.random.default_rng(_seed(sid, "certified-self"))
+    s = systems.get(sid)
+    chk = CompiledChecker(s, n_threads=1)
+    world = World(s.id, [])
+    a = s.sample_uniform(1500, rng)
+    b = np.clip(a + rng.choice([0.1, 0.5, 1.0], size=(1500, 1)) * (s.sample_uniform(1500, rng) - a),
+                s.lower, s.upper)
+    free = ~chk.in_collision(a, world)
+    a, b = a[free], b[free]
+    grazing = []
+    for x, y in zip(a, b):
+        states = densify(np.stack([x, y]), 0.02)
+        hit = chk.in_collision(states, world)
+        if hit.any() and int(np.argmax(hit)) >= 2:
+            grazing.append((x, states[int(np.argmax(hit)) - 1]))
+    assert len(grazing) >= 15
+    a2 = np.vstack([a, [g[0] for g in grazing]])
+    b2 = np.vstack([b, [g[1] for g in grazing]])
+    want = np.array([not chk.in_collision(densify(np.stack([x, y]), 0.02), world).any()
+                     for x, y in zip(a2, b2)])
+    assert want[len(a):].all() and (~want).sum() >= 15
+    np.testing.assert_array_equal(chk.segments_valid(a2, b2, world, 0.02), want)
+
+
 @pytest.mark.parametrize("sid", ["sc3", "mr", "wd"])
 def test_compiled_shortcut_equals_the_greedy_loop(sid):
     """``CompiledChecker.shortcut`` (one kernel call) keeps exactly the vertices of the
