@@ -373,10 +373,11 @@ def test_certified_segment_motion_keeps_every_verdict(sid):
 
 @pytest.mark.parametrize("sid", ["sc4", "wd", "arm6"])
 def test_certified_self_motion_keeps_every_verdict_at_the_self_contact(sid):
-    """Certified motion of the self pairs, which counts a pair whose bounding volumes meet
-    by its primitives' separations: without obstacles, segments that end at their last
-    free state before a self-collision (and the colliding segments themselves) get the
-    verdicts of checking every state."""
+    """Certified motion of the self pairs at their contact: without obstacles, segments that
+    end at their last free state before a self-collision (and the colliding segments
+    themselves) get the verdicts of checking every state. (With the self pairs' primitive
+    separations overstated by 0.02, tried in a session, this failed for sc4 and wd, and
+    the test above with obstacles for sc4 only.)"""
     from nscdf.plan.ompl_adapters import densify
 
     rng = np.random.default_rng(_seed(sid, "certified-self"))
