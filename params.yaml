@@ -109,7 +109,7 @@ benchmark:
     hybrid: true             # ends inside the margin linked by exact-equivalent checked segments
     hybrid_checker: fastest  # checker of those segments, hybrid edges, RRTs and shortcuts
     hybrid_vertices: 500     # checked radius-0 vertices where the field leaves no ball (0: none)
-    hybrid_k: 0              # edges tried per hybrid vertex (0: PRM*'s ceil(e (1 + 1/D) ln N))
+    hybrid_k: 200            # edges tried per hybrid vertex, nearest first (0: PRM*'s ceil(e (1 + 1/D) ln N))
     bridge_time: 0.1         # offline RRT per roadmap component left apart (s; 0: off)
     bridge_components: 8     # at most this many components bridged, largest first
     rrt_time: 0.1            # online RRT from a query end nothing else links (s; 0: off)
@@ -119,7 +119,7 @@ benchmark:
     hybrid_shortcut: false   # PBRM* shortcuts of its checked (hybrid) path pieces (the corner cuts cover them)
     corner_cuts: 2           # PBRM* passes of checked corner cuts over its whole path (0: off)
     corner_fraction: 0.5     # a cut leaves the corner by this fraction of its longer segment
-    corner_min_excess: 0.05  # corners straighter than this (excess / chord) are not tried
+    corner_min_excess: 0.1   # corners straighter than this (excess / chord) are not tried
     corner_full: true        # try dropping each corner (its neighbours joined) before cutting it
     corridor_gap: 1.0e-3     # PBRM*'s pulled corridor path certified within this relative gap (else a conic program)
     compiled_query: true     # a query in one compiled call (learned field, fastest checker; false: op by op)

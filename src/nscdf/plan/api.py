@@ -119,11 +119,13 @@ class PlannerSettings:
             next to obstacles that the conservative field leaves without balls; 500
             (default; 200 before 2026-12-21) lets PBRM* take the narrow passages PRM*
             takes in cluttered worlds (docs/design.md). 0: none.
-        hybrid_k: edges tried per hybrid vertex (its nearest vertices); 0 (default): PRM*'s
+        hybrid_k: edges tried per hybrid vertex (its nearest vertices); 0: PRM*'s
             ``ceil(e (1 + 1/D) ln N)`` for the ``N`` vertices
-            (:func:`~nscdf.plan.roadmap.prm_star_neighbours`, 21-24 for 750): against 10,
-            PBRM* paths 0-4.6 % shorter (seven system-settings) and PBRM's 1.7-6.6 % (three
-            measured), at the same query time (docs/design.md).
+            (:func:`~nscdf.plan.roadmap.prm_star_neighbours`, 21-24 for 750; the default
+            until 2026-12-25). Default 200 (with ``corner_min_excess`` 0.1): the roadmap's
+            paths through the hybrid vertices are straighter, so PBRM*'s corner cuts check
+            about half the states for the same length (docs/design.md, "Hybrid vertices
+            seen from further").
         max_repairs: when python-fcl rejects a PBRM/PBRM* path (the learned field was wrong
             somewhere), the balls and edges containing the colliding states are removed
             from the planner's roadmap and the query is answered again, up to this many
@@ -165,7 +167,8 @@ class PlannerSettings:
         corner_fraction: how far from the corner the cut segment starts and ends, as a
             fraction of the longer of its two segments (0 < f < 1; default 0.5).
         corner_min_excess: a corner is tried only if its two segments exceed the straight
-            line between their far ends by more than this fraction of it (default 0.05).
+            line between their far ends by more than this fraction of it (default 0.1
+            since 2026-12-25, with ``hybrid_k`` 200; 0.05 before).
         corner_full: first try the segment between the corner's two neighbours (the corner
             dropped, as a shortcut would), then the two cuts. Default True since
             2026-12-23.
@@ -200,7 +203,7 @@ class PlannerSettings:
     hybrid: bool = True
     hybrid_checker: str = "fastest"
     hybrid_vertices: int = 500
-    hybrid_k: int = 0
+    hybrid_k: int = 200
     max_repairs: int = 10
     rrt_time: float = 0.1
     rrt_bridge_time: float = 0.0
@@ -210,7 +213,7 @@ class PlannerSettings:
     hybrid_shortcut: bool = False
     corner_cuts: int = 2
     corner_fraction: float = 0.5
-    corner_min_excess: float = 0.05
+    corner_min_excess: float = 0.1
     corner_full: bool = True
     corridor_gap: float = 1e-3
     compiled_query: bool = True
