@@ -1065,6 +1065,41 @@ def test_hybrid_vertices_take_prm_star_neighbours_by_default():
         PlannerSettings(hybrid_k=-1)
 
 
+def test_hybrid_vertices_with_more_neighbours_than_vertices_see_every_free_vertex():
+    """A ``k`` at least the number of vertices (the default ``hybrid_k`` 200 on small
+    roadmaps) joins each kept hybrid vertex to every vertex its free centre segment reaches,
+    no more: the visibility graph of the hybrid vertices. The planner's default is 200."""
+    from nscdf.plan.api import PlannerSettings
+
+    assert PlannerSettings().hybrid_k == 200
+    dim = 2
+    field = sphere_world(dim, 6, seed=4)
+    lower, upper = -np.ones(dim), np.ones(dim)
+
+    def free(a, b):
+        return np.array([field(densify(np.stack([x, y]), 1e-3)).min() > 0 for x, y in zip(a, b)])
+
+    rng = np.random.default_rng(1)
+
+    def sample_free(count):
+        q = rng.uniform(lower, upper, (4 * count, dim))
+        return q[field(q) > 0][:count]
+
+    rm = build_roadmap(field, lower, upper, n_balls=25, rng=3)
+    n0 = len(rm.radii)
+    n_added = add_hybrid_vertices(rm, sample_free, free, n=40, k=10_000)
+    assert n_added > 10
+    m = len(rm.radii)
+    e = rm.edges.reshape(-1, 2)
+    hyb = {tuple(sorted(p)) for p in e[(e >= n0).any(axis=1)].tolist()}
+    expect = set()
+    for h in range(n0, m):
+        others = np.array([j for j in range(m) if j != h])
+        ok = free(np.repeat(rm.centres[h][None], len(others), axis=0), rm.centres[others])
+        expect |= {tuple(sorted((h, int(j)))) for j in others[ok]}
+    assert hyb == expect
+
+
 def test_hybrid_shortcut_shortens_only_the_checked_pieces():
     """PBRM* with hybrid_shortcut on a roadmap with radius-0 hybrid vertices: same ends and
     success, never longer, free for the (exact) checker, strictly shorter on some queries,
