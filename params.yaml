@@ -110,6 +110,7 @@ benchmark:
     hybrid_checker: fastest  # checker of those segments, hybrid edges, RRTs and shortcuts
     hybrid_vertices: 500     # checked radius-0 vertices where the field leaves no ball (0: none)
     hybrid_k: 200            # edges tried per hybrid vertex, nearest first (0: PRM*'s ceil(e (1 + 1/D) ln N))
+    hybrid_edge_refine: 4    # offline hybrid edges checked at resolution / this (denser than online checks)
     bridge_time: 0.1         # offline RRT per roadmap component left apart (s; 0: off)
     bridge_components: 8     # at most this many components bridged, largest first
     rrt_time: 0.1            # online RRT from a query end nothing else links (s; 0: off)

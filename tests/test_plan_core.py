@@ -1018,6 +1018,27 @@ def test_shortcut_pbrm_star_is_checked_free_and_never_longer():
         PBRMPlanner(field, lower, upper, rm, star=True, shortcut=True)
 
 
+def _hybrid_roadmap(k, n):
+    """A 25-ball roadmap of a 2-D world of six spheres with up to ``n`` hybrid vertices of
+    ``k`` neighbours each: ``(roadmap, balls, hybrid vertices added, segment checker)``."""
+    dim = 2
+    field = sphere_world(dim, 6, seed=4)
+    lower, upper = -np.ones(dim), np.ones(dim)
+
+    def free(a, b):
+        return np.array([field(densify(np.stack([x, y]), 1e-3)).min() > 0 for x, y in zip(a, b)])
+
+    rng = np.random.default_rng(1)
+
+    def sample_free(count):
+        q = rng.uniform(lower, upper, (4 * count, dim))
+        return q[field(q) > 0][:count]
+
+    rm = build_roadmap(field, lower, upper, n_balls=25, rng=3)
+    n0 = len(rm.radii)
+    return rm, n0, add_hybrid_vertices(rm, sample_free, free, n=n, k=k), free
+
+
 def test_hybrid_vertices_take_prm_star_neighbours_by_default():
     """``add_hybrid_vertices`` with ``k=None`` tries PRM*'s ``ceil(e (1 + 1/D) ln N)``
     nearest vertices per hybrid vertex: on the same samples it keeps every edge that 6
@@ -1029,23 +1050,9 @@ def test_hybrid_vertices_take_prm_star_neighbours_by_default():
 
     assert [prm_star_neighbours(750, d) for d in (3, 4, 6)] == [24, 23, 21]
     assert prm_star_neighbours(1, 3) == 1
-    dim = 2
-    field = sphere_world(dim, 6, seed=4)
-    lower, upper = -np.ones(dim), np.ones(dim)
-
-    def checker_all(a, b):
-        return np.array([field(densify(np.stack([x, y]), 1e-3)).min() > 0 for x, y in zip(a, b)])
 
     def hybrid_roadmap(k):
-        rng = np.random.default_rng(1)
-
-        def sample_free(count):
-            q = rng.uniform(lower, upper, (4 * count, dim))
-            return q[field(q) > 0][:count]
-
-        rm = build_roadmap(field, lower, upper, n_balls=25, rng=3)
-        n0 = len(rm.radii)
-        add_hybrid_vertices(rm, sample_free, checker_all, n=80, k=k)
+        rm, n0, _, _ = _hybrid_roadmap(k, n=80)
         e = rm.edges.reshape(-1, 2)
         hyb = e[(e >= n0).any(axis=1)]
         pairs = {tuple(sorted((tuple(rm.centres[a]), tuple(rm.centres[b])))) for a, b in hyb}
@@ -1072,22 +1079,7 @@ def test_hybrid_vertices_with_more_neighbours_than_vertices_see_every_free_verte
     from nscdf.plan.api import PlannerSettings
 
     assert PlannerSettings().hybrid_k == 200
-    dim = 2
-    field = sphere_world(dim, 6, seed=4)
-    lower, upper = -np.ones(dim), np.ones(dim)
-
-    def free(a, b):
-        return np.array([field(densify(np.stack([x, y]), 1e-3)).min() > 0 for x, y in zip(a, b)])
-
-    rng = np.random.default_rng(1)
-
-    def sample_free(count):
-        q = rng.uniform(lower, upper, (4 * count, dim))
-        return q[field(q) > 0][:count]
-
-    rm = build_roadmap(field, lower, upper, n_balls=25, rng=3)
-    n0 = len(rm.radii)
-    n_added = add_hybrid_vertices(rm, sample_free, free, n=40, k=10_000)
+    rm, n0, n_added, free = _hybrid_roadmap(10_000, n=40)
     assert n_added > 10
     m = len(rm.radii)
     e = rm.edges.reshape(-1, 2)

@@ -161,6 +161,7 @@ def test_invalid_inputs(sc3, sc3_pbrm, sc3_queries):
     ({"bridge_time": float("nan")}, "bridge_time must be"),
     ({"max_repairs": 1.5}, "max_repairs must be an integer >= 0"),
     ({"n_balls": 0}, "n_balls must be an integer >= 1"),
+    ({"hybrid_edge_refine": 0}, "hybrid_edge_refine must be an integer >= 1"),
     ({"hybrid": True, "hybrid_checker": "bullet"}, "unknown hybrid_checker 'bullet'"),
     ({"resolution": 0.5}, r"resolution must be in \(0, 0.02\]"),
     ({"lazy_links": "yes"}, "lazy_links must be true or false, got 'yes'"),

@@ -126,6 +126,11 @@ class PlannerSettings:
             paths through the hybrid vertices are straighter, so PBRM*'s corner cuts check
             about half the states for the same length (docs/design.md, "Hybrid vertices
             seen from further").
+        hybrid_edge_refine: the offline hybrid edges (hybrid vertices' edges, components
+            joined by checked segments or RRT paths) are checked at ``resolution`` over this
+            integer (default 4; 1: at ``resolution``). They are long, pass close to the
+            obstacles and serve every query, so their states are denser than the online
+            checks' (paths then stay free at 4x the validation resolution, tested).
         max_repairs: when python-fcl rejects a PBRM/PBRM* path (the learned field was wrong
             somewhere), the balls and edges containing the colliding states are removed
             from the planner's roadmap and the query is answered again, up to this many
@@ -204,6 +209,7 @@ class PlannerSettings:
     hybrid_checker: str = "fastest"
     hybrid_vertices: int = 500
     hybrid_k: int = 200
+    hybrid_edge_refine: int = 4
     max_repairs: int = 10
     rrt_time: float = 0.1
     rrt_bridge_time: float = 0.0
@@ -232,8 +238,8 @@ class PlannerSettings:
             if not isinstance(getattr(self, what), (bool, np.bool_)):
                 raise ValueError(f"{what} must be true or false, got {getattr(self, what)!r}")
         for what, low in (("n_balls", 1), ("prm_vertices", 1), ("k_neighbors", 1),
-                          ("hybrid_vertices", 0), ("hybrid_k", 0), ("max_repairs", 0),
-                          ("bridge_components", 0)):
+                          ("hybrid_vertices", 0), ("hybrid_k", 0), ("hybrid_edge_refine", 1),
+                          ("max_repairs", 0), ("bridge_components", 0)):
             v = getattr(self, what)
             if isinstance(v, bool) or not (isinstance(v, (int, np.integer)) and v >= low):
                 raise ValueError(f"{what} must be an integer >= {low}, got {v!r}")
@@ -310,6 +316,7 @@ class _PBRMBackend:
         self._valid = None  # hybrid checker, created on first use
         self._seg_checker = None  # its whole-segment form, if it has one
         self._seg_valid = None  # that form's segments_valid, bound to the world
+        self._seg_valid_offline = None  # the same at the offline hybrid edges' resolution
         self._seg_short = None  # and its shortcut
         self._seg_corner = None  # and its corner cuts
 
@@ -403,6 +410,8 @@ class _PBRMBackend:
             if self._seg_checker is not None:
                 self._seg_checker = self._seg_checker(p.system, n_threads=1)
                 self._seg_valid = self._seg_checker.segments_validator(p.world, p.settings.resolution)
+                self._seg_valid_offline = self._seg_checker.segments_validator(
+                    p.world, p.settings.resolution / p.settings.hybrid_edge_refine)
                 self._seg_short = self._seg_checker.shortcut_validator(p.world, p.settings.resolution)
                 self._seg_corner = corner_cut_validator(self._seg_checker, p.world,
                                                         p.settings.resolution)
@@ -420,23 +429,26 @@ class _PBRMBackend:
         self._checkers()
         return self._seg_corner(path, passes, fraction, min_excess, full)
 
-    def _segments_valid(self, a: np.ndarray, b: np.ndarray, first_only: bool) -> np.ndarray:
+    def _segments_valid(self, a: np.ndarray, b: np.ndarray, first_only: bool,
+                        offline: bool = False) -> np.ndarray:
         """(S,) True where the straight segment ``a[k] -> b[k]``, densified at the
-        planner's resolution, is free for the hybrid checker. With ``first_only`` the
-        segments are checked in order, nearest first, and only the first free one is
-        reported (a query end needs one checked connection)."""
+        planner's resolution (``offline``: that over ``hybrid_edge_refine``), is free for
+        the hybrid checker. With ``first_only`` the segments are checked in order, nearest
+        first, and only the first free one is reported (a query end needs one checked
+        connection)."""
         p = self.p
         self._checkers()
+        res = p.settings.resolution / (p.settings.hybrid_edge_refine if offline else 1)
         if self._seg_checker is not None and len(a):  # one compiled call for all segments
-            return self._seg_valid(a, b, first_only)
+            return (self._seg_valid_offline if offline else self._seg_valid)(a, b, first_only)
         out = np.zeros(len(a), dtype=bool)
         if first_only:
             for k in range(len(a)):
-                out[k] = bool(self._valid(densify(np.stack([a[k], b[k]]), p.settings.resolution)).all())
+                out[k] = bool(self._valid(densify(np.stack([a[k], b[k]]), res)).all())
                 if out[k]:
                     break
             return out
-        pts = [densify(np.stack([x, y]), p.settings.resolution) for x, y in zip(a, b)]
+        pts = [densify(np.stack([x, y]), res) for x, y in zip(a, b)]
         if not pts:
             return out
         ok = self._valid(np.vstack(pts))
@@ -444,8 +456,9 @@ class _PBRMBackend:
         return np.logical_and.reduceat(ok, np.concatenate([[0], ends[:-1]]))
 
     def _segments_free_all(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Hybrid roadmap edges: every segment checked (see :meth:`_segments_valid`)."""
-        return self._segments_valid(a, b, first_only=False)
+        """Hybrid roadmap edges, offline: every segment checked, at the finer offline
+        resolution (see :meth:`_segments_valid`)."""
+        return self._segments_valid(a, b, first_only=False, offline=True)
 
     def _segments_free(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Hybrid connection of a query end (paper Sec. 5), nearest centre first."""
