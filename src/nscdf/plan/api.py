@@ -130,7 +130,7 @@ class PlannerSettings:
             joined by checked segments or RRT paths) are checked at ``resolution`` over this
             integer (default 4; 1: at ``resolution``). They are long, pass close to the
             obstacles and serve every query, so their states are denser than the online
-            checks' (paths then stay free at 4x the validation resolution, tested).
+            checks' (docs/design.md, "Hybrid vertices seen from further").
         max_repairs: when python-fcl rejects a PBRM/PBRM* path (the learned field was wrong
             somewhere), the balls and edges containing the colliding states are removed
             from the planner's roadmap and the query is answered again, up to this many
