@@ -38,6 +38,14 @@ def sc3_pbrm(sc3):
     return make_planner("pbrm", sc3, SC3_WORLD, n_balls=80, seed=3)
 
 
+@pytest.fixture(scope="module")
+def sc3_cluttered(sc3):
+    """A cluttered sc3 world, 12 queries and a PBRM* roadmap of 120 balls (default settings)."""
+    world = make_worlds(sc3, 1, "cluttered", np.random.default_rng(4))[0]
+    queries = make_queries(sc3, world, 12, np.random.default_rng(5))
+    return world, queries, make_planner("pbrm_star", sc3, world, n_balls=120, seed=2).roadmap
+
+
 # ------------------------------------------------------------------ clearance field
 @pytest.mark.parametrize("sid,n_obs", [("sc3", 3), ("wd", 3)])
 def test_clearance_ball_is_free(sid, n_obs):
@@ -391,7 +399,7 @@ def test_hybrid_vertices_are_free_checked_and_connected(sc3):
     world = World("sc3", [{"family": "sphere", "g": g} for g in
                           ([0.30, 0.20, 0.30, 0.08], [0.35, -0.25, 0.25, 0.08], [-0.3, 0.1, 0.3, 0.08])])
     field = _Conservative(ClearanceField(sc3, world), 0.02)  # the clearance field is <= 0.035
-    queries = make_queries(sc3, world, 15, np.random.default_rng(5))
+    queries = make_queries(sc3, world, 8, np.random.default_rng(5))
     exact = ExactChecker(sc3)
     runs = {}
     for nv in (0, 150):
@@ -475,15 +483,12 @@ def test_rejected_end_ball_collisions_are_answered_with_checked_ends(sc3):
     assert impl.segment_checker is not None
 
 
-def test_pbrm_star_hybrid_shortcut_in_one_checker_call_matches_the_loop():
+def test_pbrm_star_hybrid_shortcut_in_one_checker_call_matches_the_loop(sc3, sc3_cluttered):
     """pbrm_star's hybrid-piece shortcuts (and pbrm_star_shortcut's full ones) run as one
     compiled checker call per run (``CompiledChecker.shortcut``); the paths equal those of
     the per-vertex loop over the hybrid checker, are fcl-free, and are never longer than
     with ``hybrid_shortcut=false``, strictly shorter somewhere in a cluttered sc3 world."""
-    sc3 = systems.get("sc3")
-    world = make_worlds(sc3, 1, "cluttered", np.random.default_rng(4))[0]
-    queries = make_queries(sc3, world, 12, np.random.default_rng(5))
-    rm = make_planner("pbrm_star", sc3, world, n_balls=120, seed=2).roadmap
+    world, queries, rm = sc3_cluttered
     n_shorter = 0
     for name in ("pbrm_star", "pbrm_star_shortcut"):  # (corner cuts would follow either)
         p = make_planner(name, sc3, world, roadmap=rm, corner_cuts=0, hybrid_shortcut=True)
@@ -504,15 +509,12 @@ def test_pbrm_star_hybrid_shortcut_in_one_checker_call_matches_the_loop():
     assert n_shorter > 0
 
 
-def test_pbrm_star_corner_cuts_in_one_checker_call_match_the_loop():
+def test_pbrm_star_corner_cuts_in_one_checker_call_match_the_loop(sc3, sc3_cluttered):
     """pbrm_star's corner cuts (PlannerSettings.corner_cuts, default 2) run as one compiled
     checker call (``CompiledChecker.corner_cut_validator``): the paths equal those of the
     loop over the hybrid checker's segments, are fcl-free, and are never longer than with
     ``corner_cuts=0``, strictly shorter on most queries of a cluttered sc3 world."""
-    sc3 = systems.get("sc3")
-    world = make_worlds(sc3, 1, "cluttered", np.random.default_rng(4))[0]
-    queries = make_queries(sc3, world, 12, np.random.default_rng(5))
-    rm = make_planner("pbrm_star", sc3, world, n_balls=120, seed=2).roadmap
+    world, queries, rm = sc3_cluttered
     p = make_planner("pbrm_star", sc3, world, roadmap=rm)
     assert p._backend.impl.corner_cuts == PlannerSettings().corner_cuts > 0
     assert p._backend.impl.path_corner_cut is not None

@@ -161,7 +161,9 @@ def test_an_end_the_proxy_cannot_link_is_linked_by_the_full_robot(hybrid):
     goal = q[0]
     assert inner.plan(goal[:3], q[1, :3]).success
     found = None
-    for e in q[1:600]:
+    cand = q[1:600]
+    # the ends nearest the box first: those are the ones ws's planner may fail to link
+    for e in cand[np.argsort(inner.field(cand[:, :3]))]:
         r = inner.plan(e[:3], goal[:3])
         if not r.success and r.message.startswith("start could not") and hyb._link(e)[0] is not None:
             found = e
