@@ -120,7 +120,8 @@ benchmark:
     hybrid_shortcut: false   # PBRM* shortcuts of its checked (hybrid) path pieces (the corner cuts cover them)
     corner_cuts: 2           # PBRM* passes of checked corner cuts over its whole path (0: off)
     corner_fraction: 0.5     # a cut leaves the corner by this fraction of its longer segment
-    corner_min_excess: 0.1   # corners straighter than this (excess / chord) are not tried
+    corner_min_excess: null  # corners straighter than this (excess / chord) are not tried; null:
+                             # the system's (nscdf.plan.api.SYSTEM_DEFAULTS: mr 0.2, others 0.1)
     corner_full: true        # try dropping each corner (its neighbours joined) before cutting it
     corridor_gap: 1.0e-3     # PBRM*'s pulled corridor path certified within this relative gap (else a conic program)
     compiled_query: true     # a query in one compiled call (learned field, fastest checker; false: op by op)

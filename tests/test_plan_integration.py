@@ -197,6 +197,27 @@ def test_planner_settings_options_and_overrides_do_not_touch_the_callers_object(
     assert p.settings.n_balls == 20 and base.n_balls == 30
 
 
+def test_corner_excess_left_to_the_system_reaches_its_corner_cuts(sc3):
+    """``corner_min_excess=None`` (the default) takes the system's value (mr 0.2, the
+    others 0.1) into PBRM*'s corner cuts; a value given explicitly is kept for every
+    system, and the caller's settings keep their ``None``."""
+    mr = systems.get("mr")
+    mr_world = World("mr", [{"family": "offset", "g": [0.7]}])
+    base = PlannerSettings(n_balls=10)
+    assert base.corner_min_excess is None
+    for system, world, expected in ((mr, mr_world, 0.2), (sc3, SC3_WORLD, 0.1)):
+        p = make_planner("pbrm_star", system, world, settings=base, build=False)
+        assert p.settings.corner_min_excess == expected
+        assert p.settings.for_system("mr").corner_min_excess == expected  # set: kept
+        q = make_planner("pbrm_star", system, world, settings=base, build=False,
+                         corner_min_excess=0.05)
+        assert q.settings.corner_min_excess == 0.05
+    assert base.corner_min_excess is None
+    impl = make_planner("pbrm_star", mr, mr_world, n_balls=10, hybrid_vertices=0,
+                        bridge_time=0.0)._backend.impl
+    assert impl.corner_min_excess == 0.2
+
+
 def test_corridor_gap_reaches_pbrm_stars_corridor_solver(sc3, sc3_pbrm, sc3_queries):
     """``corridor_gap`` is the pull tolerance of the planner's corridor solver (and so of
     its one-call query, which reads it there); the queries still succeed, re-checked."""

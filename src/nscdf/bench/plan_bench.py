@@ -33,7 +33,7 @@ import numpy as np
 
 from nscdf.bench.worlds import SETTINGS, make_queries, make_worlds
 from nscdf.collision import ExactChecker
-from nscdf.plan.api import CHECKERS, PLANNERS, Planner, PlannerSettings
+from nscdf.plan.api import CHECKERS, PLANNERS, SYSTEM_DEFAULTS, Planner, PlannerSettings
 from nscdf.plan.cli import planner_option
 from nscdf.plan.ompl_adapters import DEFAULT_RESOLUTION
 from nscdf.plan.roadmap import Roadmap
@@ -157,7 +157,9 @@ def run_plan_benchmark(
         "field": field, "seed": seed, "n_obstacles": n_obstacles, "resolution": resolution,
         "planner_options": dict(planner_options or {}), "warm_repeats": warm_repeats,
     }
-    PlannerSettings.with_options(planner_options)  # a bad option fails before any work
+    # a bad option fails before any work; the settings the system decides are recorded
+    resolved = PlannerSettings.with_options(planner_options).for_system(system_id)
+    params["system_settings"] = {k: getattr(resolved, k) for k in SYSTEM_DEFAULTS}
     writers = {}
     if mcap_dir is not None:
         from nscdf.bench.log import RunLogWriter, run_metadata

@@ -93,6 +93,16 @@ logger = logging.getLogger(__name__)
 __all__ = ["CHECKERS", "PLANNERS", "Planner", "PlannerSettings", "make_planner", "verify_path"]
 
 
+#: settings whose default (``None`` in :class:`PlannerSettings`) depends on the system:
+#: field -> {system id: value}, with the value for every other system under ``None``.
+#: mr's PBRM* corners need a larger excess before they are cut: its paths are 3 % shorter
+#: than PRM*'s at 0.1, and 0.2 halves its corner cuts' time for paths within 1 % of PRM*'s
+#: (docs/design.md, "A per-system corner excess").
+SYSTEM_DEFAULTS: dict[str, dict[str | None, object]] = {
+    "corner_min_excess": {"mr": 0.2, None: 0.1},
+}
+
+
 @dataclass
 class PlannerSettings:
     """Offline and online settings (paper Appendix D defaults).
@@ -172,8 +182,10 @@ class PlannerSettings:
         corner_fraction: how far from the corner the cut segment starts and ends, as a
             fraction of the longer of its two segments (0 < f < 1; default 0.5).
         corner_min_excess: a corner is tried only if its two segments exceed the straight
-            line between their far ends by more than this fraction of it (default 0.1
-            since 2026-12-25, with ``hybrid_k`` 200; 0.05 before).
+            line between their far ends by more than this fraction of it. ``None`` (the
+            default): the system's value in :data:`SYSTEM_DEFAULTS`, set by
+            :meth:`for_system` when a :class:`Planner` is made (mr 0.2, every other
+            system 0.1; 0.1 since 2026-12-25, with ``hybrid_k`` 200; 0.05 before).
         corner_full: first try the segment between the corner's two neighbours (the corner
             dropped, as a shortcut would), then the two cuts. Default True since
             2026-12-23.
@@ -219,7 +231,7 @@ class PlannerSettings:
     hybrid_shortcut: bool = False
     corner_cuts: int = 2
     corner_fraction: float = 0.5
-    corner_min_excess: float = 0.1
+    corner_min_excess: float | None = None
     corner_full: bool = True
     corridor_gap: float = 1e-3
     compiled_query: bool = True
@@ -248,7 +260,8 @@ class PlannerSettings:
             if isinstance(v, bool) or not (isinstance(v, (int, float, np.integer, np.floating))
                                            and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{what} must be a number of seconds >= 0, got {v!r}")
-        check_corner_cut(self.corner_cuts, self.corner_fraction, self.corner_min_excess,
+        check_corner_cut(self.corner_cuts, self.corner_fraction,
+                         0.0 if self.corner_min_excess is None else self.corner_min_excess,
                          self.corner_full)
         g = self.corridor_gap
         if isinstance(g, bool) or not (isinstance(g, (int, float, np.integer, np.floating))
@@ -273,6 +286,15 @@ class PlannerSettings:
         if unknown:
             raise ValueError(f"unknown planner setting(s) {unknown}; valid: {sorted(valid)}")
         return cls(**{**base, **opts})  # __post_init__ validates
+
+    def for_system(self, system_id: str) -> PlannerSettings:
+        """A copy with every setting left at ``None`` set to ``system_id``'s default
+        (:data:`SYSTEM_DEFAULTS`); settings given explicitly are kept."""
+        values = vars(self).copy()
+        for name, by_system in SYSTEM_DEFAULTS.items():
+            if values[name] is None:
+                values[name] = by_system.get(system_id, by_system[None])
+        return type(self)(**values)
 
 
 def _fcl_validity(system: System, world: World) -> Callable[[np.ndarray], np.ndarray]:
@@ -576,8 +598,10 @@ class Planner:
         if name not in PLANNERS:
             raise ValueError(f"unknown planner {name!r}; valid: {', '.join(PLANNERS)}")
         system.check_world(world)
-        # the caller's settings object is not modified; the copy is validated
-        settings = PlannerSettings.with_options(overrides, **vars(settings or PlannerSettings()))
+        # the caller's settings object is not modified; the copy is validated, and the
+        # settings left to the system get its values
+        settings = PlannerSettings.with_options(
+            overrides, **vars(settings or PlannerSettings())).for_system(system.id)
         self.name, self.system, self.world, self.settings = name, system, world, settings
         self.exact = ExactChecker(system)
         self.roadmap = roadmap
