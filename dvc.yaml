@@ -147,6 +147,7 @@ stages:
         - scales.paper.benchmark
         - benchmark.n_balls
         - benchmark.field
+        - benchmark.field_margins
         - benchmark.cluttered_obstacles
         - benchmark.pbrm
       outs:

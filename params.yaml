@@ -100,6 +100,9 @@ benchmark:
   planners: [pbrm, pbrm_star, pbrm_star_shortcut, prm, prm_star]  # pbrm_star_shortcut: PBRM* + checked shortcuts
   checkers: [fcl, fastest]   # OMPL validity checkers: python-fcl and the fastest exact-equivalent one
   field: learned             # PBRM field: learned (the trained nSCDF) or clearance (certified)
+  field_margins: max         # learned field: the larger of the obstacle and self networks'
+                             # calibrated margins for both (max) or each its own (each: larger
+                             # balls near self-collision, no faster; docs/design.md)
   n_balls: 250               # PBRM vertices (paper App. D)
   prm_vertices: 500          # PRM offline roadmap (paper App. D)
   k_neighbors: 10            # online neighbours, all planners

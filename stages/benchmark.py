@@ -31,6 +31,7 @@ def main(argv: list[str]) -> None:
         metadata_params=OmegaConf.to_container(cfg, resolve=True),
         roadmap_dir=Path(f"results/{system}/roadmaps/{setting}"),
         planner_options=OmegaConf.to_container(b.pbrm, resolve=True),
+        field_margins=str(b.field_margins),
     )
     atomic_write_json(Path(f"results/{system}/bench_{setting}.json"),
                       {k: result[k] for k in ("config", "summary", "ratios", "targets")})

@@ -23,7 +23,8 @@ def main(argv: list[str]) -> None:
     build_roadmaps(system, n_worlds=int(sc.n_worlds), setting=setting, seed=int(cfg.seed),
                    n_balls=int(b.n_balls), field=str(b.field), models_dir=default_models_dir(system),
                    out_dir=Path(f"results/{system}/roadmaps/{setting}"), n_obstacles=int(b.cluttered_obstacles),
-                   planner_options=OmegaConf.to_container(b.pbrm, resolve=True))
+                   planner_options=OmegaConf.to_container(b.pbrm, resolve=True),
+                   field_margins=str(b.field_margins))
 
 
 if __name__ == "__main__":

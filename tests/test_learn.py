@@ -662,6 +662,48 @@ def test_small_batches_through_the_folded_cells() -> None:
         assert f.fold_small_batches() == 0.0 and not f.small_batch_folded and f.folded is None
 
 
+def test_network_margins_give_each_network_its_own_radius() -> None:
+    """With ``network_margins`` every network keeps its own margin: the raised field minus
+    the one margin is the smallest over the components of the plain value minus that
+    network's margin, on every evaluation path (compiled small batches, torch batches, the
+    folded cells, gradients); out-of-range margins are an error naming them."""
+    obs, slf = _nets(3)
+    lo, hi = np.array([-1.0, -1.0, -1.0]), np.array([1.0, 1.0, 1.0])
+    q = np.random.default_rng(5).uniform(-1, 1, size=(300, 3))
+    d_obs, d_self = 0.3, 0.1
+    with torch.no_grad():  # self-collision nearest at about half the configurations
+        gap = NeuralSCDF(None, None, slf)(q) - NeuralSCDF(obs, OBSTACLES, None)(q)
+        slf.net[-1].bias -= float(np.median(gap))
+    plain = NeuralSCDF(obs, OBSTACLES, slf, margin=d_obs, dtype=np.float64)
+    vals, grads = plain.components(q)
+    radius = np.minimum(vals[:, :2].min(axis=1) - d_obs, vals[:, 2] - d_self)
+    assert (radius > plain(q) - d_obs + 1e-9).sum() > 10  # the self network binds somewhere
+    each = NeuralSCDF(obs, OBSTACLES, slf, margin=d_obs, network_margins=(d_obs, d_self),
+                      dtype=np.float64)
+    assert each.margin == d_obs and each.network_margins == (d_obs, d_self)
+    np.testing.assert_allclose(each(q) - each.margin, radius, atol=1e-12)
+    ev, eg = each.components(q)
+    np.testing.assert_allclose(ev, vals + [0.0, 0.0, d_obs - d_self], atol=1e-12)
+    np.testing.assert_allclose(eg, grads, atol=1e-12)  # a constant shift: same gradients
+    v, g = each.value_and_grad(q)
+    np.testing.assert_allclose(v, ev.min(axis=1), atol=1e-12)
+    np.testing.assert_allclose(g, grads[np.arange(len(q)), ev.argmin(axis=1)], atol=1e-12)
+    # the torch path of large batches and the folded small batches raise the same network
+    big = NeuralSCDF(obs, OBSTACLES, slf, margin=d_obs, network_margins=(d_obs, d_self),
+                     torch_threshold=1, box=(lo, hi), fold_min_gain=1e-3)
+    np.testing.assert_allclose(big(q) - d_obs, radius, atol=2e-5)
+    big.fold_small_batches()
+    np.testing.assert_allclose(big(q[:40]) - d_obs, radius[:40], atol=2e-5)
+    # the obstacle network raised instead, when its margin is the smaller one
+    low = NeuralSCDF(obs, OBSTACLES, slf, margin=0.2, network_margins=(0.05, 0.2),
+                     dtype=np.float64)
+    np.testing.assert_allclose(low(q) - 0.2, np.minimum(vals[:, :2].min(axis=1) - 0.05,
+                                                        vals[:, 2] - 0.2), atol=1e-12)
+    for bad in ((0.4, 0.1), (0.1, -0.01), (np.nan, 0.1), (0.1,)):
+        with pytest.raises(ValueError, match="network_margins"):
+            NeuralSCDF(obs, OBSTACLES, slf, margin=0.3, network_margins=bad)
+
+
 def test_cell_bounds_let_small_batches_skip_components() -> None:
     """Every folded cell holds lower bounds of its component's output over the cell (the
     fold's intervals and linear relaxations, carried through the output layer; a constant

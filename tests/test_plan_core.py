@@ -1385,3 +1385,28 @@ def test_bench_targets_and_paired_ratios_are_computed_from_the_run():
         assert t[name]["value"] is None and t[name]["met"] is None
     assert t["success_vs_prm"]["value"] == pytest.approx(0.5 - 0.75) and t["success_vs_prm"]["met"] is False
     assert t["exact_rejects"]["value"] == pytest.approx(1 / 3) and t["exact_rejects"]["met"] is False
+
+
+def test_a_benchmark_roadmap_is_checked_against_its_world_and_field_margins(tmp_path) -> None:
+    """``load_world_roadmap`` refuses a roadmap of another world or one built with the
+    other field margins (the `roadmap` stage records them), naming the problem."""
+    from nscdf.bench.plan_bench import load_world_roadmap
+    from nscdf.systems import get
+    from nscdf.world import Obstacle, World
+
+    s = get("sc3")
+    rng = np.random.default_rng(0)
+    world, other = (World("sc3", [Obstacle(s.family, g)]) for g in s.sample_obstacles(2, rng))
+    rm = Roadmap(s.sample_uniform(3, rng), np.full(3, 0.1), np.zeros((0, 2), np.int64),
+                 np.zeros(0, np.int8), s.lower, s.upper, 0.2,
+                 {"world": world.to_dict(), "field_margins": "each"})
+    rm.save(tmp_path / "world_000.npz")
+    for margins in ("each", None):
+        got = load_world_roadmap(tmp_path, 0, world, margins)
+        assert np.array_equal(got.centres, rm.centres) and got.stats["field_margins"] == "each"
+    with pytest.raises(ValueError, match="field_margins='each', not 'max'"):
+        load_world_roadmap(tmp_path, 0, world, "max")
+    with pytest.raises(ValueError, match="another world"):
+        load_world_roadmap(tmp_path, 0, other, "each")
+    with pytest.raises(FileNotFoundError, match="roadmap` stage"):
+        load_world_roadmap(tmp_path, 1, world, "each")

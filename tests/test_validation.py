@@ -68,6 +68,42 @@ def make_models(models_dir: Path, system_id: str = "sc3", seed: int = 0, steps: 
     return models_dir
 
 
+def test_world_field_with_each_networks_margin(tmp_path: Path) -> None:
+    """``load_world_field(margins="each")``: the field's margin is the larger card's and
+    ``field - margin`` the smallest over the components of the network's value minus its
+    own card's margin; without obstacles only the self network's margin; the default
+    ``"max"`` keeps the networks' values; bad options are named."""
+    from nscdf.learn.world_field import load_world_field
+
+    models = make_models(tmp_path / "models")
+    s = get("sc3")
+    rng = np.random.default_rng(3)
+    world = World("sc3", [Obstacle(s.family, g) for g in s.sample_obstacles(2, rng)])
+    q = s.sample_uniform(400, rng)
+    plain = load_world_field("sc3", world, models, dtype=np.float64)
+    each = load_world_field("sc3", world, models, margins="each", dtype=np.float64)
+    assert plain.margin == each.margin == pytest.approx(MARGIN)
+    assert plain.network_margins is None and each.network_margins == pytest.approx((MARGIN, 0.01))
+    vals = plain.components(q)[0]
+    radius = np.minimum(vals[:, :2].min(axis=1) - MARGIN, vals[:, 2] - 0.01)
+    np.testing.assert_allclose(each(q) - each.margin, radius, atol=1e-12)
+    assert np.all(each(q) >= plain(q)) and np.any(each(q) > plain(q) + 1e-9)
+    empty = load_world_field("sc3", World("sc3", []), models, margins="each")
+    assert empty.margin == pytest.approx(0.01) and empty.n_obstacles == 0
+    with pytest.raises(ValueError, match="unknown margins 'min'"):
+        load_world_field("sc3", world, models, margins="min")
+    with pytest.raises(ValueError, match="cannot be combined"):
+        load_world_field("sc3", world, models, margin=0.1, margins="each")
+    # the planners' loader: one margin unless told otherwise
+    from nscdf.plan.cli import load_field
+
+    planned, name = load_field("learned", s, world, models, margins="each")
+    assert name == "learned" and planned.network_margins == pytest.approx((MARGIN, 0.01))
+    assert load_field("learned", s, world, models)[0].network_margins is None
+    with pytest.raises(ValueError, match="unknown margins 'min'"):
+        load_field("learned", s, world, models, margins="min")
+
+
 @pytest.fixture(scope="module")
 def sc3_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("val")

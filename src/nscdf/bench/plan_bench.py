@@ -34,7 +34,7 @@ import numpy as np
 from nscdf.bench.worlds import SETTINGS, make_queries, make_worlds
 from nscdf.collision import ExactChecker
 from nscdf.plan.api import CHECKERS, PLANNERS, SYSTEM_DEFAULTS, Planner, PlannerSettings
-from nscdf.plan.cli import planner_option
+from nscdf.plan.cli import MARGINS, planner_option
 from nscdf.plan.ompl_adapters import DEFAULT_RESOLUTION
 from nscdf.plan.roadmap import Roadmap
 from nscdf.systems import get
@@ -100,6 +100,7 @@ def run_plan_benchmark(
     roadmap_dir: str | Path | None = None,
     planner_options: dict | None = None,
     warm_repeats: int = 0,
+    field_margins: str = "max",
 ) -> dict:
     """Run the benchmark; returns a JSON-ready dict ``{"config", "summary", "queries"}``.
 
@@ -112,6 +113,8 @@ def run_plan_benchmark(
         prm_star_time: PRM* budget per query (s; paper 1).
         n_balls, prm_vertices, k_neighbors: roadmap sizes and online neighbours.
         field: PBRM field, ``"clearance"`` or ``"learned"`` (``models_dir``).
+        field_margins: how the learned field applies its networks' margins (``"max"``:
+            the larger for all; ``"each"``: each its own; :func:`nscdf.plan.cli.load_field`).
         seed: seeds worlds, queries, roadmaps and OMPL.
         n_obstacles: obstacles per world in the cluttered setting.
         resolution: OMPL motion validation and exact path re-check (planned units).
@@ -156,6 +159,7 @@ def run_plan_benchmark(
         "n_balls": n_balls, "prm_vertices": prm_vertices, "k_neighbors": k_neighbors,
         "field": field, "seed": seed, "n_obstacles": n_obstacles, "resolution": resolution,
         "planner_options": dict(planner_options or {}), "warm_repeats": warm_repeats,
+        "field_margins": field_margins,
     }
     # a bad option fails before any work; the settings the system decides are recorded
     resolved = PlannerSettings.with_options(planner_options).for_system(system_id)
@@ -180,11 +184,11 @@ def run_plan_benchmark(
             fobj = None
             roadmap = None  # PBRM and PBRM* share one roadmap per world
             if roadmap_dir is not None and any(p.startswith("pbrm") for p, _ in configs):
-                roadmap = load_world_roadmap(Path(roadmap_dir), wi, world)
+                roadmap = load_world_roadmap(Path(roadmap_dir), wi, world, field_margins)
             for p, c in configs:
                 lab = _label(p, c)
                 if p.startswith("pbrm") and fobj is None:
-                    fobj, field_name = load_field(field, system, world, models_dir)
+                    fobj, field_name = load_field(field, system, world, models_dir, field_margins)
                 settings = PlannerSettings.with_options(
                     planner_options, n_balls=n_balls, prm_vertices=prm_vertices,
                     k_neighbors=k_neighbors, prm_star_time=prm_star_time, resolution=resolution,
@@ -247,8 +251,9 @@ def _warm_time(planner: Planner, start: np.ndarray, goal: np.ndarray, repeats: i
     return best
 
 
-def load_world_roadmap(roadmap_dir: Path, world_id: int, world) -> Roadmap:
-    """Roadmap ``world_<id>.npz`` of :func:`build_roadmaps`, checked against its world."""
+def load_world_roadmap(roadmap_dir: Path, world_id: int, world, field_margins: str | None = None) -> Roadmap:
+    """Roadmap ``world_<id>.npz`` of :func:`build_roadmaps`, checked against its world and,
+    if given, the field's margins (a roadmap recorded with others is an error)."""
     path = roadmap_dir / f"world_{world_id:03d}.npz"
     if not path.is_file():
         raise FileNotFoundError(f"roadmap {path} not found; run the `roadmap` stage first")
@@ -256,16 +261,21 @@ def load_world_roadmap(roadmap_dir: Path, world_id: int, world) -> Roadmap:
     saved = rm.stats.get("world")
     if saved is not None and saved != world.to_dict():
         raise ValueError(f"roadmap {path} was built for another world (seed or settings changed)")
+    built = rm.stats.get("field_margins")
+    if field_margins is not None and built is not None and built != field_margins:
+        raise ValueError(f"roadmap {path} was built with field_margins={built!r}, not "
+                         f"{field_margins!r}; rebuild it (the `roadmap` stage)")
     return rm
 
 
 def build_roadmaps(system_id: str, n_worlds: int, setting: str, seed: int, n_balls: int,
                    field: str, models_dir: str | Path | None, out_dir: str | Path,
-                   n_obstacles: int = 5, planner_options: dict | None = None) -> dict:
+                   n_obstacles: int = 5, planner_options: dict | None = None,
+                   field_margins: str = "max") -> dict:
     """The ``roadmap`` stage: one PBRM roadmap per benchmark world (same worlds as
     :func:`run_plan_benchmark` with the same seed), saved as ``world_<i>.npz``;
     ``planner_options`` as in :func:`run_plan_benchmark` (the offline ones, hybrid vertices
-    and bridges, shape the roadmap)."""
+    and bridges, shape the roadmap), ``field_margins`` too (recorded in each roadmap)."""
     from nscdf.io import atomic_write_json
     from nscdf.plan.cli import load_field
 
@@ -276,7 +286,7 @@ def build_roadmaps(system_id: str, n_worlds: int, setting: str, seed: int, n_bal
     worlds = make_worlds(system, n_worlds, setting, rng, n_obstacles=n_obstacles)
     stats = []
     for wi, world in enumerate(worlds):
-        fobj, field_name = load_field(field, system, world, models_dir)
+        fobj, field_name = load_field(field, system, world, models_dir, field_margins)
         # the roadmap is grown with the dense field; folding it is the benchmark's query set-up
         settings = PlannerSettings.with_options({**(planner_options or {}), "fold_field": False},
                                                 n_balls=n_balls, seed=seed + wi)
@@ -284,6 +294,7 @@ def build_roadmaps(system_id: str, n_worlds: int, setting: str, seed: int, n_bal
         rm = planner.roadmap
         rm.stats["world"] = world.to_dict()
         rm.stats["field"] = field_name
+        rm.stats["field_margins"] = field_margins
         tmp = out / f".world_{wi:03d}.tmp.npz"
         rm.save(tmp)
         tmp.replace(out / f"world_{wi:03d}.npz")
@@ -462,6 +473,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--prm-vertices", type=int, default=500)
     p.add_argument("--field", choices=("clearance", "learned"), default="clearance")
     p.add_argument("--models", type=Path, default=None)
+    p.add_argument("--margins", choices=MARGINS, default="max",
+                   help="learned field: the larger margin for all networks (default) or each its own")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--mcap-dir", type=Path, default=None, help="write <DIR>/<planner>.mcap")
     p.add_argument("--pbrm", type=planner_option, action="append", default=[], metavar="KEY=VALUE",
@@ -481,7 +494,7 @@ def run(args: argparse.Namespace) -> int:
         planners=args.planners, checkers=args.checker, prm_star_time=args.prm_star_time,
         n_balls=args.balls, prm_vertices=args.prm_vertices, field=args.field,
         models_dir=args.models, seed=args.seed, n_obstacles=args.obstacles, mcap_dir=args.mcap_dir,
-        planner_options=dict(args.pbrm), warm_repeats=args.warm,
+        planner_options=dict(args.pbrm), warm_repeats=args.warm, field_margins=args.margins,
     )
     res["config"]["wall_s"] = time.perf_counter() - t0
     if args.json:

@@ -100,7 +100,7 @@ class _NumpyNet:
 
     @classmethod
     def export(cls, model: SCDFNet, geoms: np.ndarray, dtype: np.dtype,
-               dim: int | None = None) -> _NumpyNet:
+               dim: int | None = None, raise_by: float = 0.0) -> _NumpyNet:
         """Fold normalisation into layer 1 and precompute per-obstacle offsets.
 
         Args:
@@ -110,6 +110,8 @@ class _NumpyNet:
             dtype: numpy float dtype of the exported weights.
             dim: configuration dimension of the field (a network with ``groups``; default
                 the network's ``dof``).
+            raise_by: added to the output bias: every value of the network is raised by it
+                (:class:`NeuralSCDF`'s ``network_margins``).
         """
         lin = model.linear_layers()
         w = [m.weight.detach().cpu().double().numpy() for m in lin]
@@ -140,7 +142,7 @@ class _NumpyNet:
             a_q=t(a_q), a_qt=t(a_q.transpose(0, 2, 1)), c=t(c),
             w2=t(w[1]), w2t=t(w[1].T), b2=t(b[1]),
             w3=t(w[2]), w3t=t(w[2].T), b3=t(b[2]),
-            w4=t(w[3][0]), b4=float(b[3][0]),
+            w4=t(w[3][0]), b4=float(b[3][0]) + float(raise_by),
         )
 
     def forward_single(self, q: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
@@ -840,6 +842,17 @@ class NeuralSCDF:
             ``groups`` (mr: one robot over its two joints) is evaluated on each group of the
             configuration's coordinates, one component per group.
         margin: calibrated safety margin delta (>= 0).
+        network_margins: ``(obstacle network's, self network's)`` own calibrated margins,
+            each in ``[0, margin]``, or None (default: the networks' values as trained, one
+            margin for all). Each network's values are raised by ``margin`` minus its own
+            margin, so the radius ``field(q) - margin`` of a ball is the smallest over the
+            components of the value minus that network's margin: every network keeps its
+            own calibrated guarantee, and the balls next to the configurations the network
+            with the smaller margin bounds (self-collision, in every system here) are
+            larger. Values, gradients and :meth:`components` are those of the raised
+            networks; their zero level set is no longer the networks' boundary, the radius
+            is what the field means (:func:`~nscdf.learn.world_field.load_world_field`,
+            ``margins="each"``).
         dtype: numpy dtype of the small-batch path and of all outputs: float32 (default,
             the precision of the trained weights; fastest) or float64.
         torch_threshold: batches at least this large use the torch path.
@@ -877,6 +890,7 @@ class NeuralSCDF:
     Attributes:
         dim: configuration dimension D.
         margin: safety margin delta.
+        network_margins: the networks' own margins, or None (see the argument).
         n_components: M = K + the self network's components (1, or its number of
             coordinate groups).
     """
@@ -899,11 +913,22 @@ class NeuralSCDF:
         fold_min_gain: float = 2.5,
         fold_max_mb: float = 512.0,
         fold_after_rows: int = 1_000_000,
+        network_margins: tuple[float, float] | None = None,
     ) -> None:
         if obstacle_model is None and self_model is None:
             raise ValueError("need at least one of obstacle_model and self_model")
         if not (math.isfinite(margin) and margin >= 0.0):
             raise ValueError(f"margin must be finite and >= 0, got {margin}")
+        raise_by = (0.0, 0.0)
+        if network_margins is not None:
+            own = tuple(float(x) for x in network_margins)
+            if len(own) != 2 or not all(math.isfinite(x) and 0.0 <= x <= margin for x in own):
+                raise ValueError(f"network_margins must be two finite margins in [0, margin = "
+                                 f"{margin}] (obstacle network's, self network's), got "
+                                 f"{network_margins}")
+            raise_by = (margin - own[0], margin - own[1])
+        #: ``(obstacle network's, self network's)`` own margins, or None (one margin)
+        self.network_margins = None if network_margins is None else own
         if large_batch_precision not in _PRECISIONS:
             raise ValueError(f"unknown large_batch_precision {large_batch_precision!r}; "
                              f"choose one of {sorted(_PRECISIONS)}")
@@ -944,14 +969,15 @@ class NeuralSCDF:
                 raise ValueError("obstacles contain NaN or inf")
             k = g.shape[0]
             if k:
-                self._nets.append(_NumpyNet.export(obstacle_model, g, self.dtype))
+                self._nets.append(_NumpyNet.export(obstacle_model, g, self.dtype,
+                                                   raise_by=raise_by[0]))
         elif obstacles is not None and np.asarray(obstacles).size:
             raise ValueError("obstacles given but no obstacle_model")
         if self_model is not None:
             if self_model.n_geom != 0:
                 raise ValueError(f"self_model must have n_geom = 0, got {self_model.n_geom}")
             self._nets.append(_NumpyNet.export(self_model, np.zeros((1, 0)), self.dtype,
-                                               dim=self.dim))
+                                               dim=self.dim, raise_by=raise_by[1]))
         if not self._nets:
             raise ValueError("the field has no components (no obstacles and no self model)")
         self.n_obstacles = k

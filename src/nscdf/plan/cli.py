@@ -35,6 +35,9 @@ from nscdf.systems import get
 from nscdf.world import World
 
 FIELDS = ("clearance", "learned")
+#: how a learned field applies its networks' margins (nscdf.learn.world_field.MARGINS,
+#: named here without importing torch), the default first
+MARGINS = ("max", "each")
 
 
 def _vector(text: str, what: str) -> np.ndarray:
@@ -54,8 +57,14 @@ def _has_models(models_dir: Path) -> bool:
     return models_dir.is_dir() and any(models_dir.glob("*.safetensors"))
 
 
-def load_field(kind: str | None, system, world: World, models_dir: str | Path | None = None):
+def load_field(kind: str | None, system, world: World, models_dir: str | Path | None = None,
+               margins: str = "max"):
     """The distance field ``kind`` (``"clearance"``, ``"learned"`` or None = auto).
+
+    A learned field applies the larger of its networks' margins to every component
+    (``margins="max"``, the default) or each network's own (``"each"``: larger balls where
+    the network with the smaller margin is nearest, self-collision here; see
+    :func:`nscdf.learn.world_field.load_world_field`).
 
     For a system with a proxy (arm6: ws) the field is the proxy's, in the proxy's world with
     the same obstacles (learned: the proxy's models, by default ``results/<proxy>/models``),
@@ -72,11 +81,13 @@ def load_field(kind: str | None, system, world: World, models_dir: str | Path | 
         from nscdf.plan.wrist import proxy_world
 
         proxy = get(system.proxy)
-        field, name = load_field(kind, proxy, proxy_world(system, world), models_dir)
+        field, name = load_field(kind, proxy, proxy_world(system, world), models_dir, margins)
         return field, f"{name} ({proxy.id})"
     models = Path(models_dir) if models_dir is not None else default_models_dir(system.id)
     if kind not in (None, *FIELDS):
         raise ValueError(f"unknown field {kind!r}; valid: {', '.join(FIELDS)}")
+    if margins not in MARGINS:
+        raise ValueError(f"unknown margins {margins!r}; valid: {', '.join(MARGINS)}")
     loader = None
     if kind != "clearance":  # importing nscdf.learn pulls in torch: only when needed
         try:
@@ -97,7 +108,7 @@ def load_field(kind: str | None, system, world: World, models_dir: str | Path | 
             f"learned models not found in {models} ({why}); run `dvc repro` (the train stage "
             f"for {system.id} writes results/{system.id}/models) first, or use --field clearance"
         )
-    return loader(system.id, world, models), "learned"
+    return loader(system.id, world, models, margins=margins), "learned"
 
 
 def planner_option(text: str) -> tuple[str, object]:
@@ -124,6 +135,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--goal", required=True, help="goal, comma-separated planned coordinates")
     p.add_argument("--planner", default="pbrm_star", choices=sorted(PLANNERS))
     p.add_argument("--field", choices=FIELDS, default=None, help="PBRM field (default: auto)")
+    p.add_argument("--margins", choices=MARGINS, default="max",
+                   help="learned field: the larger margin for all networks (default) or each its own")
     p.add_argument("--models", type=Path, default=None, help="models dir (default results/<system>/models)")
     p.add_argument("--roadmap", type=Path, default=None, help="PBRM roadmap .npz: load if present, else build and save")
     p.add_argument("--balls", type=int, default=250, help="PBRM roadmap balls")
@@ -151,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
     start, goal = _vector(args.start, "start"), _vector(args.goal, "goal")
     field, field_name, roadmap = None, None, None
     if args.planner.startswith("pbrm"):
-        field, field_name = load_field(args.field, system, world, args.models)
+        field, field_name = load_field(args.field, system, world, args.models, args.margins)
         if args.roadmap is not None and args.roadmap.is_file():
             roadmap = Roadmap.load(args.roadmap)
     planner = make_planner(args.planner, system, world, field=field, roadmap=roadmap,
